@@ -1,0 +1,383 @@
+"""Scene files: TOML, validated against a schema, with defaults and --set overrides.
+
+Every key, its type, default and range is in ``SCHEMA`` (and docs/configuration.md).
+``load_scene(path, overrides)`` returns a plain nested dict with every default filled
+in; any problem raises ``ConfigError`` whose message names the key and what to fix.
+"""
+from __future__ import annotations
+
+import copy
+import difflib
+import math
+import os
+import tomllib
+from dataclasses import dataclass
+from typing import Any, Callable
+
+MAX_PARTICLES_DEFAULT = 20_000_000
+BYTES_PER_PARTICLE = 2_000   # state, pair buffers (about 25 pairs x 2 int32 x 2 for
+                             # capacity), cell lists and the per-pair temporaries of the rhs
+
+
+class ConfigError(ValueError):
+  """A scene file or override is invalid; str(err) is a one-line message for the user."""
+
+  def __init__(self, key: str, message: str):
+    self.key = key
+    super().__init__(f"{key}: {message}" if key else message)
+
+
+@dataclass(frozen=True)
+class Key:
+  """One scene key: kind in {float, int, bool, str, vector, table_list}."""
+  kind: str
+  default: Any = None
+  required: bool = False
+  lo: float | None = None            # inclusive bounds for numbers (open if None)
+  hi: float | None = None
+  lo_open: bool = False              # True: value must be > lo
+  choices: tuple | None = None
+  doc: str = ""
+  item: dict | None = None           # schema of each table in a table_list
+
+
+_VEC = "vector"
+SCHEMA: dict[str, dict[str, Key]] = {
+  "scene": {
+    "dim": Key("int", 2, choices=(2, 3), doc="spatial dimension"),
+    "dp": Key("float", required=True, lo=0.0, lo_open=True, hi=1.0,
+              doc="initial particle spacing [m]"),
+    "tank": Key(_VEC, required=True, doc="inner tank size [m]; walls are built outside"),
+    "gravity": Key(_VEC, None, doc="gravity [m/s^2]; default (0, -9.81) or (0, 0, -9.81)"),
+    "air": Key("bool", False, doc="true: air fills the rest of the tank (two-phase)"),
+    "lid": Key("bool", True, doc="close the tank with a lid of wall particles"),
+    "boundary_layers": Key("int", 3, lo=1, hi=10,
+                           doc="layers of dynamic boundary particles per wall"),
+    "h_factor": Key("float", 1.5, lo=0.5, hi=3.0,
+                     doc="h = h_factor * dp (1.5: see docs/model.md, the paper prints 1.25)"),
+    "hydrostatic": Key("bool", True,
+                       doc="start densities in hydrostatic balance (else rho0)"),
+    "water": Key("table_list", required=True, doc="water blocks", item={
+        "origin": Key(_VEC, required=True, doc="lower-left corner [m]"),
+        "size": Key(_VEC, required=True, doc="extent [m]")}),
+  },
+  "time": {
+    "t_end": Key("float", required=True, lo=0.0, lo_open=True, hi=1e4,
+                 doc="simulated duration [s]"),
+    "cfl": Key("float", 0.2, lo=0.0, lo_open=True, hi=10.0, doc="CFL coefficient (eq. 14)"),
+    "verlet_steps": Key("int", 40, lo=1, hi=100000, doc="an Euler step every so many steps"),
+    "chunk": Key("int", 64, lo=1, hi=100000, doc="steps per compiled lax.scan chunk"),
+  },
+  "physics": {
+    "delta": Key("float", 0.1, lo=0.0, hi=1.0, doc="delta-SPH coefficient (eq. 4)"),
+    "gas_alpha": Key("float", 0.0, lo=0.0, hi=100.0,
+                     doc="gas correction coefficient, dimensionless (eq. 6, 11)"),
+    "visc_alpha": Key("float", 0.1, lo=0.0, hi=10.0, doc="artificial viscosity alpha"),
+    "visc_beta": Key("float", 0.0, lo=0.0, hi=10.0, doc="artificial viscosity beta"),
+    "rho0": Key("float", 1000.0, lo=0.0, lo_open=True, hi=1e5, doc="water rest density"),
+    "rho0_air": Key("float", 1.29, lo=0.0, lo_open=True, hi=1e5, doc="air rest density"),
+    "gamma": Key("float", 7.0, lo=1.0, hi=20.0, doc="water polytropic exponent"),
+    "gamma_air": Key("float", 1.4, lo=1.0, hi=20.0, doc="air polytropic exponent"),
+    "c_coef": Key("float", 10.0, lo=1.0, lo_open=False, hi=1000.0,
+                  doc="c_l = c_coef * max(u_max, sqrt(g L))"),
+    "u_max": Key("float", 0.0, lo=0.0, hi=1000.0, doc="expected largest speed [m/s]"),
+    "p_background": Key("float", 0.0, lo=-1e7, hi=1e7, doc="background pressure [Pa]"),
+    "pressure_form": Key("str", "interface", choices=("interface", "printed"),
+                         doc="pressure term of eq. 5"),
+    "diffusion": Key("str", "fourtakas", choices=("fourtakas", "molteni"),
+                     doc="density diffusion: eq. 4 less its hydrostatic part, or eq. 4"),
+  },
+  "numerics": {
+    "precision": Key("str", "float32", choices=("float32", "float64")),
+    "skin": Key("float", 0.3, lo=0.0, hi=5.0, doc="neighbour skin in units of h"),
+    "neighbour_format": Key("str", "ordered_sparse", choices=("ordered_sparse", "sparse")),
+    "neighbour_method": Key("str", "auto", choices=("auto", "cell_list", "all_pairs")),
+    "capacity_multiplier": Key("float", 1.3, lo=1.0, hi=10.0,
+                               doc="neighbour buffer size over the pairs at allocation"),
+    "max_particles": Key("int", MAX_PARTICLES_DEFAULT, lo=1, hi=10**10,
+                         doc="refuse larger scenes"),
+  },
+  "probes": {
+    "pressure": Key("table_list", [], item={
+        "name": Key("str", required=True), "point": Key(_VEC, required=True)}),
+    "level": Key("table_list", [], item={
+        "name": Key("str", required=True), "x": Key("float", required=True)}),
+    "front": Key("table_list", [], item={
+        "name": Key("str", required=True),
+        "min_particles": Key("int", 3, lo=1, hi=10**6,
+                             doc="a front cell needs this many water particles")}),
+  },
+  "output": {
+    "every": Key("float", 0.01, lo=0.0, lo_open=True, hi=1e4,
+                 doc="probe interval [s]"),
+    "snapshot_every": Key("float", 0.05, lo=0.0, lo_open=True, hi=1e4,
+                          doc="snapshot interval [s], a multiple of output.every"),
+    "snapshots": Key("bool", True, doc="write particle snapshots to results.h5"),
+    "checkpoint_every": Key("float", 0.0, lo=0.0, hi=1e4,
+                            doc="checkpoint interval [s] (0: only at the end)"),
+  },
+  "health": {
+    "water_band": Key(_VEC, [0.8, 1.25], doc="allowed rho/rho0 of water"),
+    "air_band": Key(_VEC, [0.3, 3.0], doc="allowed rho/rho0 of air"),
+    "dt_floor": Key("float", 1e-3, lo=0.0, hi=1.0,
+                    doc="stop when dt < dt_floor x the first dt"),
+  },
+}
+
+
+def _suggest(name: str, valid) -> str:
+  close = difflib.get_close_matches(name, list(valid), n=1)
+  return f" (did you mean '{close[0]}'?)" if close else f" (valid: {', '.join(sorted(valid))})"
+
+
+def _number(key: str, value, spec: Key, integer: bool):
+  if isinstance(value, bool) or not isinstance(value, (int, float)):
+    raise ConfigError(key, f"must be a {'integer' if integer else 'number'}, "
+                           f"got {type(value).__name__} {value!r}")
+  if integer and not isinstance(value, int):
+    raise ConfigError(key, f"must be an integer, got {value!r}")
+  if not math.isfinite(value):
+    raise ConfigError(key, f"must be finite, got {value!r}")
+  if spec.lo is not None and (value < spec.lo or (spec.lo_open and value <= spec.lo)):
+    word = "greater than" if spec.lo_open else "at least"
+    raise ConfigError(key, f"must be {word} {spec.lo:g}, got {value!r}")
+  if spec.hi is not None and value > spec.hi:
+    raise ConfigError(key, f"must be at most {spec.hi:g}, got {value!r}")
+  if spec.choices is not None and value not in spec.choices:
+    raise ConfigError(key, f"must be one of {list(spec.choices)}, got {value!r}")
+  return int(value) if integer else float(value)
+
+
+def _value(key: str, value, spec: Key):
+  if spec.kind == "float":
+    return _number(key, value, spec, integer=False)
+  if spec.kind == "int":
+    return _number(key, value, spec, integer=True)
+  if spec.kind == "bool":
+    if not isinstance(value, bool):
+      raise ConfigError(key, f"must be true or false, got {value!r}")
+    return value
+  if spec.kind == "str":
+    if not isinstance(value, str):
+      raise ConfigError(key, f"must be a string, got {type(value).__name__}")
+    if spec.choices is not None and value not in spec.choices:
+      raise ConfigError(key, f"must be one of {list(spec.choices)}, got {value!r}")
+    return value
+  if spec.kind == _VEC:
+    if not isinstance(value, list) or not value:
+      raise ConfigError(key, f"must be a list of numbers, got {value!r}")
+    return [_number(f"{key}[{i}]", v, Key("float"), integer=False)
+            for i, v in enumerate(value)]
+  if spec.kind == "table_list":
+    if not isinstance(value, list) or not all(isinstance(t, dict) for t in value):
+      raise ConfigError(key, "must be a list of tables ([[...]] in TOML)")
+    return [_table(f"{key}[{i}]", t, spec.item) for i, t in enumerate(value)]
+  raise AssertionError(spec.kind)
+
+
+def _table(prefix: str, table, schema: dict[str, Key]) -> dict:
+  if not isinstance(table, dict):
+    raise ConfigError(prefix, f"must be a table, got {type(table).__name__}")
+  for name in table:
+    if name not in schema:
+      raise ConfigError(f"{prefix}.{name}", "unknown key" + _suggest(name, schema))
+  out = {}
+  for name, spec in schema.items():
+    key = f"{prefix}.{name}"
+    if name in table:
+      out[name] = _value(key, table[name], spec)
+    elif spec.required:
+      raise ConfigError(key, f"is required ({spec.doc or spec.kind})")
+    else:
+      out[name] = copy.deepcopy(spec.default)
+  return out
+
+
+def validate(raw: dict) -> dict:
+  """Checks a raw scene dict and returns it with every default filled in."""
+  if not isinstance(raw, dict):
+    raise ConfigError("", "a scene must be a TOML table")
+  for section in raw:
+    if section not in SCHEMA:
+      raise ConfigError(section, "unknown section" + _suggest(section, SCHEMA))
+  cfg = {}
+  for section, schema in SCHEMA.items():
+    if section == "scene" and section not in raw:
+      raise ConfigError("scene", "section [scene] is required")
+    if section == "time" and section not in raw:
+      raise ConfigError("time", "section [time] is required (with t_end)")
+    cfg[section] = _table(section, raw.get(section, {}), schema)
+  _check_geometry(cfg)
+  return cfg
+
+
+def _check_vector(key: str, vec, dim: int):
+  if len(vec) != dim:
+    raise ConfigError(key, f"must have {dim} components (scene.dim = {dim}), got {len(vec)}")
+
+
+def _check_geometry(cfg: dict) -> None:
+  sc = cfg["scene"]
+  dim, dp = sc["dim"], sc["dp"]
+  _check_vector("scene.tank", sc["tank"], dim)
+  if sc["gravity"] is None:
+    sc["gravity"] = [0.0] * (dim - 1) + [-9.81]
+  _check_vector("scene.gravity", sc["gravity"], dim)
+  tank = sc["tank"]
+  for i, t in enumerate(tank):
+    if t < 3 * dp:
+      raise ConfigError(f"scene.tank[{i}]", f"must be at least 3 dp = {3 * dp:g} m, got {t:g}")
+  if not sc["water"]:
+    raise ConfigError("scene.water", "needs at least one water block")
+  eps = 1e-9 * max(tank)
+  for b, block in enumerate(sc["water"]):
+    key = f"scene.water[{b}]"
+    _check_vector(f"{key}.origin", block["origin"], dim)
+    _check_vector(f"{key}.size", block["size"], dim)
+    for i in range(dim):
+      o, s = block["origin"][i], block["size"][i]
+      if s < dp:
+        raise ConfigError(f"{key}.size[{i}]",
+                          f"{s:g} m is thinner than dp = {dp:g} m: the block holds no particle")
+      if o < -eps or o + s > tank[i] + eps:
+        raise ConfigError(key, f"lies outside the tank: axis {i} spans [{o:g}, {o + s:g}] m, "
+                               f"the tank [0, {tank[i]:g}] m")
+  for p in cfg["probes"]["pressure"]:
+    key = f"probes.pressure[{p['name']}].point"
+    _check_vector(key, p["point"], dim)
+    for i, v in enumerate(p["point"]):
+      if v < -eps or v > tank[i] + eps:
+        raise ConfigError(key, f"component {i} = {v:g} m is outside the tank [0, {tank[i]:g}] m")
+  for p in cfg["probes"]["level"]:
+    if not -eps <= p["x"] <= tank[0] + eps:
+      raise ConfigError(f"probes.level[{p['name']}].x",
+                        f"{p['x']:g} m is outside the tank [0, {tank[0]:g}] m")
+  names = [p["name"] for kind in ("pressure", "level", "front") for p in cfg["probes"][kind]]
+  for name in names:
+    if names.count(name) > 1:
+      raise ConfigError("probes", f"probe name {name!r} is used twice")
+    if name == "t" or not name.replace("_", "").replace("-", "").isalnum():
+      raise ConfigError("probes", f"probe name {name!r} must be letters, digits, _ or - (not 't')")
+  for name in ("water_band", "air_band"):
+    band = cfg["health"][name]
+    if len(band) != 2 or not 0 < band[0] < 1 < band[1]:
+      raise ConfigError(f"health.{name}", f"must be [lo, hi] with 0 < lo < 1 < hi, got {band}")
+  out = cfg["output"]
+  ratio = out["snapshot_every"] / out["every"]
+  if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+    raise ConfigError("output.snapshot_every",
+                      f"must be a whole multiple of output.every = {out['every']:g} s")
+  n = estimate_particles(cfg)
+  limit = cfg["numerics"]["max_particles"]
+  mem = n * BYTES_PER_PARTICLE
+  avail = _available_memory()
+  if n > limit or (avail and mem > 0.8 * avail):
+    raise ConfigError("scene.dp", f"dp = {dp:g} m gives about {n:,} particles "
+                                  f"(about {mem / 2**30:.1f} GiB), more than this machine "
+                                  f"can hold ({(avail or 0) / 2**30:.1f} GiB available, "
+                                  f"numerics.max_particles = {limit:,}): raise dp")
+
+
+def estimate_particles(cfg: dict) -> int:
+  """Particles in the scene (fluid lattice plus wall layers), computed without allocating."""
+  sc = cfg["scene"]
+  dp, layers = sc["dp"], sc["boundary_layers"]
+  inner = 1
+  outer = 1
+  for t in sc["tank"]:
+    k = max(int(round(t / dp)), 1)
+    inner *= k
+    outer *= k + 2 * layers
+  fluid = inner if sc["air"] else min(inner, sum(
+      math.prod(max(int(round(s / dp)), 1) for s in block["size"]) for block in sc["water"]))
+  return int(fluid + (outer - inner))
+
+
+def _available_memory() -> int | None:
+  try:
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES")
+  except (ValueError, OSError, AttributeError):
+    return None
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+  """'section.key=VALUE' -> (['section', 'key'], value), VALUE read as a TOML value."""
+  if "=" not in text:
+    raise ConfigError(text, "an override must read KEY=VALUE, e.g. scene.dp=0.03")
+  key, value = text.split("=", 1)
+  path = key.strip().split(".")
+  if len(path) < 2 or not all(path):
+    raise ConfigError(key, "an override key must be section.key, e.g. scene.dp")
+  try:
+    parsed = tomllib.loads(f"v = {value.strip()}")["v"]
+  except tomllib.TOMLDecodeError:
+    parsed = value.strip()  # a bare word is a string: --set numerics.precision=float64
+  return path, parsed
+
+
+def apply_overrides(raw: dict, overrides) -> dict:
+  raw = copy.deepcopy(raw)
+  for text in overrides or ():
+    path, value = parse_override(text)
+    node = raw
+    for part in path[:-1]:
+      node = node.setdefault(part, {})
+      if not isinstance(node, dict):
+        raise ConfigError(".".join(path), f"'{part}' is not a table")
+    node[path[-1]] = value
+  return raw
+
+
+def read_toml(path) -> dict:
+  path = os.fspath(path)
+  if not os.path.exists(path):
+    raise ConfigError("", f"scene file not found: {path}")
+  if os.path.isdir(path):
+    raise ConfigError("", f"scene file is a directory: {path}")
+  try:
+    with open(path, "rb") as f:
+      return tomllib.load(f)
+  except tomllib.TOMLDecodeError as err:
+    raise ConfigError("", f"{path} is not valid TOML: {err}") from None
+  except (OSError, UnicodeDecodeError) as err:
+    raise ConfigError("", f"cannot read {path}: {err}") from None
+  except RecursionError:
+    raise ConfigError("", f"{path} is nested too deeply") from None
+
+
+def load_scene(path, overrides=()) -> dict:
+  """Reads, overrides and validates a scene file; raises ConfigError."""
+  return validate(apply_overrides(read_toml(path), overrides))
+
+
+def to_toml(cfg: dict) -> str:
+  """The resolved scene as TOML text (what config.toml holds)."""
+  lines = []
+
+  def fmt(v):
+    if isinstance(v, bool):
+      return "true" if v else "false"
+    if isinstance(v, str):
+      return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, float):
+      return repr(v)
+    if isinstance(v, list):
+      return "[" + ", ".join(fmt(x) for x in v) + "]"
+    return str(v)
+
+  for section, table in cfg.items():
+    scalars = {k: v for k, v in table.items()
+               if not (isinstance(v, list) and v and isinstance(v[0], dict))}
+    lists = {k: v for k, v in table.items() if k not in scalars}
+    lines.append(f"[{section}]")
+    for k, v in scalars.items():
+      if v is None or (isinstance(v, list) and not v and SCHEMA[section][k].kind == "table_list"):
+        continue
+      lines.append(f"{k} = {fmt(v)}")
+    lines.append("")
+    for k, items in lists.items():
+      for item in items:
+        lines.append(f"[[{section}.{k}]]")
+        lines += [f"{ik} = {fmt(iv)}" for ik, iv in item.items()]
+        lines.append("")
+  return "\n".join(lines)

@@ -1,0 +1,100 @@
+"""The digitised MARIN / Zhou et al. (1999) dam-break measurements shipped with the package.
+
+Loaders return time since release [s] and SI values (Pa, m). The Zhou files use the raw
+time axis of the digitised figure: ``ZHOU_RELEASE_TIME`` (3.41 s on that axis, found by
+aligning the pressure rise with Buchner's P1 at t sqrt(g/H) = 2.5) is subtracted. The
+Buchner files are nondimensional (t* = t sqrt(g/H), p* = p / (rho g H), H = 0.6 m).
+Each file keeps its source and licence header (data/README.md).
+"""
+from __future__ import annotations
+
+import dataclasses
+import importlib.resources
+import math
+
+import numpy as np
+
+ZHOU_RELEASE_TIME = 3.41     # [s] on the Zhou files' raw axis; OpenMPS uses 3.36
+H_COLUMN = 0.6               # [m] water column height of the experiment
+RHO_WATER = 1000.0           # [kg/m^3] used by the sources' nondimensionalisation
+G = 9.81                     # [m/s^2]
+
+FILES = {
+  "zhou-P": "zhou1999_pressure_P_openmps.csv",
+  "zhou-H1": "zhou1999_waterlevel_H1_openmps.csv",
+  "zhou-H2": "zhou1999_waterlevel_H2_openmps.csv",
+  "buchner-P1": "buchner2002_pressure_P1_trixiparticles.csv",
+  "buchner-P2": "buchner2002_pressure_P2_trixiparticles.csv",
+}
+GAUGE_POSITION = {"zhou-H1": 0.495, "zhou-H2": 0.992}  # [m] from the impact wall
+
+
+@dataclasses.dataclass(frozen=True)
+class Series:
+  """A measured series: t [s] since release, value in SI (Pa or m), header lines."""
+  name: str
+  t: np.ndarray
+  value: np.ndarray
+  unit: str
+  header: tuple
+
+
+class DataError(FileNotFoundError):
+  """A data set is unknown or its file is missing or malformed."""
+
+
+def _read(path_or_name: str):
+  if path_or_name in FILES:
+    ref = importlib.resources.files("sph2p_jax") / "data" / FILES[path_or_name]
+    try:
+      text = ref.read_text()
+    except FileNotFoundError:
+      raise DataError(f"shipped data file {FILES[path_or_name]} is missing from the "
+                      "installed package: reinstall sph2p_jax") from None
+  else:
+    try:
+      with open(path_or_name) as f:
+        text = f.read()
+    except OSError as err:
+      raise DataError(f"cannot read data file {path_or_name}: {err.strerror}") from None
+  header = tuple(l for l in text.splitlines() if l.startswith("#"))
+  rows = [l for l in text.splitlines() if l.strip() and not l.startswith("#")]
+  if not rows:
+    raise DataError(f"{path_or_name}: no data rows")
+  names = [c.strip() for c in rows[0].split(",")]
+  try:
+    values = np.array([[float(c) for c in r.split(",")] for r in rows[1:]], float)
+  except ValueError:
+    raise DataError(f"{path_or_name}: non-numeric data row") from None
+  if values.ndim != 2 or values.shape[0] < 2:
+    raise DataError(f"{path_or_name}: needs at least two data rows")
+  return names, values, header
+
+
+def load(name: str) -> Series:
+  """A shipped series by name (see FILES), in time since release [s] and SI units."""
+  if name not in FILES:
+    raise DataError(f"unknown data set {name!r}; choose one of {sorted(FILES)}")
+  _, v, header = _read(name)
+  if name.startswith("zhou"):
+    t = v[:, 0] - ZHOU_RELEASE_TIME
+    unit = "Pa" if name == "zhou-P" else "m"
+    keep = t >= 0.0
+    return Series(name, t[keep], v[keep, 1], unit, header)
+  scale_t = math.sqrt(H_COLUMN / G)
+  return Series(name, v[:, 0] * scale_t, v[:, 1] * RHO_WATER * G * H_COLUMN, "Pa", header)
+
+
+def load_csv(path: str, column: str) -> Series:
+  """A series from a CSV with a ``t`` column [s] (for example a run's probes.csv)."""
+  names, v, header = _read(path)
+  if "t" not in names:
+    raise DataError(f"{path}: no 't' column (columns: {names})")
+  if column not in names:
+    raise DataError(f"{path}: no column {column!r} (columns: {names})")
+  return Series(column, v[:, names.index("t")], v[:, names.index(column)], "", header)
+
+
+def nondimensional_time(t):
+  """t* = t sqrt(g/H)."""
+  return np.asarray(t) * math.sqrt(G / H_COLUMN)

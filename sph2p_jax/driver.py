@@ -1,0 +1,156 @@
+"""The Python driver: runs compiled chunks to t_end, records probes, guards the run.
+
+``simulate`` advances a state through the output instants every, 2 every, ... t_end.
+Each instant is reached by calls of one compiled ``lax.scan`` chunk (integrator.py);
+after every chunk the neighbour list is checked for overflow (then reallocated outside
+jit with more room and the chunk redone from its start) and the health record is read
+(a failure raises ``SimulationUnstable`` with a diagnostic). What to record is an
+argument: ``probes`` maps names to jittable functions of the state, evaluated at each
+instant, and ``on_output(t, state, values)`` is called after each, on the host.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time as _time
+from typing import Callable, Mapping
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sph2p_jax import health as health_mod
+from sph2p_jax import neighbours
+from sph2p_jax.integrator import make_chunk
+from sph2p_jax.params import Physics
+from sph2p_jax.state import ParticleState
+
+MAX_REALLOCATIONS = 8
+
+
+@dataclasses.dataclass
+class Stats:
+  """Counters of a run (host side). Times in seconds."""
+  steps: int = 0
+  chunks: int = 0
+  reallocations: int = 0
+  compile_s: float = 0.0
+  run_s: float = 0.0
+  pairs: int = 0
+  neighbour_method: str = ""
+
+  def particle_steps_per_s(self, n: int) -> float:
+    return n * self.steps / self.run_s if self.run_s > 0 else 0.0
+
+
+@dataclasses.dataclass
+class Solution:
+  """Result of ``simulate``: final state, instants [T] s, probe series name -> [T]."""
+  state: ParticleState
+  times: np.ndarray
+  probes: dict
+  stats: Stats
+  health: health_mod.Health
+
+
+class Runner:
+  """Compiled chunks for one scene, cached by neighbour capacity (host-side helper)."""
+
+  def __init__(self, physics: Physics, search: neighbours.NeighbourSearch,
+               limits: health_mod.Limits, chunk: int = 64):
+    self.physics, self.search, self.limits, self.length = physics, search, limits, chunk
+    self._compiled = {}
+    self.stats = Stats(neighbour_method=search.method)
+
+  def _get(self, state, nbrs, hl):
+    key = (nbrs.max_occupancy, nbrs.cell_list_capacity)
+    if key not in self._compiled:
+      t0 = _time.perf_counter()
+      fn = make_chunk(self.physics, self.search, self.length, self.limits)
+      self._compiled[key] = fn.lower(state, nbrs, hl).compile()
+      self.stats.compile_s += _time.perf_counter() - t0
+    return self._compiled[key]
+
+  def allocate(self, state, extra: float = 1.0):
+    nbrs = self.search.allocate(state.position)
+    if extra > 1.0:
+      pairs = nbrs.idx.shape[-1]
+      nbrs = self.search.allocate(state.position,
+                                  extra_capacity=int(math.ceil((extra - 1.0) * pairs /
+                                                               max(state.n, 1))) + 1)
+    if neighbours.overflowed(nbrs):
+      raise neighbours.NeighbourOverflow("neighbour allocation overflowed at once")
+    return nbrs
+
+  def advance_to(self, state, nbrs, hl, t_target):
+    """Runs chunks until state.time reaches t_target; returns (state, nbrs, hl)."""
+    hl = hl.replace(t_target=jnp.asarray(t_target, hl.t_target.dtype))
+    target = float(hl.t_target)
+    while float(state.time) < target and int(hl.cause) == 0:
+      for attempt in range(MAX_REALLOCATIONS + 1):
+        fn = self._get(state, nbrs, hl)
+        step0 = int(state.step)
+        t0 = _time.perf_counter()
+        new_state, new_nbrs, new_hl = fn(state, nbrs, hl)
+        jax.block_until_ready(new_state.time)
+        elapsed = _time.perf_counter() - t0
+        if not neighbours.overflowed(new_nbrs):
+          break
+        self.stats.reallocations += 1
+        nbrs = self.allocate(state, extra=1.5 ** (attempt + 1))
+      else:
+        raise neighbours.NeighbourOverflow(
+            f"neighbour list still overflows after {MAX_REALLOCATIONS} reallocations")
+      self.stats.run_s += elapsed
+      self.stats.steps += int(new_state.step) - step0
+      self.stats.chunks += 1
+      state, nbrs, hl = new_state, new_nbrs, new_hl
+    return state, nbrs, hl
+
+
+def diagnostic(state, hl, limits, physics) -> dict:
+  cause = int(hl.cause)
+  return {"time": float(hl.bad_time), "step": int(hl.bad_step), "cause_bits": cause,
+          "cause": health_mod.describe(cause),
+          "particles": health_mod.offending_particles(state, limits, physics)}
+
+
+def output_times(t_start: float, t_end: float, every: float) -> np.ndarray:
+  """The instants every, 2 every, ... after t_start up to t_end (t_end included)."""
+  k0 = int(math.floor(t_start / every + 1e-9)) + 1
+  k1 = int(math.floor(t_end / every + 1e-9))
+  times = [k * every for k in range(k0, k1 + 1)]
+  if not times or times[-1] < t_end - 1e-9 * max(t_end, 1.0):
+    times.append(t_end)
+  return np.asarray(times)
+
+
+def simulate(state: ParticleState, physics: Physics, t_end: float, *,
+             search: neighbours.NeighbourSearch, limits: health_mod.Limits,
+             every: float, probes: Mapping[str, Callable] | None = None,
+             on_output: Callable | None = None, chunk: int = 64,
+             runner: Runner | None = None) -> Solution:
+  """Advances ``state`` to ``t_end`` [s], recording ``probes`` every ``every`` seconds.
+
+  Raises health.SimulationUnstable on the first failed check; ``on_output`` has already
+  been called for every instant completed before it.
+  """
+  runner = runner or Runner(physics, search, limits, chunk)
+  probes = dict(probes or {})
+  probe_fn = jax.jit(lambda s: {k: f(s) for k, f in probes.items()})
+  nbrs = runner.allocate(state)
+  hl = health_mod.initial(float(state.time), state.density.dtype)
+  times, series = [], {k: [] for k in probes}
+  for t in output_times(float(state.time), t_end, every):
+    state, nbrs, hl = runner.advance_to(state, nbrs, hl, t)
+    if int(hl.cause):
+      raise health_mod.SimulationUnstable(diagnostic(state, hl, limits, physics))
+    values = {k: float(v) for k, v in probe_fn(state).items()}
+    times.append(float(t))
+    for k, v in values.items():
+      series[k].append(v)
+    if on_output is not None:
+      on_output(float(t), state, values)
+  runner.stats.pairs = neighbours.pair_count(nbrs)
+  return Solution(state, np.asarray(times), {k: np.asarray(v) for k, v in series.items()},
+                  runner.stats, hl)

@@ -1,0 +1,119 @@
+"""Health checks carried through the rollout, so that no run fails silently.
+
+Every step sets a cause bit when:
+  NONFINITE    a position, velocity or density is NaN or Inf;
+  DENSITY      a fluid density leaves its band: rho/rho0 outside [rho_min, rho_max] of
+               its phase (defaults: water 0.8-1.25, air 0.3-3.0; see Limits);
+  OUTSIDE      a fluid particle is outside the domain (the tank plus its wall layers);
+  DT_COLLAPSE  the CFL time step falls below ``dt_floor`` x the first step's value.
+The first failing step, its time and cause are kept, and the integrator stops stepping,
+so the state at hand is the state of the failure. Neighbour overflow is checked by the
+driver after each chunk (it is recoverable: the chunk is redone with a larger list).
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sph2p_jax.state import AIR, BOUNDARY, FLUID
+
+NONFINITE, DENSITY, OUTSIDE, DT_COLLAPSE, NEIGHBOUR_OVERFLOW = 1, 2, 4, 8, 16
+CAUSES = {NONFINITE: "non-finite value (NaN/Inf)", DENSITY: "density outside its band",
+          OUTSIDE: "particle outside the domain", DT_COLLAPSE: "time step collapsed",
+          NEIGHBOUR_OVERFLOW: "neighbour list overflow"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Limits:
+  """Thresholds (static). lo/hi [d]: domain corners [m]; bands are rho/rho0 ratios."""
+  lo: tuple
+  hi: tuple
+  water_band: tuple = (0.8, 1.25)
+  air_band: tuple = (0.3, 3.0)
+  dt_floor: float = 1e-3
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Health:
+  """Carried through the scan: t_target [] s; dt_first [] s (0 until the first step);
+  dt_min [] s; cause [] int32 bitmask of the first failure (0: healthy);
+  bad_step [] int32; bad_time [] s."""
+  t_target: jax.Array
+  dt_first: jax.Array
+  dt_min: jax.Array
+  cause: jax.Array
+  bad_step: jax.Array
+  bad_time: jax.Array
+
+  def replace(self, **changes) -> "Health":
+    return dataclasses.replace(self, **changes)
+
+
+def initial(t_target, dtype=jnp.float32) -> Health:
+  z = jnp.asarray(0.0, dtype)
+  return Health(jnp.asarray(t_target, dtype), z, jnp.asarray(jnp.inf, dtype),
+                jnp.asarray(0, jnp.int32), jnp.asarray(-1, jnp.int32), z)
+
+
+def failing(state, limits: Limits, physics):
+  """Per-particle cause bits [N] int32 for a state (jittable)."""
+  fluid = state.kind == FLUID
+  finite = (jnp.all(jnp.isfinite(state.position), axis=-1)
+            & jnp.all(jnp.isfinite(state.velocity), axis=-1)
+            & jnp.isfinite(state.density))
+  if physics.two_phase:
+    air = state.phase == AIR
+    rho0 = jnp.where(air, physics.rho0_air, physics.rho0_water)
+    lo_b = jnp.where(air, limits.air_band[0], limits.water_band[0])
+    hi_b = jnp.where(air, limits.air_band[1], limits.water_band[1])
+  else:
+    rho0, (lo_b, hi_b) = physics.rho0_water, limits.water_band
+  ratio = state.density / rho0
+  bad_rho = fluid & ((ratio < lo_b) | (ratio > hi_b))
+  lo = jnp.asarray(limits.lo, state.position.dtype)
+  hi = jnp.asarray(limits.hi, state.position.dtype)
+  outside = fluid & jnp.any((state.position < lo) | (state.position > hi), axis=-1)
+  return (jnp.where(finite, 0, NONFINITE) + jnp.where(bad_rho, DENSITY, 0)
+          + jnp.where(outside, OUTSIDE, 0)).astype(jnp.int32)
+
+
+def check(hl: Health, state, dt_cfl, limits: Limits, physics) -> Health:
+  """Updates the record after one step (jittable)."""
+  dt_first = jnp.where(hl.dt_first > 0, hl.dt_first, dt_cfl)
+  bits = failing(state, limits, physics)
+  cause = sum(jnp.where(jnp.any((bits & bit) != 0), bit, 0)
+              for bit in (NONFINITE, DENSITY, OUTSIDE))
+  cause = cause | jnp.where(dt_cfl < limits.dt_floor * dt_first, DT_COLLAPSE, 0)
+  cause = cause | jnp.where(jnp.isfinite(dt_cfl), 0, NONFINITE)
+  first = (hl.cause == 0) & (cause != 0)
+  return hl.replace(
+      dt_first=dt_first, dt_min=jnp.minimum(hl.dt_min, dt_cfl),
+      cause=jnp.where(hl.cause == 0, cause, hl.cause).astype(jnp.int32),
+      bad_step=jnp.where(first, state.step, hl.bad_step),
+      bad_time=jnp.where(first, state.time, hl.bad_time))
+
+
+def describe(cause: int) -> str:
+  names = [text for bit, text in CAUSES.items() if cause & bit]
+  return ", ".join(names) if names else "healthy"
+
+
+def offending_particles(state, limits: Limits, physics, max_ids: int = 10) -> list:
+  """Ids of the particles that fail a check (host-side)."""
+  bits = np.asarray(failing(state, limits, physics))
+  return np.nonzero(bits)[0][:max_ids].tolist()
+
+
+class SimulationUnstable(RuntimeError):
+  """Raised when a health check fails; ``diagnostic`` holds time, step, cause and ids."""
+
+  def __init__(self, diagnostic: dict):
+    self.diagnostic = diagnostic
+    d = diagnostic
+    super().__init__(
+        f"simulation unstable at t = {d['time']:.6g} s (step {d['step']}): {d['cause']}; "
+        f"particles {d['particles']}")

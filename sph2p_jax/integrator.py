@@ -1,0 +1,81 @@
+"""Verlet time integration with a periodic Euler step (paper eq. 12-14), as lax.scan chunks.
+
+Verlet (eq. 12):  v^{n+1} = v^{n-1} + 2 dt a^n,  rho^{n+1} = rho^{n-1} + 2 dt D^n
+Euler (eq. 13), every ``verlet_steps`` steps (and at step 0):
+                  v^{n+1} = v^n + dt a^n,        rho^{n+1} = rho^n + dt D^n
+Both:             r^{n+1} = r^n + dt v^n + dt^2 a^n / 2
+dt = cfl * min(dt_f, dt_cv, dt_v) (eq. 14), recomputed every step from the current rates;
+it is a traced value, so a changing dt never recompiles. dt is clipped so that a chunk
+lands exactly on its target time (the output instants), and it carries no gradient
+(``stop_gradient``): the time grid is held fixed with respect to the coefficients.
+
+A chunk runs K steps; once the target time is reached, or a health check has failed,
+the remaining steps are skipped (``lax.cond``), so the state of the first failure is kept.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from sph2p_jax import health as health_mod
+from sph2p_jax.params import Physics
+from sph2p_jax.rhs import Derivatives, rhs
+from sph2p_jax.state import BOUNDARY, ParticleState
+
+
+def is_euler_step(step, verlet_steps: int):
+  """True on the steps that take the Euler form (eq. 13): step % verlet_steps == 0."""
+  return step % verlet_steps == 0
+
+
+def advance(state: ParticleState, d: Derivatives, dt, physics: Physics) -> ParticleState:
+  """One Verlet or Euler update of eq. 12-13 with time step dt [s]."""
+  euler = is_euler_step(state.step, physics.verlet_steps)
+  boundary = state.kind == BOUNDARY
+  v_base = jnp.where(euler, state.velocity, state.velocity_prev)
+  rho_base = jnp.where(euler, state.density, state.density_prev)
+  factor = jnp.where(euler, dt, 2.0 * dt)
+  velocity = v_base + factor * d.accel
+  density = rho_base + factor * d.drho_dt
+  position = state.position + dt * state.velocity + 0.5 * dt**2 * d.accel
+  velocity = jnp.where(boundary[:, None], 0.0, velocity)
+  position = jnp.where(boundary[:, None], state.position, position)
+  density = jnp.where(boundary, jnp.maximum(density, physics.rho0_water), density)
+  return state.replace(position=position, velocity=velocity, density=density,
+                       velocity_prev=state.velocity, density_prev=state.density,
+                       time=state.time + dt, step=state.step + 1)
+
+
+def make_chunk(physics: Physics, search, length: int,
+               limits: health_mod.Limits) -> Callable:
+  """chunk(state, nbrs, health, t_target) -> (state, nbrs, health): K = length steps.
+
+  ``search`` is a neighbours.NeighbourSearch (its update runs inside every step).
+  """
+  each_pair_once = search.each_pair_once
+
+  def one_step(carry):
+    state, nbrs, hl = carry
+    nbrs = search.update(state.position, nbrs)
+    d = rhs(state, nbrs.idx, physics, each_pair_once)
+    dt_cfl = lax.stop_gradient(physics.cfl * d.dt_max)
+    dt = jnp.minimum(dt_cfl, lax.stop_gradient(hl.t_target - state.time))
+    new = advance(state, d, dt, physics)
+    hl = health_mod.check(hl, new, dt_cfl, limits, physics)
+    return new, nbrs, hl
+
+  def body(carry, _):
+    state, nbrs, hl = carry
+    active = (state.time < hl.t_target) & (hl.cause == 0)
+    return lax.cond(active, one_step, lambda c: c, carry), None
+
+  @jax.jit
+  def chunk(state, nbrs, hl):
+    (state, nbrs, hl), _ = lax.scan(body, (state, nbrs, hl), None, length=length)
+    return state, nbrs, hl
+
+  return chunk

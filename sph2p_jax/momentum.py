@@ -1,0 +1,43 @@
+"""Momentum equation (paper eq. 5-8), per pair, with the gas correction term (eq. 6).
+
+du_a/dt = - sum_b m_b (P_ab + Pi_ab) grad_a W_ab + g                      (eq. 5)
+
+Pressure term P_ab, two forms:
+  "interface" (default): (p_a + p_b) / (rho_a rho_b)  (DualSPHysics LiquidGas; bounded
+                          for an air particle beside water)
+  "printed":             p_a / rho_a^2 + p_b / rho_b^2 (the paper's text)
+
+Gas correction (eq. 6, the momentum form of the cohesion pressure of eq. 11): between two
+gas particles the pressure term uses p - p_coh on both sides, which adds
+  + 2 p_coh sum_{b gas} m_b / (rho_a rho_b) grad_a W_ab,
+an attraction of gas to gas. It is exactly zero at gas_alpha = 0 (p_coh = 0).
+
+Artificial viscosity (Monaghan 1992, eq. 7-8), for u_ab . r_ab < 0, else 0:
+  Pi_ab = (-visc_alpha cbar mu_ab + visc_beta mu_ab^2) / rhobar_ab,
+  mu_ab = h u_ab . r_ab / (r_ab^2 + eta^2).
+Every term is symmetric in (a, b), so m_a a_a + m_b a_b = 0 for each pair.
+"""
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+
+def pressure_term(p_a, p_b, rho_a, rho_b, form: str):
+  """P_ab of eq. 5 [m^5 / (kg s^2)] in the chosen form."""
+  if form == "interface":
+    return (p_a + p_b) / (rho_a * rho_b)
+  if form == "printed":
+    return p_a / rho_a**2 + p_b / rho_b**2
+  raise ValueError(f"unknown pressure form {form!r}")
+
+
+def viscosity_term(*, ur, r2, cbar, rho_a, rho_b, visc_alpha, visc_beta, h, eta2):
+  """Pi_ab of eq. 7 and mu_ab of eq. 8 (mu is also what the acoustic time step needs)."""
+  mu = h * ur / (r2 + eta2)
+  pi = (-visc_alpha * cbar * mu + visc_beta * mu**2) / (0.5 * (rho_a + rho_b))
+  return jnp.where(ur < 0.0, pi, 0.0), mu
+
+
+def cohesion_term(p_coh, rho_a, rho_b, gas_gas):
+  """The eq. 6 correction folded into P_ab: -2 p_coh / (rho_a rho_b) for gas-gas pairs."""
+  return -2.0 * p_coh / (rho_a * rho_b) * gas_gas

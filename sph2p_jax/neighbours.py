@@ -1,0 +1,135 @@
+"""Neighbour search: jax-md cell lists with a skin, boundary-boundary pairs excluded.
+
+``allocate`` runs outside jit (it sizes the buffers); ``update`` is jittable and rebuilds
+the list only when some particle has moved more than half the skin since the last build.
+The box handed to jax-md is padded so that it holds at least three cells per side: jax-md
+silently falls back to all pairs otherwise. All pairs is used only when asked for, or
+for tiny scenes (N below ``ALL_PAIRS_BELOW``) where it is the cheaper choice.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sph2p_jax.state import BOUNDARY
+
+ALL_PAIRS_BELOW = 160   # N below which N^2 candidates cost less than 9 cells x capacity
+FORMATS = ("ordered_sparse", "sparse")
+
+
+class NeighbourOverflow(RuntimeError):
+  """The neighbour buffer overflowed and could not be regrown."""
+
+
+@dataclasses.dataclass(frozen=True)
+class NeighbourSearch:
+  """Functions and geometry of a neighbour search (host-side object, not a pytree).
+
+  origin [d]: world coordinates of the box corner; box [d]: box size given to jax-md;
+  cutoff: 2h + skin [m]; method: "cell_list" or "all_pairs"; each_pair_once: True for
+  OrderedSparse (each pair once), False for Sparse (both orders).
+  """
+  allocate_fn: Callable[..., Any]
+  update_fn: Callable[..., Any]
+  origin: np.ndarray
+  box: np.ndarray
+  cutoff: float
+  skin: float
+  method: str
+  format: str
+  capacity_multiplier: float
+
+  @property
+  def each_pair_once(self) -> bool:
+    return self.format == "ordered_sparse"
+
+  def allocate(self, position, extra_capacity: int = 0):
+    """A new list for ``position`` (not jittable)."""
+    position = jnp.asarray(position)
+    return self.allocate_fn(position - jnp.asarray(self.origin, position.dtype),
+                            extra_capacity=extra_capacity)
+
+  def update(self, position, nbrs):
+    """The list for ``position``, rebuilt only if needed (jittable)."""
+    return self.update_fn(position - jnp.asarray(self.origin, position.dtype), nbrs)
+
+
+def overflowed(nbrs) -> bool:
+  """True if the last build lost neighbours (cell or pair buffer full). Host-side."""
+  return bool(nbrs.did_buffer_overflow)
+
+
+def pair_count(nbrs) -> int:
+  """Number of stored pairs (host-side)."""
+  n = nbrs.reference_position.shape[0]
+  return int(jnp.sum(nbrs.idx[0] < n))
+
+
+def make_search(kind, lo, hi, h: float, skin: float, *, fmt: str = "ordered_sparse",
+                capacity_multiplier: float = 1.25, method: str = "auto") -> NeighbourSearch:
+  """A neighbour search for particles that stay inside [lo, hi] (world coordinates).
+
+  kind [N]: particle kinds (boundary-boundary pairs are masked); h: smoothing length;
+  skin: extra radius [m] (jax-md's dr_threshold); method: "auto", "cell_list", "all_pairs".
+  """
+  from jax_md import partition, space  # imported here: jax-md takes seconds to import
+
+  if fmt not in FORMATS:
+    raise ValueError(f"neighbour format must be one of {FORMATS}, got {fmt!r}")
+  kind = np.asarray(kind)
+  n = kind.size
+  cutoff = 2.0 * h
+  cell = cutoff + skin
+  lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+  origin = lo - cell
+  box = np.maximum(hi - lo + 2.0 * cell, 3.05 * cell)
+  if method == "auto":
+    method = "all_pairs" if n < ALL_PAIRS_BELOW else "cell_list"
+  if method not in ("cell_list", "all_pairs"):
+    raise ValueError(f"neighbour method must be auto, cell_list or all_pairs, got {method!r}")
+  if method == "cell_list" and not np.all(cell < box / 3.0):
+    raise AssertionError("padded box still too small for a cell list")  # cannot happen
+
+  bnd = jnp.asarray(kind == BOUNDARY)
+  bnd_pad = jnp.concatenate([bnd, jnp.zeros((1,), bool)])
+
+  def mask_boundary_pairs(idx):
+    both = bnd[:, None] & bnd_pad[jnp.minimum(idx, n)]
+    return jnp.where(both, n, idx)
+
+  displacement, _ = space.free()
+  fmt_enum = (partition.OrderedSparse if fmt == "ordered_sparse" else partition.Sparse)
+  fns = partition.neighbor_list(
+      displacement, jnp.asarray(box), r_cutoff=cutoff, dr_threshold=skin,
+      capacity_multiplier=capacity_multiplier, format=fmt_enum,
+      disable_cell_list=(method == "all_pairs"),
+      custom_mask_function=mask_boundary_pairs)
+  return NeighbourSearch(fns.allocate, fns.update, origin, box, cutoff, skin, method,
+                         fmt, capacity_multiplier)
+
+
+def brute_force_pairs(position, kind, cutoff: float) -> set:
+  """The set of pairs (i < j) closer than ``cutoff``, boundary-boundary excluded (NumPy)."""
+  x = np.asarray(position, float)
+  kind = np.asarray(kind)
+  d2 = np.sum((x[:, None, :] - x[None, :, :]) ** 2, axis=-1)
+  i, j = np.nonzero(np.triu(d2 < cutoff**2, k=1))
+  keep = ~((kind[i] == BOUNDARY) & (kind[j] == BOUNDARY))
+  return set(zip(i[keep].tolist(), j[keep].tolist()))
+
+
+def pair_set(nbrs, position=None, cutoff: float | None = None) -> set:
+  """Pairs (i < j) stored in a jax-md sparse list, optionally cut at ``cutoff``."""
+  idx = np.asarray(nbrs.idx)
+  n = nbrs.reference_position.shape[0]
+  keep = (idx[0] < n) & (idx[1] < n)
+  a, b = idx[0][keep], idx[1][keep]
+  if position is not None and cutoff is not None:
+    x = np.asarray(position, float)
+    close = np.sum((x[a] - x[b]) ** 2, axis=-1) < cutoff**2
+    a, b = a[close], b[close]
+  return set(zip(np.minimum(a, b).tolist(), np.maximum(a, b).tolist()))

@@ -1,0 +1,104 @@
+"""The physical and numerical parameters of a run, as a pytree.
+
+Differentiable coefficients (``delta``, ``gas_alpha``, ``visc_alpha``, ...) are leaves,
+so ``jax.grad`` reaches them; choices that change the compiled program (dimension, whether
+the scene has air, the pressure-term form, ``verlet_steps``, h) are static fields.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+from sph2p_jax import eos
+
+PRESSURE_FORMS = ("interface", "printed")
+DIFFUSION_FORMS = ("fourtakas", "molteni")
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Physics:
+  """Parameters of the right-hand side and the integrator.
+
+  Leaves (floats, [] unless noted):
+    gravity [d] m/s^2; rho0_water, rho0_air kg/m^3; gamma_water, gamma_air; B Pa (one
+    stiffness shared by both phases, eq. 10 with the equal-B rule); c0_water, c0_air m/s;
+    p_background Pa; delta (delta-SPH, eq. 4); gas_alpha (eq. 6/11, dimensionless);
+    visc_alpha, visc_beta (Monaghan viscosity, eq. 7-8); cfl (eq. 14).
+  Static:
+    dim; h m; two_phase (False: no gas term is compiled); pressure_form
+    ("interface": (p_a + p_b)/(rho_a rho_b), "printed": p_a/rho_a^2 + p_b/rho_b^2);
+    verlet_steps (an Euler step every so many steps, eq. 13); diffusion ("molteni": the
+    paper's eq. 4; "fourtakas": eq. 4 without its hydrostatic part, DualSPHysics' default).
+  """
+  gravity: jax.Array
+  rho0_water: jax.Array
+  rho0_air: jax.Array
+  gamma_water: jax.Array
+  gamma_air: jax.Array
+  B: jax.Array
+  c0_water: jax.Array
+  c0_air: jax.Array
+  p_background: jax.Array
+  delta: jax.Array
+  gas_alpha: jax.Array
+  visc_alpha: jax.Array
+  visc_beta: jax.Array
+  cfl: jax.Array
+  dim: int = dataclasses.field(metadata=dict(static=True), default=2)
+  h: float = dataclasses.field(metadata=dict(static=True), default=0.025)
+  two_phase: bool = dataclasses.field(metadata=dict(static=True), default=False)
+  pressure_form: str = dataclasses.field(metadata=dict(static=True), default="interface")
+  verlet_steps: int = dataclasses.field(metadata=dict(static=True), default=40)
+  diffusion: str = dataclasses.field(metadata=dict(static=True), default="fourtakas")
+
+  def replace(self, **changes) -> "Physics":
+    return dataclasses.replace(self, **changes)
+
+  @property
+  def eta2(self) -> float:
+    """eta^2 = 0.01 h^2 (eq. 4, 8) [m^2]."""
+    return 0.01 * self.h**2
+
+  @property
+  def cohesion_pressure(self):
+    """p_coh of eq. 11 [Pa]; zero when gas_alpha = 0."""
+    return eos.cohesion_pressure(self.gas_alpha, self.rho0_water,
+                                 jnp.linalg.norm(self.gravity), self.h)
+
+
+def make_physics(*, dim: int, dp: float, gravity, water_depth: float,
+                 two_phase: bool, h_factor: float = 1.25, u_max: float = 0.0,
+                 c_coef: float = 10.0, rho0_water: float = 1000.0,
+                 rho0_air: float = 1.29, gamma_water: float = 7.0,
+                 gamma_air: float = 1.4, p_background: float = 0.0,
+                 delta: float = 0.1, gas_alpha: float = 0.0,
+                 visc_alpha: float = 0.1, visc_beta: float = 0.0,
+                 cfl: float = 0.2, pressure_form: str = "interface",
+                 verlet_steps: int = 40, diffusion: str = "fourtakas",
+                 dtype=jnp.float32) -> Physics:
+  """Resolves the paper's rules (h = h_factor dp, c_l, equal-B c_g) into a Physics."""
+  if pressure_form not in PRESSURE_FORMS:
+    raise ValueError(f"pressure_form must be one of {PRESSURE_FORMS}, got {pressure_form!r}")
+  if diffusion not in DIFFUSION_FORMS:
+    raise ValueError(f"diffusion must be one of {DIFFUSION_FORMS}, got {diffusion!r}")
+  if dp <= 0 or h_factor <= 0:
+    raise ValueError("dp and h_factor must be positive")
+  gravity = jnp.asarray(gravity, dtype)
+  g = float(jnp.linalg.norm(gravity))
+  c_w = eos.water_sound_speed(g, water_depth, u_max, c_coef)
+  if c_w <= 0.0:
+    raise ValueError("the water sound speed is zero (no gravity and u_max = 0): "
+                     "set physics.u_max to the largest expected speed")
+  c_a = eos.air_sound_speed(c_w, gamma_water, rho0_water, gamma_air, rho0_air)
+  B = eos.stiffness(rho0_water, c_w, gamma_water)
+  f = lambda x: jnp.asarray(x, dtype)
+  return Physics(
+      gravity=gravity, rho0_water=f(rho0_water), rho0_air=f(rho0_air),
+      gamma_water=f(gamma_water), gamma_air=f(gamma_air), B=f(B), c0_water=f(c_w),
+      c0_air=f(c_a), p_background=f(p_background), delta=f(delta),
+      gas_alpha=f(gas_alpha), visc_alpha=f(visc_alpha), visc_beta=f(visc_beta),
+      cfl=f(cfl), dim=dim, h=float(h_factor * dp), two_phase=bool(two_phase),
+      pressure_form=pressure_form, verlet_steps=int(verlet_steps), diffusion=diffusion)

@@ -1,0 +1,122 @@
+"""Figures of a run (and optionally a second run beside it), drawn from its output files.
+
+profiles.png   particles at t = 0.3, 0.6, 0.9, 1.2, 1.5 s, coloured by phase and by
+               pressure (paper Fig. 4; with --compare, the second run beside the first:
+               single- against two-phase, or without against with the gas correction, Fig. 5)
+pressure.png   gauge pressure at the wall probe against Zhou and Buchner P1 (Fig. 6)
+levels.png     water level at each gauge against Zhou (Fig. 7)
+"""
+from __future__ import annotations
+
+import os
+import tomllib
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from sph2p_jax import data  # noqa: E402
+from sph2p_jax.output import read_run  # noqa: E402
+from sph2p_jax.run import zhou_gauges  # noqa: E402
+
+PROFILE_TIMES = (0.3, 0.6, 0.9, 1.2, 1.5)
+
+
+def _label(run: dict, d: str) -> str:
+  cfg = tomllib.loads(run["config"])
+  sc = cfg["scene"]
+  phase = "two-phase" if sc["air"] else "single-phase"
+  ga = cfg["physics"].get("gas_alpha", 0.0)
+  return f"{os.path.basename(os.path.normpath(d))} ({phase}, dp={sc['dp']:g}, gas_alpha={ga:g})"
+
+
+def plot_run(run_dir: str, compare: str | None = None) -> list[str]:
+  runs = [(run_dir, read_run(run_dir))]
+  if compare:
+    runs.append((compare, read_run(compare)))
+  fig_dir = os.path.join(run_dir, "figures")
+  os.makedirs(fig_dir, exist_ok=True)
+  files = [profiles(runs, os.path.join(fig_dir, "profiles.png"))]
+  cfg = tomllib.loads(runs[0][1]["config"])
+  pname, gauges = zhou_gauges(cfg)
+  names = [p["name"] for p in cfg.get("probes", {}).get("pressure", [])]
+  if pname or names:
+    files.append(pressure(runs, pname or names[0], os.path.join(fig_dir, "pressure.png"),
+                          zhou=pname is not None))
+  levels = [p["name"] for p in cfg.get("probes", {}).get("level", [])]
+  if levels:
+    files.append(level(runs, levels, gauges, os.path.join(fig_dir, "levels.png")))
+  return files
+
+
+def profiles(runs, path) -> str:
+  times = [t for t in PROFILE_TIMES if any(s["time"] >= t - 1e-9 for _, r in runs
+                                           for s in r["snapshots"])] or [None]
+  cols = 2 * len(runs)
+  fig, axes = plt.subplots(len(times), cols, figsize=(4.2 * cols, 1.9 * len(times) + 0.6),
+                           squeeze=False)
+  for row, t in enumerate(times):
+    for k, (d, run) in enumerate(runs):
+      snaps = run["snapshots"]
+      s = (snaps[-1] if t is None else
+           min(snaps, key=lambda s: abs(s["time"] - t)))
+      x, kind, phase = s["position"], s["kind"], s["phase"]
+      fluid = kind == 0
+      ax = axes[row, 2 * k]
+      ax.scatter(x[~fluid, 0], x[~fluid, -1], s=0.3, c="0.5")
+      ax.scatter(x[fluid, 0], x[fluid, -1], s=0.3,
+                 c=np.where(phase[fluid] == 0, "tab:blue", "tab:orange"))
+      ax.set_title(f"{_label(run, d) if row == 0 else ''}\nt = {s['time']:.2f} s, phase",
+                   fontsize=7)
+      ax = axes[row, 2 * k + 1]
+      sc = ax.scatter(x[fluid, 0], x[fluid, -1], s=0.3, c=s["pressure"][fluid] / 1e3,
+                      cmap="viridis", vmin=0, vmax=6)
+      ax.set_title(f"t = {s['time']:.2f} s, pressure [kPa]", fontsize=7)
+      fig.colorbar(sc, ax=ax, fraction=0.03)
+      for a in axes[row, 2 * k: 2 * k + 2]:
+        a.set_aspect("equal")
+        a.tick_params(labelsize=6)
+  fig.tight_layout()
+  fig.savefig(path, dpi=130)
+  plt.close(fig)
+  return path
+
+
+def pressure(runs, name, path, zhou: bool) -> str:
+  fig, ax = plt.subplots(figsize=(7, 3.8))
+  if zhou:
+    z, b = data.load("zhou-P"), data.load("buchner-P1")
+    ax.plot(z.t, z.value / 1e3, ".", ms=2.5, c="0.4", label="Zhou et al. 1999 (P)")
+    ax.plot(b.t, b.value / 1e3, "k-", lw=1, label="Buchner 2002 (P1)")
+  for d, run in runs:
+    pr = run["probes"]
+    ax.plot(pr["t"], pr[name] / 1e3, lw=1.2, label=_label(run, d))
+  ax.set_xlabel("t [s]")
+  ax.set_ylabel(f"gauge pressure at {name} [kPa]")
+  ax.legend(fontsize=7)
+  ax.grid(alpha=0.3)
+  fig.tight_layout()
+  fig.savefig(path, dpi=130)
+  plt.close(fig)
+  return path
+
+
+def level(runs, names, gauges, path) -> str:
+  fig, axes = plt.subplots(len(names), 1, figsize=(7, 2.8 * len(names)), squeeze=False)
+  for ax, name in zip(axes[:, 0], names):
+    if name in gauges:
+      ref = data.load(gauges[name])
+      ax.plot(ref.t, ref.value, ".", ms=3, c="0.3",
+              label=f"Zhou et al. 1999 ({data.GAUGE_POSITION[gauges[name]]} m from wall)")
+    for d, run in runs:
+      ax.plot(run["probes"]["t"], run["probes"][name], lw=1.2, label=_label(run, d))
+    ax.set_ylabel(f"level {name} [m]")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+  axes[-1, 0].set_xlabel("t [s]")
+  fig.tight_layout()
+  fig.savefig(path, dpi=130)
+  plt.close(fig)
+  return path

@@ -1,0 +1,148 @@
+"""Probes: jittable, differentiable functions of the state (outside the physics).
+
+pressure_probe  Shepard-normalised kernel interpolation of fluid pressure at a point,
+                p(x) = sum_b V_b p_b W(x - x_b) / sum_b V_b W(x - x_b), as DualSPHysics'
+                MeasureTool. A point on a wall is moved ``offset`` (default h) into the
+                tank along the wall's inward normal, where the fluid's kernel support is
+                complete enough to interpolate. Reports gauge pressure: p - p_ambient,
+                with p_ambient = p_background, or (two-phase) the air pressure
+                interpolated at the ambient point (below the lid, see ambient_point).
+level_probe     the highest y on the vertical line x where the water fraction is at
+                least 1/2: two-phase, phi = sum_water V W / sum_fluid V W; single-phase,
+                phi = sum_water V W (the kernel filling, 1 inside water, 1/2 at a free
+                surface), sampled every dp/4 (DualSPHysics' gauges use the same 1/2 rule).
+front_probe     the leading edge x of the water body: water particles are counted in
+                columns 2 dp wide; from the leftmost column holding at least
+                ``min_particles`` the front runs over the contiguous such columns; spray
+                (isolated particles ahead) is ignored.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sph2p_jax import kernel
+from sph2p_jax.params import Physics
+from sph2p_jax.rhs import particle_fields
+from sph2p_jax.state import AIR, FLUID, WATER
+
+
+def _weights(state, point, physics: Physics, mask):
+  d = state.position - jnp.asarray(point, state.position.dtype)
+  r = jnp.sqrt(jnp.sum(d * d, axis=-1))
+  w = kernel.value(r, physics.h, physics.dim) * (r < 2.0 * physics.h)
+  return jnp.where(mask, state.mass / state.density * w, 0.0)
+
+
+def wall_offset_point(point, tank, offset: float):
+  """Moves a point lying on a tank wall by ``offset`` along the inward normal."""
+  p = np.asarray(point, float).copy()
+  tank = np.asarray(tank, float)
+  tol = 1e-9 * max(tank.max(), 1.0)
+  for i in range(p.size):
+    if abs(p[i]) <= tol:
+      p[i] = offset
+    elif abs(p[i] - tank[i]) <= tol:
+      p[i] = tank[i] - offset
+  return p
+
+
+def interpolated_pressure(state, point, physics: Physics, phase=None):
+  """Shepard-normalised fluid pressure at ``point`` [Pa] (absolute, not gauge)."""
+  mask = state.kind == FLUID
+  if phase is not None:
+    mask = mask & (state.phase == phase)
+  w = _weights(state, point, physics, mask)
+  p = particle_fields(state, physics).pressure
+  return jnp.sum(w * p) / jnp.maximum(jnp.sum(w), 1e-12)
+
+
+def pressure_probe(point, physics: Physics, ambient_point=None):
+  """fn(state) -> gauge pressure [Pa] at ``point`` (already offset off the wall)."""
+  point = jnp.asarray(point)
+
+  def fn(state):
+    p = interpolated_pressure(state, point.astype(state.position.dtype), physics)
+    if ambient_point is not None and physics.two_phase:
+      ref = interpolated_pressure(state, jnp.asarray(ambient_point, state.position.dtype),
+                                  physics, phase=AIR)
+    else:
+      ref = physics.p_background
+    return p - ref
+
+  return fn
+
+
+def ambient_point(tank, physics: Physics):
+  """Default ambient reference: mid-length, 2 h below the lid."""
+  tank = np.asarray(tank, float)
+  pt = tank / 2.0
+  pt[-1] = tank[-1] - 2.0 * physics.h
+  return pt
+
+
+def water_fraction(state, points, physics: Physics):
+  """phi at each of ``points`` [M, d] (see module doc)."""
+  def one(pt):
+    fluid = state.kind == FLUID
+    water = fluid & (state.phase == WATER)
+    ww = jnp.sum(_weights(state, pt, physics, water))
+    if physics.two_phase:
+      return ww / jnp.maximum(jnp.sum(_weights(state, pt, physics, fluid)), 1e-12)
+    return ww
+  return jax.vmap(one)(points)
+
+
+def level_probe(x: float, height: float, dp: float, physics: Physics, lateral=None):
+  """fn(state) -> water level [m] at horizontal position x (2-D) or (x, lateral) (3-D)."""
+  ys = np.arange(0.0, height + 1e-12, dp / 4.0)
+  cols = [np.full_like(ys, x)]
+  if physics.dim == 3:
+    cols.append(np.full_like(ys, 0.0 if lateral is None else lateral))
+  pts = np.stack(cols + [ys], axis=-1)
+
+  def fn(state):
+    phi = water_fraction(state, jnp.asarray(pts, state.position.dtype), physics)
+    wet = phi >= 0.5
+    y = jnp.asarray(ys, state.position.dtype)
+    return jnp.max(jnp.where(wet, y, 0.0))
+
+  return fn
+
+
+def front_probe(length: float, dp: float, min_particles: int = 3):
+  """fn(state) -> leading edge x [m] of the water body (see module doc)."""
+  width = 2.0 * dp
+  nbins = int(np.ceil(length / width)) + 1
+
+  def fn(state):
+    water = (state.kind == FLUID) & (state.phase == WATER)
+    x = state.position[:, 0]
+    b = jnp.clip(jnp.floor(x / width).astype(jnp.int32), 0, nbins - 1)
+    count = jax.ops.segment_sum(water.astype(jnp.int32), b, num_segments=nbins)
+    occupied = count >= min_particles
+    first = jnp.argmax(occupied)
+    after = jnp.arange(nbins) >= first
+    run = jnp.cumprod(jnp.where(after, occupied, True).astype(jnp.int32))
+    last = jnp.sum(run) - 1
+    edge = jnp.max(jnp.where(water & (b == last), x, -jnp.inf))
+    return jnp.where(jnp.any(occupied), edge, 0.0)
+
+  return fn
+
+
+def from_config(cfg: dict, physics: Physics) -> dict:
+  """The probes of a scene config: name -> fn(state)."""
+  sc, pr = cfg["scene"], cfg["probes"]
+  tank = np.asarray(sc["tank"], float)
+  out = {}
+  amb = ambient_point(tank, physics) if sc["air"] else None
+  for p in pr["pressure"]:
+    pt = wall_offset_point(p["point"], tank, physics.h)
+    out[p["name"]] = pressure_probe(pt, physics, amb)
+  for p in pr["level"]:
+    out[p["name"]] = level_probe(p["x"], tank[-1], sc["dp"], physics)
+  for p in pr["front"]:
+    out[p["name"]] = front_probe(tank[0], sc["dp"], p["min_particles"])
+  return out

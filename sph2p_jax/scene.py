@@ -1,0 +1,137 @@
+"""Scene building: a validated config -> particles, parameters and domain (host side).
+
+Fluid particles sit on the lattice (k + 1/2) dp inside the tank [0, tank]; water fills
+the water blocks, air (when ``scene.air``) the rest. Walls are ``boundary_layers`` layers
+of dynamic boundary particles outside the tank on every side (the top too when
+``scene.lid``). Masses are rho0 dp^dim of the particle's phase (walls: water's rho0).
+With ``scene.hydrostatic`` densities start in hydrostatic balance via the inverse EOS:
+water p = rho_w |g| (S(x) - y) + rho_a |g| (H - S(x)) with S(x) the top of the water
+column at x, air p = rho_a |g| (H - y) (H the tank height); walls take the water formula
+at the nearest point of the tank, clipped at zero.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sph2p_jax import eos
+from sph2p_jax.health import Limits
+from sph2p_jax.params import Physics, make_physics
+from sph2p_jax.state import AIR, BOUNDARY, FLUID, WATER, ParticleState, make_state
+
+
+@dataclasses.dataclass(frozen=True)
+class Scene:
+  """Everything a run needs: the initial state, the physics, the domain and the config."""
+  state: ParticleState
+  physics: Physics
+  limits: Limits
+  lo: np.ndarray          # domain corners (tank plus wall layers) [m]
+  hi: np.ndarray
+  config: dict
+
+  @property
+  def dtype(self):
+    return self.state.density.dtype
+
+
+def _lattice(counts):
+  axes = [np.arange(c) for c in counts]
+  grid = np.meshgrid(*axes, indexing="ij")
+  return np.stack([g.ravel() for g in grid], axis=-1)
+
+
+def _water_top(x, blocks, up: int):
+  """S(x): the highest top of the water blocks covering x along the other axes."""
+  top = np.zeros(x.shape[0])
+  for b in blocks:
+    o, s = np.asarray(b["origin"]), np.asarray(b["size"])
+    inside = np.ones(x.shape[0], bool)
+    for i in range(x.shape[1]):
+      if i != up:
+        inside &= (x[:, i] >= o[i] - 1e-12) & (x[:, i] <= o[i] + s[i] + 1e-12)
+    top = np.where(inside, np.maximum(top, o[up] + s[up]), top)
+  return top
+
+
+def build(cfg: dict) -> Scene:
+  """Particles, Physics and Limits for a validated config (see config.validate)."""
+  sc, ph = cfg["scene"], cfg["physics"]
+  dim, dp, layers = sc["dim"], sc["dp"], sc["boundary_layers"]
+  tank = np.asarray(sc["tank"], float)
+  up = dim - 1
+  n_in = np.maximum(np.round(tank / dp).astype(int), 1)
+  pos_in = (_lattice(n_in) + 0.5) * dp
+
+  in_water = np.zeros(pos_in.shape[0], bool)
+  for b in sc["water"]:
+    o, s = np.asarray(b["origin"]), np.asarray(b["size"])
+    in_water |= np.all((pos_in > o - 1e-9 * dp) & (pos_in < o + s + 1e-9 * dp), axis=1)
+  fluid_keep = np.ones_like(in_water) if sc["air"] else in_water
+  fluid_pos = pos_in[fluid_keep]
+  fluid_phase = np.where(in_water[fluid_keep], WATER, AIR)
+
+  n_out = n_in + 2 * layers
+  k = _lattice(n_out) - layers
+  wall_pos = (k + 0.5) * dp
+  outside = np.any((k < 0) | (k >= n_in), axis=1)
+  if not sc["lid"]:
+    outside &= k[:, up] < n_in[up]
+  wall_pos = wall_pos[outside]
+
+  position = np.concatenate([fluid_pos, wall_pos])
+  n_f, n_w = fluid_pos.shape[0], wall_pos.shape[0]
+  phase = np.concatenate([fluid_phase, np.full(n_w, WATER)]).astype(np.int8)
+  kind = np.concatenate([np.full(n_f, FLUID), np.full(n_w, BOUNDARY)]).astype(np.int8)
+
+  g_vec = np.asarray(sc["gravity"], float)
+  g = float(np.linalg.norm(g_vec))
+  depth = max(b["origin"][up] + b["size"][up] for b in sc["water"])
+  if cfg["numerics"]["precision"] == "float64":
+    jax.config.update("jax_enable_x64", True)
+    dtype = jnp.float64
+  else:
+    dtype = jnp.float32
+  physics = make_physics(
+      dim=dim, dp=dp, gravity=g_vec, water_depth=depth, two_phase=sc["air"],
+      h_factor=sc["h_factor"], u_max=ph["u_max"], c_coef=ph["c_coef"],
+      rho0_water=ph["rho0"], rho0_air=ph["rho0_air"], gamma_water=ph["gamma"],
+      gamma_air=ph["gamma_air"], p_background=ph["p_background"], delta=ph["delta"],
+      gas_alpha=ph["gas_alpha"], visc_alpha=ph["visc_alpha"], visc_beta=ph["visc_beta"],
+      cfl=cfg["time"]["cfl"], pressure_form=ph["pressure_form"],
+      verlet_steps=cfg["time"]["verlet_steps"], diffusion=ph["diffusion"], dtype=dtype)
+
+  rho_w, rho_a = ph["rho0"], ph["rho0_air"]
+  B = float(physics.B)
+  height = tank[up]
+  density = np.full(position.shape[0], rho_w)
+  density[:n_f][fluid_phase == AIR] = rho_a
+  if sc["hydrostatic"]:
+    clipped = np.clip(position, 0.0, tank)
+    top = _water_top(clipped, sc["water"], up)
+    air_above = rho_a * g * (height - top) if sc["air"] else 0.0
+    p_water = np.maximum(rho_w * g * (top - position[:, up]), 0.0) + air_above
+    p_air = rho_a * g * np.maximum(height - position[:, up], 0.0)
+    is_air = (kind == FLUID) & (phase == AIR)
+    p = np.where(is_air, p_air, p_water)
+    rho0 = np.where(is_air, rho_a, rho_w)
+    gamma = np.where(is_air, ph["gamma_air"], ph["gamma"])
+    density = np.asarray(eos.density_from_pressure(p + ph["p_background"], rho0, B, gamma,
+                                                   ph["p_background"]))
+    density = np.where(kind == BOUNDARY, np.maximum(density, rho_w), density)
+  mass = np.where((kind == FLUID) & (phase == AIR), rho_a, rho_w) * dp**dim
+  state = make_state(position, np.zeros_like(position), density, mass, phase, kind, dtype)
+
+  lo = np.full(dim, -layers * dp)
+  hi = tank + layers * dp
+  if not sc["lid"]:
+    hi = hi.copy()
+    hi[up] = 2.0 * tank[up]
+  hc = cfg["health"]
+  limits = Limits(lo=tuple(lo.tolist()), hi=tuple(hi.tolist()),
+                  water_band=tuple(hc["water_band"]), air_band=tuple(hc["air_band"]),
+                  dt_floor=hc["dt_floor"])
+  return Scene(state, physics, limits, lo, hi, cfg)

@@ -1,0 +1,84 @@
+"""The particle state: a pytree of arrays, one row per particle.
+
+Fields (N particles, d dimensions, dtype float32 unless float64 is chosen):
+
+  position        [N, d] m       r^n
+  velocity        [N, d] m/s     v^n
+  density         [N]    kg/m^3  rho^n
+  velocity_prev   [N, d] m/s     v^{n-1}, the Verlet scheme's previous level (eq. 12)
+  density_prev    [N]    kg/m^3  rho^{n-1}
+  mass            [N]    kg (per unit depth^(3-d))
+  phase           [N]    int8    WATER = 0 or AIR = 1 (boundary particles: WATER)
+  kind            [N]    int8    FLUID = 0 or BOUNDARY = 1
+  time            []     s       simulated time t^n
+  step            []     int32   steps taken; the Euler step fires when step % verlet_steps == 0
+
+Boundary particles are DualSPHysics' dynamic boundary particles: they keep their
+position and zero velocity, and only their density evolves.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+WATER, AIR = 0, 1
+FLUID, BOUNDARY = 0, 1
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class ParticleState:
+  """Particle arrays and the clock; see the module docstring for shapes and units."""
+  position: jax.Array
+  velocity: jax.Array
+  density: jax.Array
+  velocity_prev: jax.Array
+  density_prev: jax.Array
+  mass: jax.Array
+  phase: jax.Array
+  kind: jax.Array
+  time: jax.Array
+  step: jax.Array
+
+  @property
+  def n(self) -> int:
+    return self.position.shape[0]
+
+  @property
+  def dim(self) -> int:
+    return self.position.shape[1]
+
+  def replace(self, **changes) -> "ParticleState":
+    return dataclasses.replace(self, **changes)
+
+
+def make_state(position, velocity, density, mass, phase, kind, dtype=jnp.float32,
+               time: float = 0.0) -> ParticleState:
+  """Builds a state with both Verlet levels equal (the first step is an Euler step)."""
+  position = jnp.asarray(np.asarray(position), dtype)
+  velocity = jnp.asarray(np.asarray(velocity), dtype)
+  density = jnp.asarray(np.asarray(density), dtype)
+  n = position.shape[0]
+  for name, arr in (("velocity", velocity), ("density", density)):
+    if arr.shape[0] != n:
+      raise ValueError(f"{name} has {arr.shape[0]} rows, position has {n}")
+  return ParticleState(
+      position=position, velocity=velocity, density=density,
+      velocity_prev=velocity, density_prev=density,
+      mass=jnp.asarray(np.asarray(mass), dtype),
+      phase=jnp.asarray(np.asarray(phase), jnp.int8),
+      kind=jnp.asarray(np.asarray(kind), jnp.int8),
+      time=jnp.asarray(time, dtype), step=jnp.asarray(0, jnp.int32))
+
+
+def counts(state: ParticleState) -> dict:
+  """Particle counts by kind and phase (host-side, for summaries)."""
+  kind = np.asarray(state.kind)
+  phase = np.asarray(state.phase)
+  fluid = kind == FLUID
+  return {"total": int(kind.size), "boundary": int((~fluid).sum()),
+          "water": int((fluid & (phase == WATER)).sum()),
+          "air": int((fluid & (phase == AIR)).sum())}

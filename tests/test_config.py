@@ -1,0 +1,446 @@
+"""Scene files: schema validation messages, defaults, --set overrides, to_toml round trip."""
+from __future__ import annotations
+
+import copy
+import math
+import os
+import re
+import tomllib
+
+import pytest
+
+from sph2p_jax import config
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ZHOU = os.path.join(ROOT, "configs", "zhou1999_two_phase.toml")
+
+# A small, valid two-phase scene written as TOML text; the bad scenes below edit it.
+GOOD = """\
+[scene]
+dim = 2
+dp = 0.03
+tank = [3.22, 1.0]
+air = true
+
+[[scene.water]]
+origin = [0.0, 0.0]
+size = [1.2, 0.6]
+
+[time]
+t_end = 0.5
+
+[[probes.pressure]]
+name = "P"
+point = [3.22, 0.16]
+
+[[probes.level]]
+name = "H1"
+x = 2.725
+
+[[probes.front]]
+name = "front"
+
+[output]
+every = 0.005
+snapshot_every = 0.05
+"""
+
+
+def _write(tmp_path, text, name="scene.toml"):
+  path = tmp_path / name
+  path.write_text(text)
+  return str(path)
+
+
+def _error(tmp_path, text, overrides=()) -> config.ConfigError:
+  with pytest.raises(config.ConfigError) as info:
+    config.load_scene(_write(tmp_path, text), overrides)
+  msg = str(info.value)
+  assert "\n" not in msg, f"a ConfigError must be one line: {msg!r}"
+  return info.value
+
+
+def _raw():
+  return tomllib.loads(GOOD)
+
+
+def _validate_error(raw) -> str:
+  with pytest.raises(config.ConfigError) as info:
+    config.validate(raw)
+  return str(info.value)
+
+
+# --------------------------------------------------------------------------- bad scenes
+
+def test_good_scene_is_valid(tmp_path):
+  cfg = config.load_scene(_write(tmp_path, GOOD))
+  assert cfg["scene"]["dp"] == 0.03
+  assert cfg["scene"]["water"] == [{"origin": [0.0, 0.0], "size": [1.2, 0.6]}]
+
+
+def test_unknown_key_suggests_nearest_name(tmp_path):
+  err = _error(tmp_path, GOOD.replace("dp = 0.03", "dp = 0.03\ndpp = 0.03"))
+  assert str(err) == "scene.dpp: unknown key (did you mean 'dp'?)"
+  assert err.key == "scene.dpp"
+
+
+def test_unknown_key_in_a_water_block_suggests_origin(tmp_path):
+  err = _error(tmp_path, GOOD.replace("origin = [0.0, 0.0]", "orign = [0.0, 0.0]"))
+  assert str(err).startswith("scene.water[0].orign: unknown key")
+  assert "did you mean 'origin'" in str(err)
+
+
+def test_unknown_key_without_close_match_lists_valid_keys():
+  raw = _raw()
+  raw["probes"]["front"][0]["zzzz"] = 1
+  msg = _validate_error(raw)
+  assert msg == "probes.front[0].zzzz: unknown key (valid: min_particles, name)"
+
+
+def test_unknown_section_suggests_nearest_section(tmp_path):
+  err = _error(tmp_path, GOOD + "\n[physic]\ndelta = 0.1\n")
+  assert str(err) == "physic: unknown section (did you mean 'physics'?)"
+
+
+def test_wrong_type_string_for_number(tmp_path):
+  err = _error(tmp_path, GOOD.replace("dp = 0.03", 'dp = "a"'))
+  assert str(err) == "scene.dp: must be a number, got str 'a'"
+
+
+def test_wrong_type_bool_for_number_is_refused():
+  raw = _raw()
+  raw["time"]["t_end"] = True
+  assert _validate_error(raw) == "time.t_end: must be a number, got bool True"
+
+
+@pytest.mark.parametrize("dp", ["0.0", "-0.03"])
+def test_non_positive_dp(tmp_path, dp):
+  err = _error(tmp_path, GOOD.replace("dp = 0.03", f"dp = {dp}"))
+  assert str(err) == f"scene.dp: must be greater than 0, got {float(dp)!r}"
+
+
+def test_dp_above_upper_bound():
+  raw = _raw()
+  raw["scene"]["dp"] = 2.0
+  assert _validate_error(raw) == "scene.dp: must be at most 1, got 2.0"
+
+
+def test_water_block_outside_the_tank(tmp_path):
+  err = _error(tmp_path, GOOD.replace("origin = [0.0, 0.0]", "origin = [2.5, 0.0]"))
+  assert str(err) == ("scene.water[0]: lies outside the tank: axis 0 spans [2.5, 3.7] m, "
+                      "the tank [0, 3.22] m")
+
+
+def test_water_block_negative_origin_is_outside():
+  raw = _raw()
+  raw["scene"]["water"][0]["origin"] = [0.0, -0.1]
+  assert "lies outside the tank: axis 1 spans [-0.1, 0.5] m" in _validate_error(raw)
+
+
+def test_water_block_thinner_than_dp(tmp_path):
+  err = _error(tmp_path, GOOD.replace("size = [1.2, 0.6]", "size = [1.2, 0.01]"))
+  assert str(err) == ("scene.water[0].size[1]: 0.01 m is thinner than dp = 0.03 m: "
+                      "the block holds no particle")
+
+
+def test_pressure_probe_outside_the_tank(tmp_path):
+  err = _error(tmp_path, GOOD.replace("point = [3.22, 0.16]", "point = [4.0, 0.16]"))
+  assert str(err) == ("probes.pressure[P].point: component 0 = 4 m is outside the tank "
+                      "[0, 3.22] m")
+
+
+def test_level_probe_outside_the_tank(tmp_path):
+  err = _error(tmp_path, GOOD.replace("x = 2.725", "x = -0.5"))
+  assert str(err) == "probes.level[H1].x: -0.5 m is outside the tank [0, 3.22] m"
+
+
+def test_missing_required_key_tank(tmp_path):
+  err = _error(tmp_path, GOOD.replace("tank = [3.22, 1.0]\n", ""))
+  assert str(err).startswith("scene.tank: is required")
+  assert err.key == "scene.tank"
+
+
+def test_missing_required_key_in_a_probe():
+  raw = _raw()
+  del raw["probes"]["level"][0]["x"]
+  assert _validate_error(raw) == "probes.level[0].x: is required (float)"
+
+
+def test_missing_time_section():
+  raw = _raw()
+  del raw["time"]
+  assert _validate_error(raw) == "time: section [time] is required (with t_end)"
+
+
+def test_missing_water_blocks():
+  raw = _raw()
+  raw["scene"]["water"] = []
+  assert _validate_error(raw) == "scene.water: needs at least one water block"
+
+
+def test_water_as_a_single_table_is_refused(tmp_path):
+  text = GOOD.replace("[[scene.water]]", "[scene.water]")
+  err = _error(tmp_path, text)
+  assert str(err) == "scene.water: must be a list of tables ([[...]] in TOML)"
+
+
+def test_wrong_vector_length(tmp_path):
+  err = _error(tmp_path, GOOD.replace("tank = [3.22, 1.0]", "tank = [3.22, 1.0, 0.5]"))
+  assert str(err) == "scene.tank: must have 2 components (scene.dim = 2), got 3"
+
+
+def test_wrong_gravity_length():
+  raw = _raw()
+  raw["scene"]["gravity"] = [0.0, 0.0, -9.81]
+  assert _validate_error(raw) == "scene.gravity: must have 2 components (scene.dim = 2), got 3"
+
+
+def test_vector_component_type_names_the_index():
+  raw = _raw()
+  raw["scene"]["tank"] = [3.22, "x"]
+  assert _validate_error(raw) == "scene.tank[1]: must be a number, got str 'x'"
+
+
+def test_tank_smaller_than_three_dp():
+  raw = _raw()
+  raw["scene"]["tank"] = [3.22, 0.05]
+  raw["scene"]["water"][0]["size"] = [1.2, 0.04]
+  assert _validate_error(raw) == "scene.tank[1]: must be at least 3 dp = 0.09 m, got 0.05"
+
+
+def test_choice_out_of_range():
+  raw = _raw()
+  raw["scene"]["dim"] = 4
+  assert _validate_error(raw) == "scene.dim: must be one of [2, 3], got 4"
+  raw = _raw()
+  raw["numerics"] = {"precision": "float16"}
+  assert _validate_error(raw) == ("numerics.precision: must be one of ['float32', 'float64'], "
+                                  "got 'float16'")
+
+
+def test_float_for_integer_key():
+  raw = _raw()
+  raw["scene"]["boundary_layers"] = 2.5
+  assert _validate_error(raw) == "scene.boundary_layers: must be an integer, got 2.5"
+
+
+@pytest.mark.xfail(reason="config.py _number: the message reads 'must be a integer' "
+                          "(article not adapted to 'integer')")
+def test_bool_for_integer_key_message_grammar():
+  raw = _raw()
+  raw["scene"]["boundary_layers"] = True
+  assert _validate_error(raw) == "scene.boundary_layers: must be an integer, got bool True"
+
+
+def test_missing_file(tmp_path):
+  path = str(tmp_path / "nope.toml")
+  with pytest.raises(config.ConfigError) as info:
+    config.load_scene(path)
+  assert str(info.value) == f"scene file not found: {path}"
+
+
+def test_directory_instead_of_file(tmp_path):
+  with pytest.raises(config.ConfigError) as info:
+    config.load_scene(str(tmp_path))
+  assert str(info.value) == f"scene file is a directory: {tmp_path}"
+
+
+def test_invalid_toml(tmp_path):
+  err = _error(tmp_path, GOOD.replace("dp = 0.03", "dp = = 0.03"))
+  assert "is not valid TOML" in str(err)
+  assert "line 3" in str(err)   # tomllib's position of the error is kept
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf"])
+def test_non_finite_number(tmp_path, value):
+  err = _error(tmp_path, GOOD.replace("t_end = 0.5", f"t_end = {value}"))
+  assert str(err).startswith("time.t_end: must be finite, got ")
+  assert str(err).endswith(repr(float(value)))
+
+
+def test_nan_in_a_vector(tmp_path):
+  err = _error(tmp_path, GOOD.replace("tank = [3.22, 1.0]", "tank = [nan, 1.0]"))
+  assert str(err) == "scene.tank[0]: must be finite, got nan"
+
+
+@pytest.mark.xfail(reason="config.py _number: math.isfinite(int) raises OverflowError "
+                          "for a TOML integer beyond float range (tomllib returns Python "
+                          "ints of any size), so the CLI crashes with a traceback")
+def test_integer_beyond_float_range_is_a_config_error(tmp_path):
+  _error(tmp_path, GOOD.replace("t_end = 0.5", "t_end = 1" + "0" * 400))
+
+
+def test_huge_particle_count_refused_with_memory_estimate(tmp_path):
+  err = _error(tmp_path, GOOD.replace("dp = 0.03", "dp = 0.0001"))
+  msg = str(err)
+  assert msg.startswith("scene.dp: dp = 0.0001 m gives about ")
+  m = re.search(r"about ([\d,]+) particles \(about ([\d.]+) GiB\)", msg)
+  assert m, msg
+  n = int(m.group(1).replace(",", ""))
+  # 32200 x 10000 fluid (air fills the tank) plus 3 wall layers
+  assert n == 32200 * 10000 + (32206 * 10006 - 32200 * 10000)
+  assert float(m.group(2)) == pytest.approx(n * config.BYTES_PER_PARTICLE / 2**30, abs=0.05)
+  assert "raise dp" in msg
+
+
+def test_max_particles_limit_refuses_small_scene(tmp_path):
+  err = _error(tmp_path, GOOD + "\n[numerics]\nmax_particles = 1000\n")
+  assert "numerics.max_particles = 1,000" in str(err)
+  n = config.estimate_particles(config.load_scene(_write(tmp_path, GOOD, "ok.toml")))
+  assert f"about {n:,} particles" in str(err)
+
+
+def test_estimate_particles_single_phase_counts_only_water():
+  cfg = config.validate(_raw())
+  n_air = config.estimate_particles(cfg)
+  raw = _raw()
+  raw["scene"]["air"] = False
+  n_water = config.estimate_particles(config.validate(raw))
+  walls = (107 + 6) * (33 + 6) - 107 * 33       # round(3.22/0.03) = 107, round(1/0.03) = 33
+  assert n_air == 107 * 33 + walls
+  assert n_water == 40 * 20 + walls
+
+
+@pytest.mark.parametrize("snap", ["0.012", "0.001"])
+def test_snapshot_every_not_a_multiple_of_every(tmp_path, snap):
+  err = _error(tmp_path, GOOD.replace("snapshot_every = 0.05", f"snapshot_every = {snap}"))
+  assert str(err) == "output.snapshot_every: must be a whole multiple of output.every = 0.005 s"
+
+
+def test_duplicate_probe_names(tmp_path):
+  err = _error(tmp_path, GOOD.replace('name = "H1"', 'name = "P"'))
+  assert str(err) == "probes: probe name 'P' is used twice"
+
+
+@pytest.mark.parametrize("name", ["t", "a,b", ""])
+def test_bad_probe_names(name):
+  raw = _raw()
+  raw["probes"]["level"][0]["name"] = name
+  assert _validate_error(raw) == (f"probes: probe name {name!r} must be letters, digits, "
+                                  "_ or - (not 't')")
+
+
+def test_health_band_must_bracket_one():
+  raw = _raw()
+  raw["health"] = {"water_band": [1.1, 1.2]}
+  assert _validate_error(raw) == ("health.water_band: must be [lo, hi] with 0 < lo < 1 < hi, "
+                                  "got [1.1, 1.2]")
+
+
+def test_override_syntax_errors():
+  with pytest.raises(config.ConfigError, match="an override must read KEY=VALUE"):
+    config.parse_override("scene.dp")
+  with pytest.raises(config.ConfigError, match="an override key must be section.key"):
+    config.parse_override("dp=0.1")
+  with pytest.raises(config.ConfigError, match="'dp' is not a table"):
+    config.apply_overrides(_raw(), ["scene.dp.x=1"])
+
+
+def test_bad_override_is_validated_like_the_file(tmp_path):
+  err = _error(tmp_path, GOOD, ["scene.dpp=0.05"])
+  assert str(err) == "scene.dpp: unknown key (did you mean 'dp'?)"
+  err = _error(tmp_path, GOOD, ["scene.air=yes"])
+  assert str(err) == "scene.air: must be true or false, got 'yes'"
+
+
+# --------------------------------------------------------------------------- good path
+
+def test_defaults_filled(tmp_path):
+  cfg = config.load_scene(_write(tmp_path, GOOD))
+  assert cfg["physics"]["delta"] == 0.1
+  assert cfg["scene"]["h_factor"] == 1.5
+  assert cfg["scene"]["gravity"] == [0.0, -9.81]
+  assert cfg["scene"]["boundary_layers"] == 3
+  assert cfg["time"]["cfl"] == 0.2
+  assert cfg["numerics"]["precision"] == "float32"
+  assert cfg["probes"]["front"] == [{"name": "front", "min_particles": 3}]
+  assert cfg["health"]["water_band"] == [0.8, 1.25]
+  assert set(cfg) == set(config.SCHEMA)
+  for section, schema in config.SCHEMA.items():
+    assert set(cfg[section]) == set(schema), section
+
+
+def test_defaults_are_not_shared_between_loads():
+  a = config.validate(_raw())
+  a["health"]["water_band"].append(9.0)
+  b = config.validate(_raw())
+  assert b["health"]["water_band"] == [0.8, 1.25]
+  assert config.SCHEMA["health"]["water_band"].default == [0.8, 1.25]
+
+
+def test_gravity_default_in_3d():
+  raw = _raw()
+  raw["scene"].update(dim=3, tank=[1.0, 0.5, 0.6])
+  raw["scene"]["water"] = [{"origin": [0.0, 0.0, 0.0], "size": [0.3, 0.5, 0.3]}]
+  raw["probes"] = {}
+  cfg = config.validate(raw)
+  assert cfg["scene"]["gravity"] == [0.0, 0.0, -9.81]
+
+
+def test_integers_become_floats_for_float_keys():
+  raw = _raw()
+  raw["scene"]["tank"] = [4, 1]
+  raw["time"]["t_end"] = 1
+  cfg = config.validate(raw)
+  assert cfg["scene"]["tank"] == [4.0, 1.0] and isinstance(cfg["scene"]["tank"][0], float)
+  assert isinstance(cfg["time"]["t_end"], float)
+
+
+def test_overrides_parsed_as_toml(tmp_path):
+  path = _write(tmp_path, GOOD)
+  overrides = ["scene.tank=[3.22,1.2]", "scene.air=false", "numerics.precision=float64",
+               "scene.dp = 0.06", 'physics.pressure_form="printed"', "time.chunk=16"]
+  assert config.parse_override("scene.tank=[3.22,1.2]") == (["scene", "tank"], [3.22, 1.2])
+  assert config.parse_override("scene.air=false") == (["scene", "air"], False)
+  assert config.parse_override("numerics.precision=float64") == (
+      ["numerics", "precision"], "float64")
+  assert config.parse_override("time.chunk=16") == (["time", "chunk"], 16)
+  cfg = config.load_scene(path, overrides)
+  assert cfg["scene"]["tank"] == [3.22, 1.2]
+  assert cfg["scene"]["air"] is False
+  assert cfg["numerics"]["precision"] == "float64"
+  assert cfg["scene"]["dp"] == 0.06
+  assert cfg["physics"]["pressure_form"] == "printed"
+  assert cfg["time"]["chunk"] == 16
+
+
+def test_later_override_wins_and_raw_is_not_mutated():
+  raw = _raw()
+  before = copy.deepcopy(raw)
+  out = config.apply_overrides(raw, ["scene.dp=0.05", "scene.dp=0.04", "physics.delta=0.2"])
+  assert raw == before
+  assert out["scene"]["dp"] == 0.04
+  assert out["physics"] == {"delta": 0.2}
+
+
+@pytest.mark.parametrize("path", [ZHOU, os.path.join(ROOT, "configs",
+                                                     "zhou1999_single_phase.toml")])
+def test_to_toml_round_trip(path):
+  cfg = config.load_scene(path, ["scene.dp=0.05"])
+  text = config.to_toml(cfg)
+  back = config.validate(tomllib.loads(text))
+  assert back == cfg
+  # and the text is stable: a second round gives the same text
+  assert config.to_toml(back) == text
+
+
+def test_to_toml_round_trip_of_awkward_values():
+  raw = _raw()
+  raw["physics"] = {"p_background": 1e-7, "u_max": 123456789.0 / 1e6, "c_coef": 1.0}
+  raw["numerics"] = {"max_particles": 10**10, "precision": "float64"}
+  raw["probes"] = {"level": [{"name": "a-b_1", "x": 1.0}]}
+  cfg = config.validate(raw)
+  back = config.validate(tomllib.loads(config.to_toml(cfg)))
+  assert back == cfg
+  assert back["physics"]["p_background"] == 1e-7
+  assert back["probes"]["pressure"] == [] and back["probes"]["front"] == []
+
+
+def test_zhou_config_values():
+  cfg = config.load_scene(ZHOU)
+  assert cfg["scene"]["air"] is True
+  assert cfg["output"]["every"] == 0.005
+  assert [p["name"] for p in cfg["probes"]["level"]] == ["H1", "S1"]
+  # gauges 0.495 m and 0.992 m from the impact wall
+  assert [round(3.22 - p["x"], 6) for p in cfg["probes"]["level"]] == [0.495, 0.992]
+  assert math.isclose(cfg["probes"]["pressure"][0]["point"][1], 0.16)

@@ -1,0 +1,152 @@
+"""The shipped MARIN / Zhou (1999) / Buchner (2002) data sets and the CSV loaders."""
+from __future__ import annotations
+
+import importlib.resources
+import math
+
+import numpy as np
+import pytest
+
+from sph2p_jax import data
+
+RHO_G_H = data.RHO_WATER * data.G * data.H_COLUMN    # 5886 Pa
+
+
+def _raw_rows(name):
+  """The numeric rows of a shipped file, read independently of data._read."""
+  text = (importlib.resources.files("sph2p_jax") / "data" / data.FILES[name]).read_text()
+  rows = [l for l in text.splitlines() if l.strip() and not l.startswith("#")][1:]
+  return np.array([[float(c) for c in r.split(",")] for r in rows])
+
+
+@pytest.mark.parametrize("name", sorted(data.FILES))
+def test_every_data_set_loads(name):
+  s = data.load(name)
+  assert s.name == name
+  assert s.t.shape == s.value.shape and s.t.ndim == 1
+  assert s.t.size >= 40
+  assert np.all(np.isfinite(s.t)) and np.all(np.isfinite(s.value))
+  assert np.all(np.diff(s.t) >= 0), "time must be non-decreasing"
+  assert s.t[0] >= 0.0
+  assert s.unit == ("m" if name.startswith("zhou-H") else "Pa")
+
+
+@pytest.mark.parametrize("name,rows", [("buchner-P1", 98), ("buchner-P2", 47)])
+def test_buchner_row_counts_match_the_readme(name, rows):
+  assert data.load(name).t.size == rows
+
+
+@pytest.mark.parametrize("name", ["zhou-P", "zhou-H1", "zhou-H2"])
+def test_zhou_time_is_shifted_by_the_release_time(name):
+  raw = _raw_rows(name)
+  s = data.load(name)
+  keep = raw[:, 0] - data.ZHOU_RELEASE_TIME >= 0.0
+  assert s.t.size == keep.sum()
+  assert s.t.size < raw.shape[0]          # the raw axis starts before the release
+  np.testing.assert_allclose(s.t, raw[keep, 0] - data.ZHOU_RELEASE_TIME, rtol=0, atol=1e-12)
+  np.testing.assert_array_equal(s.value, raw[keep, 1])
+  assert s.t[0] >= 0.0
+  assert raw[0, 0] < data.ZHOU_RELEASE_TIME
+
+
+def test_zhou_release_time_constant():
+  assert data.ZHOU_RELEASE_TIME == pytest.approx(3.41)
+  # the pressure rise (first sample above 2 kPa) then comes at t* = t sqrt(g/H) ~ 2.5,
+  # aligned with Buchner's P1
+  z = data.load("zhou-P")
+  t_rise = z.t[np.argmax(z.value > 2000.0)]
+  assert data.nondimensional_time(t_rise) == pytest.approx(2.5, abs=0.2)
+
+
+def test_zhou_pressure_second_peak():
+  z = data.load("zhou-P")
+  k = np.argmax(z.value)
+  assert z.value[k] == pytest.approx(5060.0, rel=0.02)                 # ~5.06 kPa
+  assert z.t[k] == pytest.approx(4.88 - data.ZHOU_RELEASE_TIME, abs=0.03)
+
+
+def test_buchner_p1_peak_about_086_rho_g_h():
+  b = data.load("buchner-P1")
+  k = np.argmax(b.value)
+  assert b.value[k] == pytest.approx(0.86 * RHO_G_H, rel=0.10)
+  assert data.nondimensional_time(b.t[k]) == pytest.approx(5.9, abs=0.3)
+
+
+def test_buchner_scaling_to_si():
+  raw = _raw_rows("buchner-P1")
+  b = data.load("buchner-P1")
+  np.testing.assert_allclose(b.t, raw[:, 0] * math.sqrt(0.6 / 9.81), rtol=1e-12)
+  np.testing.assert_allclose(b.value, raw[:, 1] * 1000.0 * 9.81 * 0.6, rtol=1e-12)
+  np.testing.assert_allclose(data.nondimensional_time(b.t), raw[:, 0], rtol=1e-12)
+
+
+def test_water_levels_are_physical():
+  for name in ("zhou-H1", "zhou-H2"):
+    s = data.load(name)
+    assert -0.01 < s.value.min() and s.value.max() < data.H_COLUMN, name
+    assert s.value.max() > 0.05, name
+
+
+@pytest.mark.parametrize("name", sorted(data.FILES))
+def test_license_header_is_kept(name):
+  s = data.load(name)
+  assert s.header and all(h.startswith("#") for h in s.header)
+  assert any("License" in h for h in s.header)
+  assert any("Source:" in h for h in s.header)
+  assert data.FILES[name] in s.header[0]
+  licence = "MIT" if name.startswith("buchner") else "GPL-3.0"
+  assert any(licence in h for h in s.header if "License" in h)
+
+
+def test_unknown_name_raises_with_the_list_of_names():
+  with pytest.raises(data.DataError) as info:
+    data.load("zhou-H3")
+  msg = str(info.value)
+  assert "unknown data set 'zhou-H3'" in msg
+  for name in data.FILES:
+    assert repr(name) in msg
+  assert isinstance(info.value, FileNotFoundError)
+
+
+def _csv(tmp_path, text, name="probes.csv"):
+  path = tmp_path / name
+  path.write_text(text)
+  return str(path)
+
+
+def test_load_csv_reads_a_column(tmp_path):
+  path = _csv(tmp_path, "# a comment\nt,P,H1\n0.1,10.0,0.5\n0.2,20.0,0.25\n0.3,30.0,0.125\n")
+  s = data.load_csv(path, "H1")
+  np.testing.assert_array_equal(s.t, [0.1, 0.2, 0.3])
+  np.testing.assert_array_equal(s.value, [0.5, 0.25, 0.125])
+  assert s.name == "H1" and s.header == ("# a comment",)
+
+
+def test_load_csv_missing_column(tmp_path):
+  path = _csv(tmp_path, "t,P\n0.1,1.0\n0.2,2.0\n")
+  with pytest.raises(data.DataError) as info:
+    data.load_csv(path, "H1")
+  assert str(info.value) == f"{path}: no column 'H1' (columns: ['t', 'P'])"
+
+
+def test_load_csv_without_t_column(tmp_path):
+  path = _csv(tmp_path, "time,P\n0.1,1.0\n0.2,2.0\n")
+  with pytest.raises(data.DataError, match=r"no 't' column"):
+    data.load_csv(path, "P")
+
+
+def test_load_csv_missing_file(tmp_path):
+  path = str(tmp_path / "absent.csv")
+  with pytest.raises(data.DataError, match="cannot read data file .*absent.csv"):
+    data.load_csv(path, "P")
+
+
+@pytest.mark.parametrize("text,match", [
+    ("t,P\n0.1,1.0\n0.2,abc\n", "non-numeric data row"),
+    ("t,P\n0.1,1.0\n", "needs at least two data rows"),
+    ("t,P\n", "needs at least two data rows"),
+    ("# only a header\n", "no data rows"),
+])
+def test_load_csv_malformed(tmp_path, text, match):
+  with pytest.raises(data.DataError, match=match):
+    data.load_csv(_csv(tmp_path, text), "P")

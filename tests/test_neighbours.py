@@ -1,0 +1,104 @@
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sph2p_jax import neighbours
+from sph2p_jax.state import BOUNDARY, FLUID
+
+from helpers import random_cloud
+
+
+def _search(state, h, skin, **kw):
+  x = np.asarray(state.position)
+  return neighbours.make_search(state.kind, x.min(0), x.max(0), h, skin, **kw)
+
+
+@pytest.mark.parametrize("method", ["cell_list", "all_pairs"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_pairs_equal_brute_force_random(method, seed):
+  st = random_cloud(n=400, seed=seed)
+  h = 0.03
+  s = _search(st, h, 0.2 * h, method=method)
+  nbrs = s.allocate(st.position)
+  assert not neighbours.overflowed(nbrs)
+  got = neighbours.pair_set(nbrs, st.position, 2 * h)
+  want = neighbours.brute_force_pairs(st.position, st.kind, 2 * h)
+  assert got == want and len(want) > 1000
+
+
+def test_pairs_lattice_near_walls_and_no_boundary_pairs():
+  from sph2p_jax import config, scene
+  cfg = config.validate({"scene": {"dp": 0.02, "tank": [0.3, 0.2], "air": True,
+                                    "water": [{"origin": [0, 0], "size": [0.1, 0.1]}]},
+                         "time": {"t_end": 0.1}})
+  sc = scene.build(cfg)
+  h = sc.physics.h
+  s = neighbours.make_search(sc.state.kind, sc.lo, sc.hi, h, 0.3 * h, method="cell_list")
+  nbrs = s.allocate(sc.state.position)
+  got = neighbours.pair_set(nbrs, sc.state.position, 2 * h)
+  want = neighbours.brute_force_pairs(sc.state.position, sc.state.kind, 2 * h)
+  assert got == want
+  kind = np.asarray(sc.state.kind)
+  assert not any(kind[i] == BOUNDARY and kind[j] == BOUNDARY for i, j in got)
+  assert any(kind[i] != kind[j] for i, j in got)  # fluid-wall pairs are there
+
+
+def test_update_keeps_pairs_within_skin_and_rebuilds_after():
+  st = random_cloud(n=300, seed=3, boundary=False)
+  h = 0.03
+  s = _search(st, h, 0.3 * h)
+  nbrs = s.allocate(st.position)
+  moved = st.position + 0.1 * h  # uniform shift below skin/2: no rebuild needed
+  nb2 = s.update(moved, nbrs)
+  assert neighbours.pair_set(nb2, moved, 2 * h) == neighbours.brute_force_pairs(moved, st.kind, 2 * h)
+  rng = np.random.default_rng(1)
+  far = st.position + jnp.asarray(rng.uniform(-0.4, 0.4, st.position.shape)) * h
+  nb3 = s.update(far, nbrs)
+  assert neighbours.pair_set(nb3, far, 2 * h) == neighbours.brute_force_pairs(far, st.kind, 2 * h)
+
+
+def test_overflow_detected_and_recovered():
+  """A list sized for a sparse cloud overflows when the cloud is compressed; the driver's
+  reallocation gives the same pairs as a generous capacity."""
+  st = random_cloud(n=400, seed=2, boundary=False)
+  h = 0.03
+  s = _search(st, h, 0.2 * h, capacity_multiplier=1.0)
+  nbrs = s.allocate(st.position)
+  centre = jnp.mean(st.position, axis=0)
+  squeezed = centre + 0.8 * (st.position - centre)
+  nb = s.update(squeezed, nbrs)
+  assert neighbours.overflowed(nb)
+  again = s.allocate(squeezed)
+  assert not neighbours.overflowed(again)
+  generous = _search(st, h, 0.2 * h, capacity_multiplier=3.0).allocate(squeezed)
+  assert (neighbours.pair_set(again, squeezed, 2 * h)
+          == neighbours.pair_set(generous, squeezed, 2 * h)
+          == neighbours.brute_force_pairs(squeezed, st.kind, 2 * h))
+
+
+def test_driver_recovers_from_overflow_mid_run():
+  """simulate() reallocates and redoes the chunk: same result as a generous list."""
+  from sph2p_jax import driver, health
+  from helpers import physics_for
+  st = random_cloud(n=200, seed=4, boundary=False, two_phase=False, speed=0.0)
+  ph = physics_for(st, gravity=[0.0, 0.0])
+  centre = np.asarray(st.position).mean(0)
+  st = st.replace(velocity=-3.0 * (st.position - centre), velocity_prev=-3.0 * (st.position - centre))
+  lim = health.Limits(lo=(-1.0, -1.0), hi=(1.0, 1.0), water_band=(0.1, 10.0))
+  out = []
+  for mult in (1.0, 4.0):
+    s = _search(st, ph.h, 0.1 * ph.h, capacity_multiplier=mult)
+    sol = driver.simulate(st, ph, 0.02, search=s, limits=lim, every=0.01, chunk=16)
+    out.append((sol.state, sol.stats.reallocations))
+  assert out[0][1] >= 1 and out[1][1] == 0
+  np.testing.assert_allclose(np.asarray(out[0][0].position), np.asarray(out[1][0].position),
+                             rtol=1e-9, atol=1e-12)
+
+
+def test_all_pairs_only_for_tiny_scenes():
+  st = random_cloud(n=50, boundary=False)
+  assert _search(st, 0.03, 0.01).method == "all_pairs"
+  big = random_cloud(n=400, boundary=False)
+  assert _search(big, 0.03, 0.01).method == "cell_list"
+  with pytest.raises(ValueError, match="format"):
+    _search(big, 0.03, 0.01, fmt="dense")

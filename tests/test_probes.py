@@ -1,0 +1,183 @@
+"""Probes on analytic states: hydrostatic pressure, flat water levels, the water front."""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from sph2p_jax import config, eos, probes
+from sph2p_jax.params import make_physics
+from sph2p_jax.state import AIR, FLUID, WATER, make_state
+
+DP = 0.02
+W, H, TOP = 0.6, 0.4, 0.6     # water block [0, W] x [0, H]; air (two-phase) up to TOP
+G, RHO_W, RHO_A = 9.81, 1000.0, 1.29
+H_FACTOR = 1.5
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _lattice(x0, x1, y0, y1, dp=DP):
+  xs = np.arange(x0 + dp / 2, x1 - 1e-9, dp)
+  ys = np.arange(y0 + dp / 2, y1 - 1e-9, dp)
+  X, Y = np.meshgrid(xs, ys, indexing="ij")
+  return np.stack([X.ravel(), Y.ravel()], axis=-1)
+
+
+def _hydrostatic(two_phase: bool, p_background: float = 0.0, extra=()):
+  """Water at rest up to H (and air above up to TOP) with densities in hydrostatic balance.
+
+  extra: additional water particles (positions) with rest density, e.g. spray.
+  """
+  phys = make_physics(dim=2, dp=DP, gravity=[0.0, -G], water_depth=H, two_phase=two_phase,
+                      h_factor=H_FACTOR, p_background=p_background)
+  B = float(phys.B)
+  water = _lattice(0.0, W, 0.0, H)
+  p_top = RHO_A * G * (TOP - H) if two_phase else 0.0
+  p_w = RHO_W * G * (H - water[:, 1]) + p_top
+  pos = [water]
+  dens = [np.asarray(eos.density_from_pressure(p_w + p_background, RHO_W, B, 7.0,
+                                               p_background))]
+  phase = [np.full(len(water), WATER)]
+  mass = [np.full(len(water), RHO_W * DP**2)]
+  if two_phase:
+    air = _lattice(0.0, W, H, TOP)
+    p_a = RHO_A * G * (TOP - air[:, 1])
+    pos.append(air)
+    dens.append(np.asarray(eos.density_from_pressure(p_a + p_background, RHO_A, B, 1.4,
+                                                     p_background)))
+    phase.append(np.full(len(air), AIR))
+    mass.append(np.full(len(air), RHO_A * DP**2))
+  if len(extra):
+    extra = np.asarray(extra, float).reshape(-1, 2)
+    pos.append(extra)
+    dens.append(np.full(len(extra), RHO_W))
+    phase.append(np.full(len(extra), WATER))
+    mass.append(np.full(len(extra), RHO_W * DP**2))
+  pos = np.concatenate(pos)
+  state = make_state(pos, np.zeros_like(pos), np.concatenate(dens), np.concatenate(mass),
+                     np.concatenate(phase), np.full(len(pos), FLUID))
+  return state, phys
+
+
+@pytest.fixture(scope="module")
+def single():
+  return _hydrostatic(False)
+
+
+@pytest.fixture(scope="module")
+def two():
+  return _hydrostatic(True)
+
+
+# --------------------------------------------------------------------------- pressure
+
+@pytest.mark.parametrize("y", [0.1, 0.25])
+def test_hydrostatic_pressure_single_phase(single, y):
+  state, phys = single
+  p = float(probes.pressure_probe([0.3, y], phys)(state))
+  assert p == pytest.approx(RHO_W * G * (H - y), rel=0.01)
+
+
+def test_pressure_probe_reports_gauge_pressure_over_background():
+  state, phys = _hydrostatic(False, p_background=1.0e5)
+  y = 0.15
+  p = float(probes.pressure_probe([0.3, y], phys)(state))
+  assert p == pytest.approx(RHO_W * G * (H - y), rel=0.01)
+  absolute = float(probes.interpolated_pressure(state, np.array([0.3, y], np.float32), phys))
+  assert absolute == pytest.approx(1.0e5 + RHO_W * G * (H - y), rel=1e-3)
+
+
+def test_hydrostatic_pressure_two_phase_gauge_against_ambient_air(two):
+  state, phys = two
+  y = 0.2
+  amb = probes.ambient_point([W, TOP], phys)
+  np.testing.assert_allclose(amb, [W / 2, TOP - 2 * phys.h])
+  p_abs = RHO_W * G * (H - y) + RHO_A * G * (TOP - H)
+  p_amb = RHO_A * G * (TOP - amb[1])
+  gauge = float(probes.pressure_probe([0.3, y], phys, amb)(state))
+  assert gauge == pytest.approx(p_abs - p_amb, rel=0.01)
+  # without an ambient point the probe subtracts only p_background (0 here)
+  absolute = float(probes.pressure_probe([0.3, y], phys)(state))
+  assert absolute == pytest.approx(p_abs, rel=0.01)
+
+
+def test_wall_offset_point_moves_wall_points_inward_by_h():
+  tank = [3.22, 1.0]
+  h = H_FACTOR * 0.03
+  np.testing.assert_allclose(probes.wall_offset_point([3.22, 0.16], tank, h), [3.22 - h, 0.16])
+  np.testing.assert_allclose(probes.wall_offset_point([0.0, 0.5], tank, h), [h, 0.5])
+  np.testing.assert_allclose(probes.wall_offset_point([1.0, 0.0], tank, h), [1.0, h])
+  np.testing.assert_allclose(probes.wall_offset_point([1.0, 1.0], tank, h), [1.0, 1.0 - h])
+  np.testing.assert_allclose(probes.wall_offset_point([0.0, 0.0], tank, h), [h, h])
+  np.testing.assert_allclose(probes.wall_offset_point([1.5, 0.3], tank, h), [1.5, 0.3])
+  point = [3.22, 0.16]
+  probes.wall_offset_point(point, tank, h)
+  assert point == [3.22, 0.16]           # the input is not modified
+
+
+def test_from_config_builds_the_scene_probes():
+  cfg = config.load_scene(os.path.join(ROOT, "configs", "zhou1999_two_phase.toml"))
+  phys = make_physics(dim=2, dp=0.03, gravity=[0.0, -G], water_depth=0.6, two_phase=True,
+                      h_factor=1.5)
+  fns = probes.from_config(cfg, phys)
+  assert list(fns) == ["P", "H1", "S1", "front"]
+  assert all(callable(f) for f in fns.values())
+
+
+# --------------------------------------------------------------------------- level
+
+def test_level_single_phase_flat_surface(single):
+  state, phys = single
+  level = float(probes.level_probe(0.3, TOP, DP, phys)(state))
+  assert abs(level - H) <= DP / 2
+
+
+def test_level_two_phase_flat_surface(two):
+  state, phys = two
+  level = float(probes.level_probe(0.3, TOP, DP, phys)(state))
+  assert abs(level - H) <= DP / 2
+
+
+def test_level_is_zero_where_there_is_no_water(single):
+  state, phys = single
+  assert float(probes.level_probe(W + 0.2, TOP, DP, phys)(state)) == 0.0
+
+
+# --------------------------------------------------------------------------- front
+
+def test_front_of_a_block(single):
+  state, _ = single
+  front = float(probes.front_probe(W + 0.6, DP)(state))
+  assert abs(front - W) <= DP
+
+
+def test_front_ignores_an_isolated_spray_particle():
+  state, _ = _hydrostatic(False, extra=[[W + 0.3, 0.05]])
+  front = float(probes.front_probe(W + 0.6, DP)(state))
+  assert abs(front - W) <= DP
+
+
+def test_front_ignores_a_detached_clump_beyond_a_gap():
+  clump = _lattice(W + 0.2, W + 0.26, 0.0, 0.06)      # 3 x 3 particles, 0.2 m ahead
+  state, _ = _hydrostatic(False, extra=clump)
+  front = float(probes.front_probe(W + 0.6, DP)(state))
+  assert abs(front - W) <= DP
+  # a contiguous tongue of water along the floor does move it
+  tongue = _lattice(W, W + 0.2, 0.0, 0.04)             # 2 rows: 4 particles per column
+  state, _ = _hydrostatic(False, extra=tongue)
+  front = float(probes.front_probe(W + 0.6, DP)(state))
+  assert abs(front - (W + 0.2)) <= DP
+
+
+def test_front_is_zero_without_enough_water_in_any_column(single):
+  state, _ = single
+  # each 2 dp column holds 2 x 20 = 40 water particles
+  assert float(probes.front_probe(W + 0.6, DP, min_particles=41)(state)) == 0.0
+  assert abs(float(probes.front_probe(W + 0.6, DP, min_particles=40)(state)) - W) <= DP
+
+
+def test_front_ignores_air(two):
+  state, _ = two
+  front = float(probes.front_probe(W + 0.6, DP)(state))
+  assert abs(front - W) <= DP

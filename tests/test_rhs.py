@@ -1,0 +1,147 @@
+"""The right-hand side against a plain NumPy double loop, and its conservation laws."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sph2p_jax import kernel, neighbours
+from sph2p_jax.rhs import rhs
+from sph2p_jax.state import AIR, BOUNDARY, FLUID
+
+from helpers import physics_for, random_cloud
+
+
+def numpy_rhs(st, ph):
+  """Eq. 3-8 written out pair by pair, independently of the package's vectorised code."""
+  x, v = np.asarray(st.position), np.asarray(st.velocity)
+  rho, m = np.asarray(st.density), np.asarray(st.mass)
+  phase, kind = np.asarray(st.phase), np.asarray(st.kind)
+  n, h = len(rho), ph.h
+  B, g = float(ph.B), np.asarray(ph.gravity)
+  air = (phase == AIR) & (kind == FLUID) & ph.two_phase
+  rho0 = np.where(air, float(ph.rho0_air), float(ph.rho0_water))
+  gam = np.where(air, float(ph.gamma_air), float(ph.gamma_water))
+  c0 = np.where(air, float(ph.c0_air), float(ph.c0_water))
+  rho_eos = np.where(kind == BOUNDARY, np.maximum(rho, float(ph.rho0_water)), rho)
+  p = B * ((rho_eos / rho0) ** gam - 1)
+  pcoh = float(ph.cohesion_pressure) if ph.two_phase else 0.0
+  drho, acc = np.zeros(n), np.zeros_like(x)
+  eta2 = 0.01 * h * h
+  ad = kernel.normalisation(ph.dim, h)
+  for a in range(n):
+    for b in range(n):
+      if a == b or (kind[a] == BOUNDARY and kind[b] == BOUNDARY):
+        continue
+      r = x[a] - x[b]
+      q = np.linalg.norm(r) / h
+      if q >= 2:
+        continue
+      gradW = ad * (-5 * q / h) * (1 - q / 2) ** 3 * r / (q * h)
+      u = v[a] - v[b]
+      drho[a] += rho[a] * m[b] / rho[b] * u @ gradW
+      if kind[a] == FLUID and kind[b] == FLUID and phase[a] == phase[b]:
+        if ph.diffusion == "fourtakas":
+          rh = rho0[a] * ((1 + rho0[a] * (g @ r) / B) ** (1 / gam[a]) - 1)
+        else:
+          rh = 0.0
+        cb = 0.5 * (c0[a] + c0[b])
+        drho[a] += 2 * float(ph.delta) * h * m[b] * cb * ((rho[a] - rho[b] - rh) / rho[b]) * (r @ gradW) / (r @ r + eta2)
+      if kind[a] == BOUNDARY:
+        continue
+      if ph.pressure_form == "interface":
+        P = (p[a] + p[b]) / (rho[a] * rho[b])
+      else:
+        P = p[a] / rho[a] ** 2 + p[b] / rho[b] ** 2
+      ur = u @ r
+      if ur < 0:
+        mu = h * ur / (r @ r + eta2)
+        P += (-float(ph.visc_alpha) * 0.5 * (c0[a] + c0[b]) * mu) / (0.5 * (rho[a] + rho[b]))
+      if air[a] and air[b]:
+        P -= 2 * pcoh / (rho[a] * rho[b])
+      acc[a] += -m[b] * P * gradW
+  acc = np.where((kind == FLUID)[:, None], acc + g, 0.0)
+  return drho, acc
+
+
+def _pairs(st, ph, fmt="ordered_sparse"):
+  x = np.asarray(st.position)
+  s = neighbours.make_search(st.kind, x.min(0), x.max(0), ph.h, 0.1 * ph.h, fmt=fmt)
+  return s.allocate(st.position).idx, s.each_pair_once
+
+
+@pytest.mark.parametrize("opts", [
+    dict(), dict(pressure_form="printed", diffusion="molteni"), dict(gas_alpha=2.0),
+    dict(two_phase=False)])
+def test_matches_numpy_double_loop(opts):
+  st = random_cloud(n=90, seed=5)
+  if opts.get("two_phase") is False:
+    st = st.replace(phase=jnp.zeros_like(st.phase))
+  ph = physics_for(st, **opts)
+  pairs, once = _pairs(st, ph)
+  d = jax.jit(rhs, static_argnums=3)(st, pairs, ph, once)
+  drho, acc = numpy_rhs(st, ph)
+  scale_rho = np.max(np.abs(drho))
+  np.testing.assert_allclose(np.asarray(d.drho_dt), drho, atol=1e-9 * scale_rho, rtol=1e-8)
+  np.testing.assert_allclose(np.asarray(d.accel), acc, atol=1e-9 * np.max(np.abs(acc)), rtol=1e-8)
+
+
+def test_sparse_and_ordered_sparse_agree():
+  st = random_cloud(n=200, seed=6)
+  ph = physics_for(st, gas_alpha=1.0)
+  d1 = rhs(st, *_pairs(st, ph, "ordered_sparse")[:1], ph, True)
+  d2 = rhs(st, *_pairs(st, ph, "sparse")[:1], ph, False)
+  np.testing.assert_allclose(d1.accel, d2.accel, rtol=1e-10, atol=1e-8)
+  np.testing.assert_allclose(d1.drho_dt, d2.drho_dt, rtol=1e-10, atol=1e-6)
+
+
+@pytest.mark.parametrize("two_phase", [False, True])
+@pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
+def test_momentum_conserved_over_100_steps(two_phase, dtype):
+  """No gravity, no walls: total momentum stays at round-off over 100 steps, mass fixed."""
+  from sph2p_jax import driver, health
+  st = random_cloud(n=144, seed=7, two_phase=two_phase, boundary=False, dtype=dtype, speed=0.3)
+  ph = physics_for(st, gravity=[0.0, 0.0], gas_alpha=1.0 if two_phase else 0.0)
+  x = np.asarray(st.position)
+  s = neighbours.make_search(st.kind, x.min(0) - 1, x.max(0) + 1, ph.h, 0.3 * ph.h)
+  lim = health.Limits(lo=(-5.0, -5.0), hi=(5.0, 5.0), water_band=(0.5, 2), air_band=(0.1, 10))
+  runner = driver.Runner(ph, s, lim, chunk=100)
+  nbrs = runner.allocate(st)
+  hl = health.initial(0.0, dtype)
+  out, _, hl = runner.advance_to(st, nbrs, hl, 1.0)
+  assert int(out.step) == 100 or runner.stats.steps >= 100
+  mom0 = np.sum(np.asarray(st.mass, float)[:, None] * np.asarray(st.velocity, float), axis=0)
+  mom1 = np.sum(np.asarray(out.mass, float)[:, None] * np.asarray(out.velocity, float), axis=0)
+  scale = np.sum(np.asarray(st.mass, float) * np.linalg.norm(np.asarray(st.velocity, float), axis=1))
+  eps = 1e-12 if dtype == jnp.float64 else 2e-5
+  assert np.all(np.abs(mom1 - mom0) < eps * scale)
+  assert np.array_equal(np.asarray(out.mass), np.asarray(st.mass))
+  assert float(np.max(np.abs(np.asarray(out.velocity) - np.asarray(st.velocity)))) > 1e-4  # it moved
+
+
+def test_gas_alpha_zero_is_exactly_uncorrected():
+  st = random_cloud(n=150, seed=8)
+  ph0 = physics_for(st, gas_alpha=0.0)
+  pairs, once = _pairs(st, ph0)
+  d0 = rhs(st, pairs, ph0, once)
+  d1 = rhs(st, pairs, ph0.replace(gas_alpha=jnp.asarray(1.0)), once)
+  # a run with the term compiled in but alpha = 0 equals the uncorrected model bit for bit
+  water_only = rhs(st, pairs, ph0.replace(two_phase=True), once)
+  assert np.array_equal(np.asarray(d0.accel), np.asarray(water_only.accel))
+  air = np.asarray((st.phase == AIR) & (st.kind == FLUID))
+  diff = np.abs(np.asarray(d1.accel) - np.asarray(d0.accel)).max(axis=1)
+  assert diff[air].max() > 1.0 and diff[~air].max() == 0.0  # acts on gas from gas only
+
+
+def test_rhs_is_differentiable_in_coefficients():
+  st = random_cloud(n=100, seed=9)
+  ph = physics_for(st, gas_alpha=0.5)
+  pairs, once = _pairs(st, ph)
+  def f(alpha, delta):
+    d = rhs(st, pairs, ph.replace(gas_alpha=alpha, delta=delta), once)
+    return jnp.sum(d.accel**2) + jnp.sum(d.drho_dt**2)
+  g = jax.grad(f, argnums=(0, 1))(jnp.asarray(0.5), jnp.asarray(0.1))
+  eps = 1e-5
+  fd = (f(0.5 + eps, 0.1) - f(0.5 - eps, 0.1)) / (2 * eps)
+  assert float(g[0]) == pytest.approx(float(fd), rel=1e-5)
+  fd = (f(0.5, 0.1 + eps) - f(0.5, 0.1 - eps)) / (2 * eps)
+  assert float(g[1]) == pytest.approx(float(fd), rel=1e-5)
