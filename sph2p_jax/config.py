@@ -132,12 +132,17 @@ def _suggest(name: str, valid) -> str:
 
 def _number(key: str, value, spec: Key, integer: bool):
   if isinstance(value, bool) or not isinstance(value, (int, float)):
-    raise ConfigError(key, f"must be a {'integer' if integer else 'number'}, "
+    raise ConfigError(key, f"must be {'an integer' if integer else 'a number'}, "
                            f"got {type(value).__name__} {value!r}")
   if integer and not isinstance(value, int):
     raise ConfigError(key, f"must be an integer, got {value!r}")
-  if not math.isfinite(value):
-    raise ConfigError(key, f"must be finite, got {value!r}")
+  try:
+    finite = math.isfinite(value)
+  except OverflowError:
+    finite = False
+  if not finite:
+    shown = value if isinstance(value, float) else f"an integer of {len(str(value))} digits"
+    raise ConfigError(key, f"must be finite, got {shown}")
   if spec.lo is not None and (value < spec.lo or (spec.lo_open and value <= spec.lo)):
     word = "greater than" if spec.lo_open else "at least"
     raise ConfigError(key, f"must be {word} {spec.lo:g}, got {value!r}")

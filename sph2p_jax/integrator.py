@@ -1,6 +1,8 @@
 """Verlet time integration with a periodic Euler step (paper eq. 12-14), as lax.scan chunks.
 
 Verlet (eq. 12):  v^{n+1} = v^{n-1} + 2 dt a^n,  rho^{n+1} = rho^{n-1} + 2 dt D^n
+                  (with a variable step the leap spans dt_{n-1} + dt_n instead of 2 dt,
+                  which is eq. 12 when dt is constant and exact for constant rates)
 Euler (eq. 13), every ``verlet_steps`` steps (and at step 0):
                   v^{n+1} = v^n + dt a^n,        rho^{n+1} = rho^n + dt D^n
 Both:             r^{n+1} = r^n + dt v^n + dt^2 a^n / 2
@@ -38,7 +40,7 @@ def advance(state: ParticleState, d: Derivatives, dt, physics: Physics) -> Parti
   boundary = state.kind == BOUNDARY
   v_base = jnp.where(euler, state.velocity, state.velocity_prev)
   rho_base = jnp.where(euler, state.density, state.density_prev)
-  factor = jnp.where(euler, dt, 2.0 * dt)
+  factor = jnp.where(euler, dt, state.dt_prev + dt)
   velocity = v_base + factor * d.accel
   density = rho_base + factor * d.drho_dt
   position = state.position + dt * state.velocity + 0.5 * dt**2 * d.accel
@@ -47,7 +49,8 @@ def advance(state: ParticleState, d: Derivatives, dt, physics: Physics) -> Parti
   density = jnp.where(boundary, jnp.maximum(density, physics.rho0_water), density)
   return state.replace(position=position, velocity=velocity, density=density,
                        velocity_prev=state.velocity, density_prev=state.density,
-                       time=state.time + dt, step=state.step + 1)
+                       time=state.time + dt, step=state.step + 1,
+                       dt_prev=jnp.asarray(dt, state.dt_prev.dtype))
 
 
 def make_chunk(physics: Physics, search, length: int,

@@ -29,8 +29,9 @@ def provenance() -> dict:
   from sph2p_jax import __version__
   try:
     here = os.path.dirname(os.path.abspath(__file__))
-    commit = subprocess.run(["git", "-C", here, "rev-parse", "HEAD"], capture_output=True,
-                            text=True, timeout=5).stdout.strip() or None
+    res = subprocess.run(["git", "-C", here, "rev-parse", "HEAD"], capture_output=True,
+                         text=True, timeout=5)
+    commit = res.stdout.strip() if res.returncode == 0 and res.stdout.strip() else None
   except (OSError, subprocess.SubprocessError):
     commit = None
   return {"package": "sph2p_jax", "version": __version__, "git_commit": commit,

@@ -1,7 +1,7 @@
 """One run of a scene to its directory: the work behind `python -m sph2p_jax run`."""
 from __future__ import annotations
 
-import math
+import csv
 import os
 import sys
 import time
@@ -95,17 +95,25 @@ def run(cfg: dict, out_dir: str, *, progress: bool = True, force: bool = False) 
         "neighbour_reallocations": st.reallocations, "compile_s": st.compile_s,
         "run_s": st.run_s, "wall_s": time.perf_counter() - t_wall,
         "particle_steps_per_s": st.particle_steps_per_s(n)})
-    try:
-      rows = np.genfromtxt(os.path.join(out_dir, "probes.csv"), delimiter=",", names=True)
-      rows = np.atleast_1d(rows)
-      pname, gauges = zhou_gauges(cfg)
-      if rows.size >= 2 and (pname or gauges):
-        series = {nm: rows[nm] for nm in rows.dtype.names if nm != "t"}
-        summary["zhou"] = metrics.zhou_metrics(rows["t"], series, pname, gauges)
-    except (OSError, ValueError):
-      pass
+    pname, gauges = zhou_gauges(cfg)
+    times, series = _read_probes(os.path.join(out_dir, "probes.csv"))
+    if len(times) >= 2 and (pname or gauges):
+      summary["zhou"] = metrics.zhou_metrics(times, series, pname, gauges)
     output.write_summary(out_dir, summary)
   return summary
+
+
+def _read_probes(path: str):
+  """probes.csv back as (t [T], name -> [T]); empty if it cannot be read."""
+  try:
+    with open(path, newline="") as f:
+      rows = list(csv.reader(f))
+  except OSError:
+    return np.zeros(0), {}
+  if len(rows) < 2:
+    return np.zeros(0), {}
+  values = np.asarray([[float(v) for v in r] for r in rows[1:]], float)
+  return values[:, 0], {name: values[:, i] for i, name in enumerate(rows[0]) if i > 0}
 
 
 def _progress(t_end: float, enabled: bool):

@@ -12,6 +12,7 @@ Fields (N particles, d dimensions, dtype float32 unless float64 is chosen):
   kind            [N]    int8    FLUID = 0 or BOUNDARY = 1
   time            []     s       simulated time t^n
   step            []     int32   steps taken; the Euler step fires when step % verlet_steps == 0
+  dt_prev         []     s       the previous step's dt (the Verlet leap spans dt_prev + dt)
 
 Boundary particles are DualSPHysics' dynamic boundary particles: they keep their
 position and zero velocity, and only their density evolves.
@@ -42,6 +43,7 @@ class ParticleState:
   kind: jax.Array
   time: jax.Array
   step: jax.Array
+  dt_prev: jax.Array
 
   @property
   def n(self) -> int:
@@ -71,7 +73,8 @@ def make_state(position, velocity, density, mass, phase, kind, dtype=jnp.float32
       mass=jnp.asarray(np.asarray(mass), dtype),
       phase=jnp.asarray(np.asarray(phase), jnp.int8),
       kind=jnp.asarray(np.asarray(kind), jnp.int8),
-      time=jnp.asarray(time, dtype), step=jnp.asarray(0, jnp.int32))
+      time=jnp.asarray(time, dtype), step=jnp.asarray(0, jnp.int32),
+      dt_prev=jnp.asarray(0.0, dtype))
 
 
 def counts(state: ParticleState) -> dict:

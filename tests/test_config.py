@@ -224,8 +224,6 @@ def test_float_for_integer_key():
   assert _validate_error(raw) == "scene.boundary_layers: must be an integer, got 2.5"
 
 
-@pytest.mark.xfail(reason="config.py _number: the message reads 'must be a integer' "
-                          "(article not adapted to 'integer')")
 def test_bool_for_integer_key_message_grammar():
   raw = _raw()
   raw["scene"]["boundary_layers"] = True
@@ -263,9 +261,6 @@ def test_nan_in_a_vector(tmp_path):
   assert str(err) == "scene.tank[0]: must be finite, got nan"
 
 
-@pytest.mark.xfail(reason="config.py _number: math.isfinite(int) raises OverflowError "
-                          "for a TOML integer beyond float range (tomllib returns Python "
-                          "ints of any size), so the CLI crashes with a traceback")
 def test_integer_beyond_float_range_is_a_config_error(tmp_path):
   _error(tmp_path, GOOD.replace("t_end = 0.5", "t_end = 1" + "0" * 400))
 

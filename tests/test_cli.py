@@ -1,0 +1,255 @@
+"""End to end: `python -m sph2p_jax run` on a coarse, short Zhou scene, then `plot`.
+
+The run is done once per module (a subprocess, ~20 s) and shared by the tests below.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+
+import h5py
+import numpy as np
+import pytest
+
+from sph2p_jax import cli, config, output
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCENE = os.path.join("configs", "zhou1999_two_phase.toml")
+OVERRIDES = ["scene.dp=0.06", "time.t_end=0.05"]
+EVERY = 0.005
+N_ROWS = 10                           # 0.05 s / output.every
+FILES = ("probes.csv", "results.h5", "results.xdmf", "config.toml", "summary.json")
+
+
+def _cli(*args, timeout=600):
+  env = dict(os.environ)
+  env["PYTHONPATH"] = ROOT + os.pathsep + env.get("PYTHONPATH", "")
+  env.setdefault("MPLBACKEND", "Agg")
+  return subprocess.run([sys.executable, "-m", "sph2p_jax", *args], cwd=ROOT, env=env,
+                        capture_output=True, text=True, timeout=timeout)
+
+
+def _run_args(out):
+  args = ["run", SCENE, "--out", out]
+  for o in OVERRIDES:
+    args += ["--set", o]
+  return args + ["--no-progress"]
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+  out = str(tmp_path_factory.mktemp("cli") / "zhou")
+  proc = _cli(*_run_args(out))
+  return out, proc
+
+
+@pytest.fixture(scope="module")
+def summary(run_dir):
+  with open(os.path.join(run_dir[0], "summary.json")) as f:
+    return json.load(f)
+
+
+@pytest.fixture(scope="module")
+def probe_rows(run_dir):
+  with open(os.path.join(run_dir[0], "probes.csv")) as f:
+    return list(csv.reader(f))
+
+
+def test_run_exits_0(run_dir):
+  out, proc = run_dir
+  assert proc.returncode == 0, proc.stderr[-3000:]
+  assert "Traceback" not in proc.stderr
+  assert proc.stdout.startswith("done: ")
+  assert f"outputs in {out}" in proc.stdout
+
+
+def test_every_output_file_exists(run_dir):
+  out, _ = run_dir
+  for name in FILES:
+    path = os.path.join(out, name)
+    assert os.path.isfile(path) and os.path.getsize(path) > 0, name
+  assert not [n for n in os.listdir(out) if n.endswith(".tmp")]
+
+
+def test_probes_csv(probe_rows):
+  assert probe_rows[0] == ["t", "P", "H1", "S1", "front"]
+  body = np.array([[float(x) for x in r] for r in probe_rows[1:]])
+  assert body.shape == (N_ROWS, 5)
+  np.testing.assert_allclose(body[:, 0], EVERY * np.arange(1, N_ROWS + 1), rtol=0, atol=1e-9)
+  assert np.all(np.isfinite(body))
+  # in 0.05 s the front has barely left x = 1.2 m: the gauges at 2.2 m and 2.7 m are dry,
+  # and the impact wall feels only the air (|p| << rho g H = 5.9 kPa)
+  front = body[:, 4]
+  assert np.all(np.abs(front - 1.2) < 0.06), front
+  assert np.all(np.diff(front) >= -1e-6), "the front must not recede while it collapses"
+  np.testing.assert_array_equal(body[:, 2:4], 0.0)
+  assert np.all(np.abs(body[:, 1]) < 500.0), body[:, 1]
+
+
+def test_summary(summary):
+  assert summary["status"] == "completed"
+  n = summary["particles"]
+  assert n["total"] == n["boundary"] + n["water"] + n["air"]
+  assert n["water"] == 20 * 10                     # 1.2 m x 0.6 m at dp = 0.06
+  assert n["water"] + n["air"] == 54 * 17          # round(3.22/0.06) x round(1.0/0.06)
+  cfg = config.load_scene(os.path.join(ROOT, SCENE), OVERRIDES)
+  assert n["total"] == config.estimate_particles(cfg)
+  assert summary["steps"] > 0 and summary["chunks"] > 0
+  assert summary["compile_s"] > 0 and summary["run_s"] > 0
+  assert summary["t_end_s"] == 0.05
+  assert summary["particle_steps_per_s"] == pytest.approx(
+      n["total"] * summary["steps"] / summary["run_s"], rel=1e-9)
+  # the acoustic CFL step is ~ 0.2 h / c: a few hundred steps at least in 0.05 s
+  assert summary["steps"] >= 100
+
+
+def test_config_toml_is_the_resolved_scene(run_dir):
+  out, _ = run_dir
+  expected = config.load_scene(os.path.join(ROOT, SCENE), OVERRIDES)
+  assert config.load_scene(os.path.join(out, "config.toml")) == expected
+  assert expected["scene"]["dp"] == 0.06 and expected["time"]["t_end"] == 0.05
+
+
+def test_results_h5_matches_csv_and_summary(run_dir, probe_rows, summary):
+  out, _ = run_dir
+  run = output.read_run(out)
+  body = np.array([[float(x) for x in r] for r in probe_rows[1:]])
+  for k, name in enumerate(probe_rows[0]):
+    np.testing.assert_array_equal(run["probes"][name], body[:, k])
+  snaps = run["snapshots"]
+  assert [s["time"] for s in snaps] == [0.0, 0.05]   # t = 0 and t_end (snapshot_every)
+  assert snaps[0]["step"] == 0 and snaps[-1]["step"] == summary["steps"]
+  n = summary["particles"]
+  for s in snaps:
+    assert s["position"].shape == (n["total"], 2)
+    assert int((s["kind"] == 1).sum()) == n["boundary"]
+    assert int(((s["kind"] == 0) & (s["phase"] == 0)).sum()) == n["water"]
+    assert int(((s["kind"] == 0) & (s["phase"] == 1)).sum()) == n["air"]
+  # walls do not move, fluid does
+  wall = snaps[0]["kind"] == 1
+  np.testing.assert_array_equal(snaps[0]["position"][wall], snaps[-1]["position"][wall])
+  assert np.abs(snaps[-1]["velocity"][~wall]).max() > 0.01
+  with open(os.path.join(out, "config.toml")) as f:
+    assert run["config"] == f.read()
+  assert run["summary"] == summary
+
+
+def test_xdmf_names_existing_datasets(run_dir, summary):
+  out, _ = run_dir
+  root = ET.parse(os.path.join(out, "results.xdmf")).getroot()
+  grids = root.findall("Domain/Grid/Grid")
+  assert len(grids) == 2
+  n = summary["particles"]["total"]
+  checked = 0
+  with h5py.File(os.path.join(out, "results.h5"), "r") as f:
+    for g in grids:
+      assert int(g.find("Topology").get("NumberOfElements")) == n
+      for item in g.iter("DataItem"):
+        assert item.get("Format") == "HDF"
+        file, path = item.text.strip().split(":", 1)
+        assert file == "results.h5"
+        assert path in f, path
+        dims = tuple(int(x) for x in item.get("Dimensions").split())
+        assert f[path].shape == dims, path
+        assert f[path].dtype.itemsize == int(item.get("Precision")), path
+        checked += 1
+  assert checked == 2 * 6
+
+
+def test_rerun_without_force_exits_2_and_keeps_files(run_dir):
+  out, _ = run_dir
+  before = {}
+  for name in FILES:
+    path = os.path.join(out, name)
+    with open(path, "rb") as f:
+      before[name] = (f.read(), os.stat(path).st_mtime_ns)
+  proc = _cli(*_run_args(out))
+  assert proc.returncode == 2
+  lines = proc.stderr.strip().splitlines()
+  assert len(lines) == 1, proc.stderr
+  assert lines[0].startswith("error: ") and "--force" in lines[0] and out in lines[0]
+  assert "Traceback" not in proc.stderr
+  for name, (data, mtime) in before.items():
+    path = os.path.join(out, name)
+    with open(path, "rb") as f:
+      assert f.read() == data, name
+    assert os.stat(path).st_mtime_ns == mtime, name
+
+
+def test_bad_scene_exits_2_with_one_line(tmp_path):
+  with open(os.path.join(ROOT, SCENE)) as f:
+    text = f.read().replace("dp = 0.03", "dpp = 0.03")
+  scene = tmp_path / "bad.toml"
+  scene.write_text(text)
+  out = tmp_path / "never"
+  proc = _cli("run", str(scene), "--out", str(out), "--no-progress", timeout=120)
+  assert proc.returncode == 2
+  assert proc.stderr == "error: scene.dpp: unknown key (did you mean 'dp'?)\n"
+  assert proc.stdout == ""
+  assert not out.exists()
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--set", "scene.dp"], "error: scene.dp: an override must read KEY=VALUE"),
+    (["--set", "scene.dp=-1"], "error: scene.dp: must be greater than 0, got -1"),
+    (["--set", "output.snapshot_every=0.007"],
+     "error: output.snapshot_every: must be a whole multiple of output.every = 0.005 s"),
+])
+def test_bad_overrides_exit_2_in_process(capsys, tmp_path, args, message):
+  rc = cli.main(["run", os.path.join(ROOT, SCENE), "--out", str(tmp_path / "o"), *args])
+  err = capsys.readouterr().err
+  assert rc == 2
+  assert err.endswith("\n") and err.count("\n") == 1
+  assert err.startswith(message), err
+  assert not (tmp_path / "o").exists()
+
+
+def test_missing_scene_exits_2_in_process(capsys, tmp_path):
+  rc = cli.main(["run", str(tmp_path / "nope.toml")])
+  assert rc == 2
+  assert capsys.readouterr().err == f"error: scene file not found: {tmp_path / 'nope.toml'}\n"
+
+
+def test_plot_writes_the_figures(run_dir, capsys):
+  out, _ = run_dir
+  assert cli.main(["plot", out]) == 0
+  stdout = capsys.readouterr().out
+  for name in ("profiles.png", "pressure.png", "levels.png"):
+    path = os.path.join(out, "figures", name)
+    assert os.path.isfile(path), name
+    with open(path, "rb") as f:
+      assert f.read(8) == b"\x89PNG\r\n\x1a\n", name
+    assert os.path.getsize(path) > 10_000, name
+    assert path in stdout
+
+
+def test_plot_of_a_directory_without_a_run_exits_2(tmp_path, capsys):
+  assert cli.main(["plot", str(tmp_path)]) == 2
+  err = capsys.readouterr().err
+  assert err == f"error: {tmp_path} holds no results.h5: is it a run directory?\n"
+
+
+@pytest.mark.skipif(shutil.which("pvpython") is None,
+                    reason="ParaView's pvpython is not on PATH")
+def test_paraview_reads_the_xdmf(run_dir, summary, tmp_path):
+  out, _ = run_dir
+  script = tmp_path / "pv.py"
+  script.write_text(
+      "import sys\n"
+      "from paraview.simple import XDMFReader\n"
+      "r = XDMFReader(FileNames=[sys.argv[1]])\n"
+      "r.UpdatePipeline(time=0.05)\n"
+      "print('POINTS', r.GetDataInformation().GetNumberOfPoints())\n"
+      "print('TIMES', list(r.TimestepValues))\n")
+  proc = subprocess.run(["pvpython", str(script), os.path.join(out, "results.xdmf")],
+                        capture_output=True, text=True, timeout=300)
+  assert proc.returncode == 0, proc.stderr
+  points = [l for l in proc.stdout.splitlines() if l.startswith("POINTS")]
+  assert points and int(points[-1].split()[1]) == summary["particles"]["total"]
+  times = [l for l in proc.stdout.splitlines() if l.startswith("TIMES")]
+  assert times and "0.05" in times[-1]

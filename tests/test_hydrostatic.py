@@ -1,0 +1,78 @@
+"""Tanks at rest: after 1 s of settling the water holds rho g (H - y) and stays still."""
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sph2p_jax import api
+from sph2p_jax.rhs import particle_fields
+from sph2p_jax.state import AIR, FLUID, WATER
+
+H = 0.3
+
+
+def _settle(air: bool, dim: int = 2, t_end: float = 1.0, dp: float = 0.02, **scene):
+  tank = [0.6, 0.4] if dim == 2 else [0.2, 0.2, 0.2]
+  depth = H if dim == 2 else 0.15
+  size = [tank[0], depth] if dim == 2 else [0.2, 0.2, depth]
+  cfg = {"scene": {"dim": dim, "dp": dp, "tank": tank, "air": air,
+                   "water": [{"origin": [0.0] * dim, "size": size}], **scene},
+         "time": {"t_end": t_end}}
+  sc = api.build(cfg)
+  sol = api.simulate(sc, t_end, probes={}, every=t_end / 4)
+  return sc, sol, depth
+
+
+def _check(sc, sol, depth, dp, tol=0.03):
+  s = sol.state
+  p = np.asarray(particle_fields(s, sc.physics).pressure)
+  x = np.asarray(s.position)
+  kind, phase = np.asarray(s.kind), np.asarray(s.phase)
+  water = (kind == FLUID) & (phase == WATER)
+  air = (kind == FLUID) & (phase == AIR)
+  p_ambient = p[air].mean() if air.any() else 0.0
+  y = x[:, -1]
+  sel = water & (y > 2 * dp) & (y < depth - 3 * dp)
+  ref = 1000.0 * 9.81 * (depth - y[sel])
+  err = np.abs(p[sel] - p_ambient - ref) / ref
+  speed = np.linalg.norm(np.asarray(s.velocity), axis=1)
+  lo, hi = np.asarray(sc.limits.lo) + sc.config["scene"]["boundary_layers"] * dp, \
+      np.asarray(sc.limits.hi) - sc.config["scene"]["boundary_layers"] * dp
+  inside = np.all((x[kind == FLUID] >= lo) & (x[kind == FLUID] <= hi), axis=1)
+  return err, speed[water].max() / np.sqrt(9.81 * depth), inside.all()
+
+
+def test_single_phase_tank_at_rest():
+  sc, sol, depth = _settle(air=False)
+  err, vmax, inside = _check(sc, sol, depth, 0.02)
+  assert np.percentile(err, 95) < 0.03 and err.mean() < 0.02
+  assert vmax < 0.02
+  assert inside
+
+
+def test_two_phase_tank_at_rest():
+  sc, sol, depth = _settle(air=True)
+  err, vmax, inside = _check(sc, sol, depth, 0.02)
+  assert np.percentile(err, 95) < 0.03 and err.mean() < 0.02
+  assert vmax < 0.02
+  assert inside
+
+
+def test_three_d_box_at_rest():
+  sc, sol, depth = _settle(air=False, dim=3, t_end=0.3, dp=0.025)
+  err, vmax, inside = _check(sc, sol, depth, 0.025, tol=0.05)
+  assert vmax < 0.02
+  assert inside
+  assert err.mean() < 0.05
+
+
+def test_paper_h_factor_biases_pressure_by_lattice_normalisation():
+  """With h = 1.25 dp (the printed value) the discrete gradient of a square lattice sums
+  to 0.9665 instead of 1 (docs/model.md), so the column settles ~3.5% over hydrostatic."""
+  sc, sol, depth = _settle(air=False, t_end=0.3, h_factor=1.25)
+  err, _, _ = _check(sc, sol, depth, 0.02)
+  s = sol.state
+  p = np.asarray(particle_fields(s, sc.physics).pressure)
+  y = np.asarray(s.position[:, 1])
+  sel = (np.asarray(s.kind) == FLUID) & (y > 0.04) & (y < depth - 0.06)
+  ratio = np.mean(p[sel] / (1000 * 9.81 * (depth - y[sel])))
+  assert 1.01 < ratio < 1.08

@@ -1,0 +1,216 @@
+"""RunWriter / read_run round trip, the XDMF index, the summary and provenance."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import re
+import subprocess
+import sys
+import textwrap
+import xml.etree.ElementTree as ET
+
+import h5py
+import numpy as np
+import pytest
+
+from sph2p_jax import output
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+NAMES = ["P", "H1", "front"]
+CONFIG = '[scene]\ndp = 0.05\ntank = [3.22, 1.0]\nname = "quote \\" and ünïcode"\n'
+
+
+def _arrays(rng, n, dim):
+  return {"position": rng.random((n, dim)), "velocity": rng.normal(size=(n, dim)),
+          "density": 1000.0 + rng.random(n), "pressure": rng.normal(size=n) * 1e3,
+          "phase": rng.integers(0, 2, n).astype(np.int8),
+          "kind": rng.integers(0, 2, n).astype(np.int8)}
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory):
+  """A run directory written by RunWriter: 4 probe rows, 3 snapshots (2-D)."""
+  d = str(tmp_path_factory.mktemp("run") / "out")
+  rng = np.random.default_rng(1)
+  rows = [(0.01 * (k + 1), {"P": rng.normal() * 1e3, "H1": rng.random(),
+                            "front": 1.2 + 0.1 * k}) for k in range(4)]
+  snaps = [(0.0, 0, _arrays(rng, 7, 2)), (0.02, 55, _arrays(rng, 7, 2)),
+           (0.04, 111, _arrays(rng, 7, 2))]
+  w = output.RunWriter(d, NAMES, CONFIG, 2)
+  w.snapshot(*snaps[0])
+  for k, (t, v) in enumerate(rows):
+    w.probe_row(t, v)
+    if k in (1, 3):
+      w.snapshot(*snaps[1 + k // 2])
+  w.close()
+  w.close()                     # closing twice is harmless
+  return d, rows, snaps
+
+
+def test_files_written(written):
+  d, _, _ = written
+  for name in ("config.toml", "probes.csv", "results.h5", "results.xdmf"):
+    assert os.path.isfile(os.path.join(d, name)), name
+  assert not os.path.exists(os.path.join(d, "results.xdmf.tmp"))
+  with open(os.path.join(d, "config.toml")) as f:
+    assert f.read() == CONFIG
+
+
+def test_probes_csv_rows(written):
+  d, rows, _ = written
+  with open(os.path.join(d, "probes.csv")) as f:
+    table = list(csv.reader(f))
+  assert table[0] == ["t"] + NAMES
+  assert len(table) == 1 + len(rows)
+  for line, (t, v) in zip(table[1:], rows):
+    assert [float(x) for x in line] == [t] + [v[n] for n in NAMES]   # repr: exact
+
+
+def test_read_run_gives_back_probes_and_snapshots(written):
+  d, rows, snaps = written
+  run = output.read_run(d)
+  assert set(run["probes"]) == {"t", *NAMES}
+  np.testing.assert_array_equal(run["probes"]["t"], [t for t, _ in rows])
+  for n in NAMES:
+    np.testing.assert_array_equal(run["probes"][n], [v[n] for _, v in rows])
+  assert len(run["snapshots"]) == len(snaps)
+  for got, (t, step, arrays) in zip(run["snapshots"], snaps):
+    assert got["time"] == t and got["step"] == step
+    for name in output.FIELDS:
+      np.testing.assert_array_equal(got[name], arrays[name])
+      assert got[name].dtype == arrays[name].dtype, name
+  assert run["config"] == CONFIG
+  assert run["provenance"]["package"] == "sph2p_jax"
+  assert run["summary"] is None
+
+
+def test_xdmf_is_valid_with_one_grid_per_snapshot(written):
+  d, _, snaps = written
+  root = ET.parse(os.path.join(d, "results.xdmf")).getroot()
+  assert root.tag == "Xdmf"
+  collection = root.find("Domain/Grid")
+  assert collection.get("GridType") == "Collection"
+  assert collection.get("CollectionType") == "Temporal"
+  grids = collection.findall("Grid")
+  assert len(grids) == len(snaps)
+  assert [float(g.find("Time").get("Value")) for g in grids] == [t for t, _, _ in snaps]
+  with h5py.File(os.path.join(d, "results.h5"), "r") as f:
+    for g in grids:
+      assert g.find("Topology").get("NumberOfElements") == "7"
+      assert g.find("Geometry").get("GeometryType") == "XY"
+      items = g.findall(".//DataItem")
+      assert len(items) == 1 + 5                     # geometry + 5 attributes
+      for item in items:
+        file, path = item.text.split(":")
+        assert file == "results.h5"
+        ds = f[path]
+        assert tuple(int(x) for x in item.get("Dimensions").split()) == ds.shape
+        assert int(item.get("Precision")) == ds.dtype.itemsize, path
+        kind = "Float" if ds.dtype.kind == "f" else "Char"
+        assert item.get("NumberType") == kind, path
+      names = {a.get("Name") for a in g.findall("Attribute")}
+      assert names == {"velocity", "density", "pressure", "phase", "kind"}
+
+
+def test_xdmf_3d_geometry(tmp_path):
+  w = output.RunWriter(str(tmp_path), [], "", 3)
+  w.snapshot(0.5, 3, _arrays(np.random.default_rng(0), 4, 3))
+  w.close()
+  root = ET.parse(tmp_path / "results.xdmf").getroot()
+  grid = root.find("Domain/Grid/Grid")
+  assert grid.find("Geometry").get("GeometryType") == "XYZ"
+  assert grid.find("Geometry/DataItem").get("Dimensions") == "4 3"
+  run = output.read_run(str(tmp_path))
+  assert set(run["probes"]) == {"t"} and run["probes"]["t"].size == 0
+  assert run["snapshots"][0]["position"].shape == (4, 3)
+
+
+def test_read_run_while_the_writer_is_open(tmp_path):
+  w = output.RunWriter(str(tmp_path), ["P"], "", 2)
+  try:
+    w.probe_row(0.1, {"P": 1.5})
+    w.snapshot(0.1, 9, _arrays(np.random.default_rng(2), 3, 2))
+    run = output.read_run(str(tmp_path))
+    np.testing.assert_array_equal(run["probes"]["P"], [1.5])
+    assert len(run["snapshots"]) == 1 and run["snapshots"][0]["step"] == 9
+  finally:
+    w.close()
+
+
+def test_a_killed_writer_keeps_completed_rows_and_snapshots(tmp_path):
+  """The process dies (os._exit, no close): every flushed row and snapshot stays readable."""
+  d = str(tmp_path / "killed")
+  code = textwrap.dedent(f"""
+      import os, numpy as np
+      from sph2p_jax import output
+      w = output.RunWriter({d!r}, ["P"], "", 2)
+      z = np.zeros((5, 2)); s = np.zeros(5); i = np.zeros(5, np.int8)
+      arrays = dict(position=z, velocity=z, density=s, pressure=s, phase=i, kind=i)
+      for k in range(3):
+        w.probe_row(0.1 * (k + 1), {{"P": float(k)}})
+        w.snapshot(0.1 * (k + 1), k, arrays)
+      os._exit(0)
+  """)
+  env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""),
+             JAX_PLATFORMS="cpu")
+  proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                        env=env, timeout=120)
+  assert proc.returncode == 0, proc.stderr
+  run = output.read_run(d)
+  np.testing.assert_array_equal(run["probes"]["P"], [0.0, 1.0, 2.0])
+  assert [s["step"] for s in run["snapshots"]] == [0, 1, 2]
+  with open(os.path.join(d, "probes.csv")) as f:
+    assert len(f.read().splitlines()) == 4
+  grids = ET.parse(os.path.join(d, "results.xdmf")).getroot().findall("Domain/Grid/Grid")
+  assert len(grids) == 3
+
+
+def test_read_run_of_a_directory_without_results(tmp_path):
+  with pytest.raises(FileNotFoundError, match="no results.h5"):
+    output.read_run(str(tmp_path))
+
+
+def test_write_summary_is_json_with_numpy_numbers(tmp_path, written):
+  summary = {"steps": 12, "run_s": np.float32(0.5), "rate": np.float64(2.5),
+             "particles": {"total": 3}}
+  output.write_summary(str(tmp_path), summary)
+  with open(tmp_path / "summary.json") as f:
+    back = json.load(f)
+  assert back == {"steps": 12, "run_s": 0.5, "rate": 2.5, "particles": {"total": 3}}
+  assert not os.path.exists(tmp_path / "summary.json.tmp")
+
+
+def test_snapshot_arrays_are_host_float64_and_int8():
+  from sph2p_jax import eos
+  from sph2p_jax.params import make_physics
+  from sph2p_jax.state import make_state
+  phys = make_physics(dim=2, dp=0.05, gravity=[0.0, -9.81], water_depth=0.5,
+                      two_phase=False, h_factor=1.5)
+  rho = np.array([1000.0, 1001.0, 999.0, 1002.0])
+  state = make_state(np.zeros((4, 2)), np.ones((4, 2)), rho, np.ones(4), np.zeros(4),
+                     np.array([0, 0, 1, 1]))
+  arrays = output.snapshot_arrays(state, phys)
+  assert set(arrays) == set(output.FIELDS)
+  for name in ("position", "velocity", "density", "pressure"):
+    assert arrays[name].dtype == np.float64, name
+  assert arrays["phase"].dtype == np.int8 and arrays["kind"].dtype == np.int8
+  # walls (kind 1) take the water EOS with density floored at rho0
+  expected = np.asarray(eos.tait_pressure(np.array([1000.0, 1001.0, 1000.0, 1002.0]),
+                                          1000.0, float(phys.B), 7.0))
+  np.testing.assert_allclose(arrays["pressure"], expected, rtol=1e-4, atol=1e-2)
+
+
+def test_provenance_fields():
+  prov = output.provenance()
+  assert prov["package"] == "sph2p_jax"
+  assert re.fullmatch(r"\d+\.\d+\.\d+.*", prov["version"])
+  assert prov["jax"] and prov["device"]
+
+
+def test_provenance_git_commit_is_none_when_git_fails(monkeypatch):
+  def failed(*args, **kwargs):
+    return subprocess.CompletedProcess(args[0], 128, stdout="HEAD\n",
+                                       stderr="fatal: ambiguous argument 'HEAD'\n")
+  monkeypatch.setattr(output.subprocess, "run", failed)
+  assert output.provenance()["git_commit"] is None
