@@ -90,7 +90,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
   "numerics": {
     "precision": Key("str", "float32", choices=("float32", "float64")),
     "skin": Key("float", 0.3, lo=0.0, hi=5.0, doc="neighbour skin in units of h"),
-    "neighbour_format": Key("str", "ordered_sparse", choices=("ordered_sparse", "sparse")),
+    "neighbour_format": Key("str", "dense",
+                            choices=("ordered_sparse", "sparse", "dense"),
+                            doc="pair layout (docs/performance.md measures each)"),
     "neighbour_method": Key("str", "auto", choices=("auto", "cell_list", "all_pairs")),
     "capacity_multiplier": Key("float", 1.3, lo=1.0, hi=10.0,
                                doc="neighbour buffer size over the pairs at allocation"),

@@ -21,9 +21,13 @@ from __future__ import annotations
 def hydrostatic_density_difference(rho0, B, gamma, g_dot_r):
   """rho^H_a - rho^H_b for a pair in hydrostatic balance (Fourtakas et al. 2019).
 
-  p^H_a - p^H_b = rho0 g . r_ab, so rho^H_ab = rho0 [(1 + rho0 g . r_ab / B)^(1/gamma) - 1].
+  p^H_a - p^H_b = rho0 g . r_ab, and rho^H_ab = rho0 [(1 + rho0 g . r_ab / B)^(1/gamma) - 1]
+  = rho0^2 g . r_ab / (gamma B) to first order. The first-order form is used: over a
+  kernel support rho0 g . r_ab / B is below 1e-2, so the neglected term is below 1e-4 of
+  a density difference that is itself 1e-3 of rho0; it is exactly antisymmetric and
+  needs no power per pair (which cost 40% of the right-hand side).
   """
-  return rho0 * ((1.0 + rho0 * g_dot_r / B) ** (1.0 / gamma) - 1.0)
+  return rho0 * rho0 * g_dot_r / (gamma * B)
 
 
 def pair_terms(*, rho_a, rho_b, vol_a, vol_b, F, ur, r2, cbar, diffuse, delta, h, eta2,
@@ -33,7 +37,7 @@ def pair_terms(*, rho_a, rho_b, vol_a, vol_b, F, ur, r2, cbar, diffuse, delta, h
   F: (dW/dr)/r of the pair; ur = u_ab . r_ab; r2 = |r_ab|^2; diffuse: 1 where eq. 4 applies;
   rho_hydro: the hydrostatic part of rho_a - rho_b, removed from the diffused difference
   (0 for the paper's Molteni-Colagrossi form; see hydrostatic_density_difference), and
-  rho_hydro_ba that of rho_b - rho_a (not exactly -rho_hydro: the EOS is nonlinear).
+  rho_hydro_ba that of rho_b - rho_a.
   """
   s = F * ur                                   # u_ab . grad_a W_ab
   to_a = rho_a * vol_b * s                     # eq. 3, and its mirror for b

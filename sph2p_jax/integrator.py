@@ -59,12 +59,12 @@ def make_chunk(physics: Physics, search, length: int,
 
   ``search`` is a neighbours.NeighbourSearch (its update runs inside every step).
   """
-  each_pair_once = search.each_pair_once
+  layout = search.format
 
   def one_step(carry):
     state, nbrs, hl = carry
     nbrs = search.update(state.position, nbrs)
-    d = rhs(state, nbrs.idx, physics, each_pair_once)
+    d = rhs(state, nbrs.idx, physics, layout)
     dt_cfl = lax.stop_gradient(physics.cfl * d.dt_max)
     dt = jnp.minimum(dt_cfl, lax.stop_gradient(hl.t_target - state.time))
     new = advance(state, d, dt, physics)

@@ -18,7 +18,7 @@ import numpy as np
 from sph2p_jax.state import BOUNDARY
 
 ALL_PAIRS_BELOW = 160   # N below which N^2 candidates cost less than 9 cells x capacity
-FORMATS = ("ordered_sparse", "sparse")
+FORMATS = ("ordered_sparse", "sparse", "dense")
 
 
 class NeighbourOverflow(RuntimeError):
@@ -30,8 +30,8 @@ class NeighbourSearch:
   """Functions and geometry of a neighbour search (host-side object, not a pytree).
 
   origin [d]: world coordinates of the box corner; box [d]: box size given to jax-md;
-  cutoff: 2h + skin [m]; method: "cell_list" or "all_pairs"; each_pair_once: True for
-  OrderedSparse (each pair once), False for Sparse (both orders).
+  cutoff: 2h + skin [m]; method: "cell_list" or "all_pairs"; format: "ordered_sparse"
+  (each pair once, [2, P]), "sparse" (both orders, [2, P]) or "dense" ([N, K]).
   """
   allocate_fn: Callable[..., Any]
   update_fn: Callable[..., Any]
@@ -63,10 +63,19 @@ def overflowed(nbrs) -> bool:
   return bool(nbrs.did_buffer_overflow)
 
 
-def pair_count(nbrs) -> int:
-  """Number of stored pairs (host-side)."""
+def _as_pairs(nbrs):
+  """(a, b) index arrays of any layout, padding included (host-side)."""
+  idx = np.asarray(nbrs.idx)
   n = nbrs.reference_position.shape[0]
-  return int(jnp.sum(nbrs.idx[0] < n))
+  if idx.shape[0] == n and idx.ndim == 2 and idx.shape[0] != 2:
+    return np.repeat(np.arange(n), idx.shape[1]), idx.ravel(), n
+  return idx[0], idx[1], n
+
+
+def pair_count(nbrs) -> int:
+  """Number of stored (ordered or unordered, as the layout keeps them) pairs (host-side)."""
+  a, b, n = _as_pairs(nbrs)
+  return int(np.sum((a < n) & (b < n)))
 
 
 def make_search(kind, lo, hi, h: float, skin: float, *, fmt: str = "ordered_sparse",
@@ -102,7 +111,8 @@ def make_search(kind, lo, hi, h: float, skin: float, *, fmt: str = "ordered_spar
     return jnp.where(both, n, idx)
 
   displacement, _ = space.free()
-  fmt_enum = (partition.OrderedSparse if fmt == "ordered_sparse" else partition.Sparse)
+  fmt_enum = {"ordered_sparse": partition.OrderedSparse, "sparse": partition.Sparse,
+              "dense": partition.Dense}[fmt]
   fns = partition.neighbor_list(
       displacement, jnp.asarray(box), r_cutoff=cutoff, dr_threshold=skin,
       capacity_multiplier=capacity_multiplier, format=fmt_enum,
@@ -124,10 +134,9 @@ def brute_force_pairs(position, kind, cutoff: float) -> set:
 
 def pair_set(nbrs, position=None, cutoff: float | None = None) -> set:
   """Pairs (i < j) stored in a jax-md sparse list, optionally cut at ``cutoff``."""
-  idx = np.asarray(nbrs.idx)
-  n = nbrs.reference_position.shape[0]
-  keep = (idx[0] < n) & (idx[1] < n)
-  a, b = idx[0][keep], idx[1][keep]
+  a, b, n = _as_pairs(nbrs)
+  keep = (a < n) & (b < n)
+  a, b = a[keep], b[keep]
   if position is not None and cutoff is not None:
     x = np.asarray(position, float)
     close = np.sum((x[a] - x[b]) ** 2, axis=-1) < cutoff**2

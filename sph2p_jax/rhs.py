@@ -1,10 +1,11 @@
 """The right-hand side: rhs(state, pairs, physics) -> Derivatives. Pure and jittable.
 
-``pairs`` is an int array [2, P] of particle indices in jax-md's sparse layout; entries
-equal to N (the particle count) are padding. With ``each_pair_once=True`` (jax-md
-OrderedSparse, the paper's pair-wise evaluation) every pair appears once and its
-antisymmetric contribution is applied to both particles; with False (jax-md Sparse) every
-pair appears in both orders and only the first index receives.
+``pairs`` holds particle indices in one of jax-md's layouts; entries equal to N (the
+particle count) are padding. "ordered_sparse" ([2, P], jax-md OrderedSparse, the paper's
+pair-wise evaluation): every pair appears once and its antisymmetric contribution is
+applied to both particles (scatter-adds). "sparse" ([2, P]): both orders, the first index
+receives. "dense" ([N, K]): row a lists a's neighbours and rates are row sums, so no
+scatter is needed, at the price of evaluating each pair twice.
 
 Walls are dynamic boundary particles: they receive density rates (eq. 3, volume form)
 from fluid of both phases, take their pressure from the water EOS with the density
@@ -63,31 +64,75 @@ def particle_fields(state: ParticleState, physics: Physics) -> ParticleFields:
 
 
 def rhs(state: ParticleState, pairs: jax.Array, physics: Physics,
-        each_pair_once: bool = True) -> Derivatives:
-  """Continuity (eq. 3-4) and momentum (eq. 5-8) rates for every particle."""
-  n, h, eta2 = state.n, physics.h, physics.eta2
+        layout: str | bool = "ordered_sparse") -> Derivatives:
+  """Continuity (eq. 3-4) and momentum (eq. 5-8) rates for every particle.
+
+  layout: "ordered_sparse" (pairs [2, P], each pair once, applied to both),
+  "sparse" (pairs [2, P], both orders, applied to the first) or "dense" (pairs [N, K],
+  row a lists a's neighbours; rates summed along rows, no scatter). True/False stand for
+  ordered_sparse/sparse.
+  """
+  if layout is True or layout is False:
+    layout = "ordered_sparse" if layout else "sparse"
   fields = particle_fields(state, physics)
+  rates, mu_max = pair_sums(state, fields, pairs, physics, layout)
+  drho, acc = rates[:, 0], rates[:, 1:]
+  fluid = state.kind == FLUID
+  acc = jnp.where(fluid[:, None], acc + physics.gravity, 0.0)
+  return Derivatives(drho, acc, time_step_limit(state, fields, acc, mu_max, physics))
+
+
+def _per_particle(state, fields) -> dict:
+  return {"x": state.position, "v": state.velocity, "rho": state.density,
+          "m": state.mass, "p": fields.pressure, "c0": fields.c0, "rho0": fields.rho0,
+          "gamma": fields.gamma, "bd": state.kind == BOUNDARY, "air": state.phase == AIR}
+
+
+def pair_sums(state, fields, pairs, physics: Physics, layout: str, rows=None):
+  """Summed pair rates [M, 1 + d] (drho/dt, then du/dt without gravity) and max |mu|.
+
+  rows (dense only): the particles whose rows ``pairs`` holds (default: all, M = N).
+  """
+  n = state.n
+  per = _per_particle(state, fields)
+  take = lambda idx: {k: v[idx] for k, v in per.items()}
+  if layout == "dense":
+    b = pairs
+    valid = b < n
+    own = per if rows is None else take(rows)
+    A = {k: v[:, None] for k, v in own.items()}
+    t = _pair_rates(A, take(jnp.where(valid, b, 0)), valid, physics, both=False)
+    return jnp.sum(t["rates_a"], axis=1), jnp.max(t["mu"])
   a, b = pairs[0], pairs[1]
   valid = (a < n) & (b < n)
   a = jnp.where(valid, a, 0)
   b = jnp.where(valid, b, 0)
-  boundary = state.kind == BOUNDARY
-  bd_a, bd_b = boundary[a], boundary[b]
-  live = (valid & ~(bd_a & bd_b)).astype(state.density.dtype)
+  both = layout == "ordered_sparse"
+  t = _pair_rates(take(a), take(b), valid, physics, both=both)
+  rates = jax.ops.segment_sum(t["rates_a"], a, num_segments=n)
+  if both:
+    rates = rates + jax.ops.segment_sum(t["rates_b"], b, num_segments=n)
+  return rates, jnp.max(t["mu"])
 
-  r = state.position[a] - state.position[b]
+
+def _pair_rates(A: dict, B: dict, valid, physics: Physics, both: bool) -> dict:
+  """Per-pair rates from the gathered particle fields of a and b (any leading shape)."""
+  h, eta2 = physics.h, physics.eta2
+  bd_a, bd_b = A["bd"], B["bd"]
+  live = (valid & ~(bd_a & bd_b)).astype(A["rho"].dtype)
+  r = A["x"] - B["x"]
   r2 = jnp.sum(r * r, axis=-1)
   F = kernel.gradient_factor(r2, h, physics.dim) * live
-  u = state.velocity[a] - state.velocity[b]
+  u = A["v"] - B["v"]
   ur = jnp.sum(u * r, axis=-1)
-  rho_a, rho_b = state.density[a], state.density[b]
-  m_a, m_b = state.mass[a], state.mass[b]
+  rho_a, rho_b = A["rho"], B["rho"]
+  m_a, m_b = A["m"], B["m"]
   vol_a, vol_b = m_a / rho_a, m_b / rho_b
-  cbar = 0.5 * (fields.c0[a] + fields.c0[b])
+  cbar = 0.5 * (A["c0"] + B["c0"])
   fluid_pair = ~bd_a & ~bd_b
   if physics.two_phase:
-    same_phase = state.phase[a] == state.phase[b]
-    gas_gas = (fluid_pair & same_phase & (state.phase[a] == AIR)).astype(r2.dtype)
+    same_phase = A["air"] == B["air"]
+    gas_gas = (fluid_pair & A["air"] & B["air"]).astype(r2.dtype)
     diffuse = (fluid_pair & same_phase).astype(r2.dtype)
   else:
     diffuse = fluid_pair.astype(r2.dtype)
@@ -96,54 +141,43 @@ def rhs(state: ParticleState, pairs: jax.Array, physics: Physics,
   if physics.diffusion == "fourtakas":
     g_dot_r = r @ physics.gravity
     rho_hydro = continuity.hydrostatic_density_difference(
-        fields.rho0[a], physics.B, fields.gamma[a], g_dot_r)
-    rho_hydro_ba = continuity.hydrostatic_density_difference(
-        fields.rho0[b], physics.B, fields.gamma[b], -g_dot_r)
+        A["rho0"], physics.B, A["gamma"], g_dot_r)
+    rho_hydro_ba = -rho_hydro   # same phase (diffusion acts within a phase only)
   drho_a, drho_b = continuity.pair_terms(
       rho_a=rho_a, rho_b=rho_b, vol_a=vol_a, vol_b=vol_b, F=F, ur=ur, r2=r2,
       cbar=cbar, diffuse=diffuse, delta=physics.delta, h=h, eta2=eta2,
       rho_hydro=rho_hydro, rho_hydro_ba=rho_hydro_ba)
 
-  x = momentum.pressure_term(fields.pressure[a], fields.pressure[b], rho_a, rho_b,
-                             physics.pressure_form)
+  x = momentum.pressure_term(A["p"], B["p"], rho_a, rho_b, physics.pressure_form)
   pi, mu = momentum.viscosity_term(ur=ur, r2=r2, cbar=cbar, rho_a=rho_a, rho_b=rho_b,
                                    visc_alpha=physics.visc_alpha,
                                    visc_beta=physics.visc_beta, h=h, eta2=eta2)
   x = x + pi
   if physics.two_phase:
     x = x + momentum.cohesion_term(physics.cohesion_pressure, rho_a, rho_b, gas_gas)
-  f = (x * F)[:, None] * r                       # P_ab grad_a W_ab, per unit masses
-  acc_a = -m_b[:, None] * f
-  mu_abs = jnp.abs(mu) * live
-
-  seg = lambda v, idx: jax.ops.segment_sum(v, idx, num_segments=n)
-  drho = seg(drho_a, a)
-  acc = seg(acc_a, a)
-  mu_max = jax.ops.segment_max(mu_abs, a, num_segments=n)
-  if each_pair_once:
-    drho = drho + seg(drho_b, b)
-    acc = acc + seg(m_a[:, None] * f, b)
-    mu_max = jnp.maximum(mu_max, jax.ops.segment_max(mu_abs, b, num_segments=n))
-
-  fluid = state.kind == FLUID
-  acc = jnp.where(fluid[:, None], acc + physics.gravity, 0.0)
-  return Derivatives(drho, acc, time_step_limit(state, fields, acc, mu_max, physics))
+  f = (x * F)[..., None] * r                     # P_ab grad_a W_ab, per unit masses
+  out = {"rates_a": jnp.concatenate([drho_a[..., None], -m_b[..., None] * f], axis=-1),
+         "mu": jnp.abs(mu) * live}
+  if both:
+    out["rates_b"] = jnp.concatenate([drho_b[..., None], m_a[..., None] * f], axis=-1)
+  return out
 
 
 def time_step_limit(state, fields, accel, mu_max, physics: Physics):
   """min(dt_f, dt_cv, dt_v) over fluid particles (eq. 14, before the CFL factor).
 
-  dt_f = sqrt(h / |f_a|); dt_cv = h / (c_a + max_b |mu_ab|) (DualSPHysics' acoustic
-  limit); dt_v = 0.125 h^2 / nu with nu = visc_alpha h c0 / (2 (d + 2)), the kinematic
-  viscosity equivalent to Monaghan's term.
+  dt_f = min_a sqrt(h / |f_a|); dt_cv = h / (max_a c_a + max_ab |mu_ab|), the acoustic
+  limit as DualSPHysics evaluates it (largest sound speed and largest viscous rate over
+  all pairs: no per-particle reduction needed); dt_v = 0.125 h^2 / nu with
+  nu = visc_alpha h c0 / (2 (d + 2)), the kinematic viscosity of Monaghan's term.
   """
   h = physics.h
   fluid = state.kind == FLUID
   big = jnp.asarray(jnp.finfo(state.density.dtype).max, state.density.dtype)
   a_norm = jnp.sqrt(jnp.sum(accel * accel, axis=-1))
   dt_f = jnp.min(jnp.where(fluid, jnp.sqrt(h / jnp.maximum(a_norm, 1e-30)), big))
-  mu_max = jnp.maximum(mu_max, 0.0)  # segment_max fills particles without pairs with -inf
-  dt_cv = jnp.min(jnp.where(fluid, h / (fields.sound_speed + mu_max), big))
+  c_max = jnp.max(jnp.where(fluid, fields.sound_speed, 0.0))
+  dt_cv = h / (c_max + jnp.maximum(mu_max, 0.0))
   c_max = jnp.max(jnp.where(fluid, fields.c0, 0.0))
   nu = physics.visc_alpha * h * c_max / (2.0 * (physics.dim + 2))
   dt_v = jnp.where(nu > 0, 0.125 * h**2 / jnp.maximum(nu, 1e-30), big)

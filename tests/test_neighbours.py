@@ -101,4 +101,4 @@ def test_all_pairs_only_for_tiny_scenes():
   big = random_cloud(n=400, boundary=False)
   assert _search(big, 0.03, 0.01).method == "cell_list"
   with pytest.raises(ValueError, match="format"):
-    _search(big, 0.03, 0.01, fmt="dense")
+    _search(big, 0.03, 0.01, fmt="csr")

@@ -41,7 +41,7 @@ def numpy_rhs(st, ph):
       drho[a] += rho[a] * m[b] / rho[b] * u @ gradW
       if kind[a] == FLUID and kind[b] == FLUID and phase[a] == phase[b]:
         if ph.diffusion == "fourtakas":
-          rh = rho0[a] * ((1 + rho0[a] * (g @ r) / B) ** (1 / gam[a]) - 1)
+          rh = rho0[a] ** 2 * (g @ r) / (gam[a] * B)
         else:
           rh = 0.0
         cb = 0.5 * (c0[a] + c0[b])
@@ -85,13 +85,15 @@ def test_matches_numpy_double_loop(opts):
   np.testing.assert_allclose(np.asarray(d.accel), acc, atol=1e-9 * np.max(np.abs(acc)), rtol=1e-8)
 
 
-def test_sparse_and_ordered_sparse_agree():
+@pytest.mark.parametrize("layout", ["sparse", "dense"])
+def test_layouts_agree_with_ordered_sparse(layout):
   st = random_cloud(n=200, seed=6)
   ph = physics_for(st, gas_alpha=1.0)
-  d1 = rhs(st, *_pairs(st, ph, "ordered_sparse")[:1], ph, True)
-  d2 = rhs(st, *_pairs(st, ph, "sparse")[:1], ph, False)
+  d1 = rhs(st, _pairs(st, ph, "ordered_sparse")[0], ph, "ordered_sparse")
+  d2 = rhs(st, _pairs(st, ph, layout)[0], ph, layout)
   np.testing.assert_allclose(d1.accel, d2.accel, rtol=1e-10, atol=1e-8)
   np.testing.assert_allclose(d1.drho_dt, d2.drho_dt, rtol=1e-10, atol=1e-6)
+  np.testing.assert_allclose(d1.dt_max, d2.dt_max, rtol=1e-12)
 
 
 @pytest.mark.parametrize("two_phase", [False, True])
