@@ -53,11 +53,13 @@ def advance(state: ParticleState, d: Derivatives, dt, physics: Physics) -> Parti
                        dt_prev=jnp.asarray(dt, state.dt_prev.dtype))
 
 
-def make_chunk(physics: Physics, search, length: int,
-               limits: health_mod.Limits) -> Callable:
-  """chunk(state, nbrs, health, t_target) -> (state, nbrs, health): K = length steps.
+def run_steps(state: ParticleState, nbrs, hl, physics: Physics, search,
+              limits: health_mod.Limits, length: int, checkpoint_steps: bool = False):
+  """``length`` steps of one lax.scan (pure; jit or differentiate it as you need).
 
-  ``search`` is a neighbours.NeighbourSearch (its update runs inside every step).
+  Returns (state, nbrs, hl). ``search`` is a neighbours.NeighbourSearch (its update runs
+  inside every step). With checkpoint_steps, each step is a ``jax.checkpoint``: reverse
+  mode then keeps one state per step instead of every pair intermediate.
   """
   layout = search.format
 
@@ -71,14 +73,24 @@ def make_chunk(physics: Physics, search, length: int,
     hl = health_mod.check(hl, new, dt_cfl, limits, physics)
     return new, nbrs, hl
 
+  if checkpoint_steps:
+    one_step = jax.checkpoint(one_step)
+
   def body(carry, _):
     state, nbrs, hl = carry
     active = (state.time < hl.t_target) & (hl.cause == 0)
     return lax.cond(active, one_step, lambda c: c, carry), None
 
+  (state, nbrs, hl), _ = lax.scan(body, (state, nbrs, hl), None, length=length)
+  return state, nbrs, hl
+
+
+def make_chunk(physics: Physics, search, length: int,
+               limits: health_mod.Limits) -> Callable:
+  """chunk(state, nbrs, hl) -> (state, nbrs, hl): ``length`` steps, jitted."""
+
   @jax.jit
   def chunk(state, nbrs, hl):
-    (state, nbrs, hl), _ = lax.scan(body, (state, nbrs, hl), None, length=length)
-    return state, nbrs, hl
+    return run_steps(state, nbrs, hl, physics, search, limits, length)
 
   return chunk

@@ -36,6 +36,11 @@ def gradient_factor(r2, h: float, dim: int):
 
   dW/dr = alpha_D * (-5 q / h) (1 - q/2)^3, so F = -5 alpha_D / h^2 (1 - q/2)^3.
   """
-  q = jnp.sqrt(r2) / h
+  q = safe_sqrt(r2) / h
   t = jnp.clip(1.0 - 0.5 * q, 0.0, None)
   return (-5.0 * normalisation(dim, h) / h**2) * t**3
+
+
+def safe_sqrt(r2):
+  """sqrt with a finite derivative at 0 (padding pairs sit at r = 0), for reverse mode."""
+  return jnp.sqrt(jnp.maximum(r2, jnp.finfo(jnp.result_type(r2)).tiny))

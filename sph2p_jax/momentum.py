@@ -15,6 +15,14 @@ an attraction of gas to gas. It is exactly zero at gas_alpha = 0 (p_coh = 0).
 Artificial viscosity (Monaghan 1992, eq. 7-8), for u_ab . r_ab < 0, else 0:
   Pi_ab = (-visc_alpha cbar mu_ab + visc_beta mu_ab^2) / rhobar_ab,
   mu_ab = h u_ab . r_ab / (r_ab^2 + eta^2).
+Between phases (air with water or with a wall) the linear term uses the harmonic mean of
+the two sides' dynamic viscosities eta_i = visc_alpha c_i rho_i (Cleary & Monaghan 1999
+do the same for conductivities across an interface):
+  Pi_ab = -2 eta_a eta_b / ((eta_a + eta_b) rho_a rho_b) mu_ab,
+so the interface shear is carried by the less viscous air, as it is physically. With
+cbar and rhobar instead (c_air = 12 c_water, rhobar = 500 kg/m^3) an air layer drags the
+water with about a third of g: measured, it delays the Zhou impact by 0.3 s
+(docs/model.md). Within a phase the two forms coincide up to rho_a != rho_b.
 Every term is symmetric in (a, b), so m_a a_a + m_b a_b = 0 for each pair.
 """
 from __future__ import annotations
@@ -31,10 +39,19 @@ def pressure_term(p_a, p_b, rho_a, rho_b, form: str):
   raise ValueError(f"unknown pressure form {form!r}")
 
 
-def viscosity_term(*, ur, r2, cbar, rho_a, rho_b, visc_alpha, visc_beta, h, eta2):
-  """Pi_ab of eq. 7 and mu_ab of eq. 8 (mu is also what the acoustic time step needs)."""
+def viscosity_term(*, ur, r2, cbar, rho_a, rho_b, visc_alpha, visc_beta, h, eta2,
+                   c_a=None, c_b=None, mixed=None):
+  """Pi_ab of eq. 7 and mu_ab of eq. 8 (mu is also what the acoustic time step needs).
+
+  mixed (optional, with c_a, c_b): pairs across phases, which take the harmonic-mean form.
+  """
   mu = h * ur / (r2 + eta2)
-  pi = (-visc_alpha * cbar * mu + visc_beta * mu**2) / (0.5 * (rho_a + rho_b))
+  linear = visc_alpha * cbar / (0.5 * (rho_a + rho_b))
+  if mixed is not None:
+    eta_a, eta_b = c_a * rho_a, c_b * rho_b
+    harmonic = visc_alpha * 2.0 * eta_a * eta_b / ((eta_a + eta_b) * rho_a * rho_b)
+    linear = jnp.where(mixed, harmonic, linear)
+  pi = -linear * mu + visc_beta * mu**2 / (0.5 * (rho_a + rho_b))
   return jnp.where(ur < 0.0, pi, 0.0), mu
 
 

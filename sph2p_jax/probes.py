@@ -30,7 +30,7 @@ from sph2p_jax.state import AIR, FLUID, WATER
 
 def _weights(state, point, physics: Physics, mask):
   d = state.position - jnp.asarray(point, state.position.dtype)
-  r = jnp.sqrt(jnp.sum(d * d, axis=-1))
+  r = kernel.safe_sqrt(jnp.sum(d * d, axis=-1))
   w = kernel.value(r, physics.h, physics.dim) * (r < 2.0 * physics.h)
   return jnp.where(mask, state.mass / state.density * w, 0.0)
 

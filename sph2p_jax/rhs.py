@@ -102,7 +102,7 @@ def pair_sums(state, fields, pairs, physics: Physics, layout: str, rows=None):
     own = per if rows is None else take(rows)
     A = {k: v[:, None] for k, v in own.items()}
     t = _pair_rates(A, take(jnp.where(valid, b, 0)), valid, physics, both=False)
-    return jnp.sum(t["rates_a"], axis=1), jnp.max(t["mu"])
+    return jnp.sum(t["rates_a"], axis=1), jnp.max(t["mu"], initial=0.0)
   a, b = pairs[0], pairs[1]
   valid = (a < n) & (b < n)
   a = jnp.where(valid, a, 0)
@@ -112,7 +112,7 @@ def pair_sums(state, fields, pairs, physics: Physics, layout: str, rows=None):
   rates = jax.ops.segment_sum(t["rates_a"], a, num_segments=n)
   if both:
     rates = rates + jax.ops.segment_sum(t["rates_b"], b, num_segments=n)
-  return rates, jnp.max(t["mu"])
+  return rates, jnp.max(t["mu"], initial=0.0)
 
 
 def _pair_rates(A: dict, B: dict, valid, physics: Physics, both: bool) -> dict:
@@ -149,9 +149,11 @@ def _pair_rates(A: dict, B: dict, valid, physics: Physics, both: bool) -> dict:
       rho_hydro=rho_hydro, rho_hydro_ba=rho_hydro_ba)
 
   x = momentum.pressure_term(A["p"], B["p"], rho_a, rho_b, physics.pressure_form)
+  mixed = (A["air"] != B["air"]) if physics.two_phase else None
   pi, mu = momentum.viscosity_term(ur=ur, r2=r2, cbar=cbar, rho_a=rho_a, rho_b=rho_b,
                                    visc_alpha=physics.visc_alpha,
-                                   visc_beta=physics.visc_beta, h=h, eta2=eta2)
+                                   visc_beta=physics.visc_beta, h=h, eta2=eta2,
+                                   c_a=A["c0"], c_b=B["c0"], mixed=mixed)
   x = x + pi
   if physics.two_phase:
     x = x + momentum.cohesion_term(physics.cohesion_pressure, rho_a, rho_b, gas_gas)

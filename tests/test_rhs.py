@@ -55,7 +55,11 @@ def numpy_rhs(st, ph):
       ur = u @ r
       if ur < 0:
         mu = h * ur / (r @ r + eta2)
-        P += (-float(ph.visc_alpha) * 0.5 * (c0[a] + c0[b]) * mu) / (0.5 * (rho[a] + rho[b]))
+        if ph.two_phase and air[a] != air[b]:
+          ea, eb = c0[a] * rho[a], c0[b] * rho[b]
+          P += -float(ph.visc_alpha) * 2 * ea * eb / ((ea + eb) * rho[a] * rho[b]) * mu
+        else:
+          P += (-float(ph.visc_alpha) * 0.5 * (c0[a] + c0[b]) * mu) / (0.5 * (rho[a] + rho[b]))
       if air[a] and air[b]:
         P -= 2 * pcoh / (rho[a] * rho[b])
       acc[a] += -m[b] * P * gradW
