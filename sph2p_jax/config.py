@@ -73,6 +73,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "gas_alpha": Key("float", 0.0, lo=0.0, hi=100.0,
                      doc="gas correction coefficient, dimensionless (eq. 6, 11)"),
     "visc_alpha": Key("float", 0.1, lo=0.0, hi=10.0, doc="artificial viscosity alpha"),
+    "visc_alpha_air": Key("float", None, lo=0.0, hi=10.0,
+                          doc="artificial viscosity alpha between air particles "
+                              "(default: visc_alpha)"),
     "visc_beta": Key("float", 0.0, lo=0.0, hi=10.0, doc="artificial viscosity beta"),
     "rho0": Key("float", 1000.0, lo=0.0, lo_open=True, hi=1e5, doc="water rest density"),
     "rho0_air": Key("float", 1.29, lo=0.0, lo_open=True, hi=1e5, doc="air rest density"),
@@ -387,4 +390,36 @@ def to_toml(cfg: dict) -> str:
         lines.append(f"[[{section}.{k}]]")
         lines += [f"{ik} = {fmt(iv)}" for ik, iv in item.items()]
         lines.append("")
+  return "\n".join(lines)
+
+
+def schema_markdown() -> str:
+  """docs/configuration.md's key tables, generated from SCHEMA (a test keeps them equal)."""
+  def rng(k: Key) -> str:
+    if k.choices:
+      return " / ".join(str(c) for c in k.choices)
+    if k.lo is None and k.hi is None:
+      return ""
+    lo = "" if k.lo is None else (f"> {k.lo:g}" if k.lo_open else f">= {k.lo:g}")
+    hi = "" if k.hi is None else f"<= {k.hi:g}"
+    return ", ".join(x for x in (lo, hi) if x)
+
+  def default(k: Key) -> str:
+    if k.required:
+      return "required"
+    if k.default is None:
+      return "(see text)"
+    if isinstance(k.default, bool):
+      return "true" if k.default else "false"
+    return f"`{k.default!r}`" if not isinstance(k.default, str) else f'`"{k.default}"`'
+
+  lines = []
+  for section, keys in SCHEMA.items():
+    lines += [f"### [{section}]", "", "| key | type | default | range | meaning |",
+              "|---|---|---|---|---|"]
+    for name, k in keys.items():
+      lines.append(f"| `{name}` | {k.kind} | {default(k)} | {rng(k)} | {k.doc} |")
+      for iname, ik in (k.item or {}).items():
+        lines.append(f"| `{name}[].{iname}` | {ik.kind} | {default(ik)} | {rng(ik)} | {ik.doc} |")
+    lines.append("")
   return "\n".join(lines)

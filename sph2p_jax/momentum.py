@@ -40,16 +40,17 @@ def pressure_term(p_a, p_b, rho_a, rho_b, form: str):
 
 
 def viscosity_term(*, ur, r2, cbar, rho_a, rho_b, visc_alpha, visc_beta, h, eta2,
-                   c_a=None, c_b=None, mixed=None):
+                   c_a=None, c_b=None, mixed=None, alpha_a=None, alpha_b=None):
   """Pi_ab of eq. 7 and mu_ab of eq. 8 (mu is also what the acoustic time step needs).
 
-  mixed (optional, with c_a, c_b): pairs across phases, which take the harmonic-mean form.
+  mixed (optional, with c_a, c_b and each side's alpha): pairs across phases, which take
+  the harmonic-mean form; visc_alpha is then the alpha of same-phase pairs (per pair).
   """
   mu = h * ur / (r2 + eta2)
   linear = visc_alpha * cbar / (0.5 * (rho_a + rho_b))
   if mixed is not None:
-    eta_a, eta_b = c_a * rho_a, c_b * rho_b
-    harmonic = visc_alpha * 2.0 * eta_a * eta_b / ((eta_a + eta_b) * rho_a * rho_b)
+    eta_a, eta_b = alpha_a * c_a * rho_a, alpha_b * c_b * rho_b
+    harmonic = 2.0 * eta_a * eta_b / ((eta_a + eta_b) * rho_a * rho_b)
     linear = jnp.where(mixed, harmonic, linear)
   pi = -linear * mu + visc_beta * mu**2 / (0.5 * (rho_a + rho_b))
   return jnp.where(ur < 0.0, pi, 0.0), mu

@@ -26,7 +26,8 @@ class Physics:
     gravity [d] m/s^2; rho0_water, rho0_air kg/m^3; gamma_water, gamma_air; B Pa (one
     stiffness shared by both phases, eq. 10 with the equal-B rule); c0_water, c0_air m/s;
     p_background Pa; delta (delta-SPH, eq. 4); gas_alpha (eq. 6/11, dimensionless);
-    visc_alpha, visc_beta (Monaghan viscosity, eq. 7-8); cfl (eq. 14).
+    visc_alpha, visc_beta (Monaghan viscosity, eq. 7-8); visc_alpha_air (alpha between
+    air particles, as DualSPHysics LiquidGas gives each phase its own); cfl (eq. 14).
   Static:
     dim; h m; two_phase (False: no gas term is compiled); pressure_form
     ("interface": (p_a + p_b)/(rho_a rho_b), "printed": p_a/rho_a^2 + p_b/rho_b^2);
@@ -45,6 +46,7 @@ class Physics:
   delta: jax.Array
   gas_alpha: jax.Array
   visc_alpha: jax.Array
+  visc_alpha_air: jax.Array
   visc_beta: jax.Array
   cfl: jax.Array
   dim: int = dataclasses.field(metadata=dict(static=True), default=2)
@@ -76,6 +78,7 @@ def make_physics(*, dim: int, dp: float, gravity, water_depth: float,
                  gamma_air: float = 1.4, p_background: float = 0.0,
                  delta: float = 0.1, gas_alpha: float = 0.0,
                  visc_alpha: float = 0.1, visc_beta: float = 0.0,
+                 visc_alpha_air: float | None = None,
                  cfl: float = 0.2, pressure_form: str = "interface",
                  verlet_steps: int = 40, diffusion: str = "fourtakas",
                  dtype=jnp.float32) -> Physics:
@@ -99,6 +102,8 @@ def make_physics(*, dim: int, dp: float, gravity, water_depth: float,
       gravity=gravity, rho0_water=f(rho0_water), rho0_air=f(rho0_air),
       gamma_water=f(gamma_water), gamma_air=f(gamma_air), B=f(B), c0_water=f(c_w),
       c0_air=f(c_a), p_background=f(p_background), delta=f(delta),
-      gas_alpha=f(gas_alpha), visc_alpha=f(visc_alpha), visc_beta=f(visc_beta),
+      gas_alpha=f(gas_alpha), visc_alpha=f(visc_alpha),
+      visc_alpha_air=f(visc_alpha if visc_alpha_air is None else visc_alpha_air),
+      visc_beta=f(visc_beta),
       cfl=f(cfl), dim=dim, h=float(h_factor * dp), two_phase=bool(two_phase),
       pressure_form=pressure_form, verlet_steps=int(verlet_steps), diffusion=diffusion)

@@ -2,7 +2,8 @@
 
 pressure_probe  Shepard-normalised kernel interpolation of fluid pressure at a point,
                 p(x) = sum_b V_b p_b W(x - x_b) / sum_b V_b W(x - x_b), as DualSPHysics'
-                MeasureTool. A point on a wall is moved ``offset`` (default h) into the
+                MeasureTool; two-phase, over the water particles where the point is wet
+                (water fraction >= 1/2), else over the air. A point on a wall is moved ``offset`` (default h) into the
                 tank along the wall's inward normal, where the fluid's kernel support is
                 complete enough to interpolate. Reports gauge pressure: p - p_ambient,
                 with p_ambient = p_background, or (two-phase) the air pressure
@@ -63,7 +64,16 @@ def pressure_probe(point, physics: Physics, ambient_point=None):
   point = jnp.asarray(point)
 
   def fn(state):
-    p = interpolated_pressure(state, point.astype(state.position.dtype), physics)
+    pt = point.astype(state.position.dtype)
+    if physics.two_phase:
+      # the wetted side reads water: where the water fraction is at least 1/2, only water
+      # particles are interpolated (a mixture average would dilute the impact pressure
+      # with the air's, which SPH does not hold continuous across the interface)
+      wet = water_fraction(state, pt[None, :], physics)[0] >= 0.5
+      p = jnp.where(wet, interpolated_pressure(state, pt, physics, phase=WATER),
+                    interpolated_pressure(state, pt, physics, phase=AIR))
+    else:
+      p = interpolated_pressure(state, pt, physics)
     if ambient_point is not None and physics.two_phase:
       ref = interpolated_pressure(state, jnp.asarray(ambient_point, state.position.dtype),
                                   physics, phase=AIR)

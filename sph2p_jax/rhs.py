@@ -149,11 +149,17 @@ def _pair_rates(A: dict, B: dict, valid, physics: Physics, both: bool) -> dict:
       rho_hydro=rho_hydro, rho_hydro_ba=rho_hydro_ba)
 
   x = momentum.pressure_term(A["p"], B["p"], rho_a, rho_b, physics.pressure_form)
-  mixed = (A["air"] != B["air"]) if physics.two_phase else None
-  pi, mu = momentum.viscosity_term(ur=ur, r2=r2, cbar=cbar, rho_a=rho_a, rho_b=rho_b,
-                                   visc_alpha=physics.visc_alpha,
-                                   visc_beta=physics.visc_beta, h=h, eta2=eta2,
-                                   c_a=A["c0"], c_b=B["c0"], mixed=mixed)
+  if physics.two_phase:
+    alpha_a = jnp.where(A["air"], physics.visc_alpha_air, physics.visc_alpha)
+    alpha_b = jnp.where(B["air"], physics.visc_alpha_air, physics.visc_alpha)
+    pi, mu = momentum.viscosity_term(
+        ur=ur, r2=r2, cbar=cbar, rho_a=rho_a, rho_b=rho_b, visc_alpha=alpha_a,
+        visc_beta=physics.visc_beta, h=h, eta2=eta2, c_a=A["c0"], c_b=B["c0"],
+        mixed=A["air"] != B["air"], alpha_a=alpha_a, alpha_b=alpha_b)
+  else:
+    pi, mu = momentum.viscosity_term(ur=ur, r2=r2, cbar=cbar, rho_a=rho_a, rho_b=rho_b,
+                                     visc_alpha=physics.visc_alpha,
+                                     visc_beta=physics.visc_beta, h=h, eta2=eta2)
   x = x + pi
   if physics.two_phase:
     x = x + momentum.cohesion_term(physics.cohesion_pressure, rho_a, rho_b, gas_gas)

@@ -101,6 +101,7 @@ def build(cfg: dict) -> Scene:
       rho0_water=ph["rho0"], rho0_air=ph["rho0_air"], gamma_water=ph["gamma"],
       gamma_air=ph["gamma_air"], p_background=ph["p_background"], delta=ph["delta"],
       gas_alpha=ph["gas_alpha"], visc_alpha=ph["visc_alpha"], visc_beta=ph["visc_beta"],
+      visc_alpha_air=ph["visc_alpha_air"],
       cfl=cfg["time"]["cfl"], pressure_form=ph["pressure_form"],
       verlet_steps=cfg["time"]["verlet_steps"], diffusion=ph["diffusion"], dtype=dtype)
 

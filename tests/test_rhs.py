@@ -55,11 +55,12 @@ def numpy_rhs(st, ph):
       ur = u @ r
       if ur < 0:
         mu = h * ur / (r @ r + eta2)
+        al = lambda i: float(ph.visc_alpha_air) if air[i] else float(ph.visc_alpha)
         if ph.two_phase and air[a] != air[b]:
-          ea, eb = c0[a] * rho[a], c0[b] * rho[b]
-          P += -float(ph.visc_alpha) * 2 * ea * eb / ((ea + eb) * rho[a] * rho[b]) * mu
+          ea, eb = al(a) * c0[a] * rho[a], al(b) * c0[b] * rho[b]
+          P += -2 * ea * eb / ((ea + eb) * rho[a] * rho[b]) * mu
         else:
-          P += (-float(ph.visc_alpha) * 0.5 * (c0[a] + c0[b]) * mu) / (0.5 * (rho[a] + rho[b]))
+          P += (-al(a) * 0.5 * (c0[a] + c0[b]) * mu) / (0.5 * (rho[a] + rho[b]))
       if air[a] and air[b]:
         P -= 2 * pcoh / (rho[a] * rho[b])
       acc[a] += -m[b] * P * gradW
@@ -75,6 +76,7 @@ def _pairs(st, ph, fmt="ordered_sparse"):
 
 @pytest.mark.parametrize("opts", [
     dict(), dict(pressure_form="printed", diffusion="molteni"), dict(gas_alpha=2.0),
+    dict(visc_alpha_air=0.01),
     dict(two_phase=False)])
 def test_matches_numpy_double_loop(opts):
   st = random_cloud(n=90, seed=5)

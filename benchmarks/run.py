@@ -1,0 +1,236 @@
+"""Benchmark suites: `python -m benchmarks.run --suite quick|full|gpu`.
+
+Writes benchmarks/results/<suite>-<machine>-<date>.json and a PNG beside it. Every record
+names the machine, jax version, precision, particle counts, steps, and compile time
+apart from run time. Sections (docs/performance.md reads them):
+  accuracy  the Zhou scene, single- and two-phase, over dp: wall time per simulated
+            second, particle-steps/s, pair slots/s, peak memory, against the RMSE at P
+            (Buchner P1) and at the level gauges, first-peak error
+  growth    time per step against particle count (log-log slope)
+  air       cost and P against the tank height (the extent of air); gas code cost in a
+            single-phase scene
+  levers    pair layout, skin, chunk length, precision, h/dp, one at a time
+  peers     PySPH and jax-sph dam breaks at the same dp (benchmarks/peers), if set up
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+
+from benchmarks.common import ZHOU_TWO_PHASE, machine, peak_rss_mib, timed_steps, write_result  # noqa: E402
+from sph2p_jax import config, data, metrics, run as run_mod  # noqa: E402
+
+SUITES = {
+  "quick": {"accuracy_dp": [0.06, 0.04], "float64_dp": [0.06], "growth_dp": [0.06, 0.03, 0.02, 0.01, 0.006],
+            "air_heights": [0.7, 0.8, 1.0, 1.2], "air_dp": 0.06, "lever_dp": 0.03, "peers_dp": [0.02]},
+  "full": {"accuracy_dp": [0.06, 0.04, 0.03, 0.02], "float64_dp": [0.06, 0.04],
+           "growth_dp": [0.06, 0.03, 0.02, 0.01, 0.006], "air_heights": [0.7, 0.8, 0.9, 1.0, 1.2, 1.4],
+           "air_dp": 0.04, "lever_dp": 0.03, "peers_dp": [0.02, 0.01]},
+  "gpu": {"accuracy_dp": [0.03, 0.02, 0.015, 0.01], "float64_dp": [],
+          "growth_dp": [0.03, 0.01, 0.005, 0.003, 0.0018], "air_heights": [], "air_dp": 0.02,
+          "lever_dp": 0.01, "peers_dp": []},
+}
+
+
+def zhou_run(overrides, label: str) -> dict:
+  """A whole Zhou run (no snapshots) with its metrics and costs."""
+  cfg = config.load_scene(ZHOU_TWO_PHASE, ["output.snapshots=false"] + list(overrides))
+  with tempfile.TemporaryDirectory() as d:
+    t0 = time.perf_counter()
+    try:
+      s = run_mod.run(cfg, d, progress=False, force=True)
+    except Exception as err:  # an unstable run is a result too
+      s = json.load(open(os.path.join(d, "summary.json")))
+      s["error"] = str(err)
+    wall = time.perf_counter() - t0
+  z = s.get("zhou", {})
+  p = z.get("pressure", {})
+  ref = data.load("buchner-P1")
+  peak_ref = float(ref.value[ref.t < 0.8].max())
+  rec = {"label": label, "overrides": list(overrides), "status": s["status"],
+         "particles": s["particles"], "steps": s["steps"], "compile_s": s["compile_s"],
+         "run_s": s["run_s"], "wall_s": wall, "t_end_s": s["t_end_s"],
+         "wall_s_per_sim_s": s["run_s"] / s["t_end_s"],
+         "particle_steps_per_s": s["particle_steps_per_s"],
+         "rmse_buchner_P1_Pa": p.get("rmse_buchner_P1_Pa"),
+         "impact_time_s": p.get("impact_time_s"),
+         "first_peak_Pa": p.get("first_peak_Pa"),
+         "first_peak_error_Pa": None if p.get("first_peak_Pa") is None else p["first_peak_Pa"] - peak_ref,
+         "rmse_level_H1_m": z.get("rmse_level_H1_m"), "rmse_level_S1_m": z.get("rmse_level_S1_m"),
+         "peak_rss_mib": peak_rss_mib()}
+  print(f"  {label}: {rec['status']}, {rec['particles']['total']} particles, "
+        f"{rec['wall_s_per_sim_s']:.1f} s/sim-s, RMSE P {rec['rmse_buchner_P1_Pa']}", flush=True)
+  return rec
+
+
+def accuracy(spec) -> list:
+  out = []
+  for dp in spec["accuracy_dp"]:
+    for air in (False, True):
+      out.append(zhou_run([f"scene.dp={dp}", f"scene.air={'true' if air else 'false'}"],
+                          f"{'two' if air else 'single'}-phase f32 dp={dp}") | {
+                 "series": f"{'two' if air else 'single'}-phase float32", "dp": dp})
+  for dp in spec["float64_dp"]:
+    for air in (False, True):
+      out.append(zhou_run([f"scene.dp={dp}", f"scene.air={'true' if air else 'false'}",
+                           'numerics.precision="float64"'],
+                          f"{'two' if air else 'single'}-phase f64 dp={dp}") | {
+                 "series": f"{'two' if air else 'single'}-phase float64", "dp": dp})
+  return out
+
+
+def growth(spec) -> dict:
+  recs = []
+  for dp in spec["growth_dp"]:
+    r = timed_steps([f"scene.dp={dp}"], steps=128 if dp >= 0.01 else 64)
+    r["dp"] = dp
+    recs.append(r)
+    print(f"  growth dp={dp}: N={r['particles']['total']} {r['s_per_step'] * 1e3:.2f} ms/step", flush=True)
+  n = np.array([r["particles"]["total"] for r in recs], float)
+  t = np.array([r["s_per_step"] for r in recs])
+  slope = float(np.polyfit(np.log(n), np.log(t), 1)[0]) if len(n) > 1 else None
+  return {"records": recs, "loglog_slope": slope}
+
+
+def air_extent(spec) -> dict:
+  dp = spec["air_dp"]
+  recs = [zhou_run([f"scene.dp={dp}", f"scene.tank=[3.22,{h}]"], f"two-phase tank height {h}")
+          | {"tank_height": h} for h in spec["air_heights"]]
+  out = {"records": recs}
+  if recs:
+    tallest = max(recs, key=lambda r: r["tank_height"])
+    ok = [r for r in recs if r["rmse_buchner_P1_Pa"] is not None and tallest["rmse_buchner_P1_Pa"]
+          and abs(r["rmse_buchner_P1_Pa"] - tallest["rmse_buchner_P1_Pa"])
+          <= 0.02 * tallest["rmse_buchner_P1_Pa"]]
+    out["smallest_within_2pct"] = min((r["tank_height"] for r in ok), default=None)
+  single = timed_steps([f"scene.dp={spec['lever_dp']}", "scene.air=false"], steps=256)
+  out["single_phase_step_s"] = single["s_per_step"]
+  out["single_phase_particles"] = single["particles"]
+  return out
+
+
+def levers(spec) -> list:
+  dp = spec["lever_dp"]
+  base = [f"scene.dp={dp}"]
+  variants = [("layout", 'numerics.neighbour_format="dense"'),
+              ("layout", 'numerics.neighbour_format="ordered_sparse"'),
+              ("layout", 'numerics.neighbour_format="sparse"'),
+              ("skin", "numerics.skin=0.1"), ("skin", "numerics.skin=0.3"), ("skin", "numerics.skin=0.6"),
+              ("chunk", "time.chunk=16"), ("chunk", "time.chunk=64"), ("chunk", "time.chunk=256"),
+              ("precision", 'numerics.precision="float64"'),
+              ("h_factor", "scene.h_factor=1.25"), ("h_factor", "scene.h_factor=1.5")]
+  out = []
+  for lever, ov in variants:
+    r = timed_steps(base + [ov], steps=512)
+    r["lever"], r["setting"] = lever, ov
+    out.append(r)
+    print(f"  lever {ov}: {r['s_per_step'] * 1e3:.2f} ms/step, {r['particle_steps_per_s'] / 1e6:.2f} M/s", flush=True)
+  return out
+
+
+def peers(spec) -> list:
+  """Our single-phase dam break beside PySPH's and jax-sph's (benchmarks/peers)."""
+  out = []
+  pdir = os.environ.get("PEERS_DIR", "/tmp/peers")
+  for dp in spec["peers_dp"]:
+    # PySPH's dam_break_2d geometry: 1 x 2 m column in a 4 x 4 m tank
+    ours = {}
+    for hf in (1.3, 1.5):
+      r = timed_steps([f"scene.dp={dp}", "scene.air=false", "scene.tank=[4.0,4.0]",
+                       "scene.water=[{origin=[0.0,0.0],size=[1.0,2.0]}]",
+                       f"scene.h_factor={hf}", 'numerics.precision="float64"',
+                       "scene.lid=false"], steps=256)
+      ours[f"h_factor={hf}"] = r
+    rec = {"dp": dp, "sph2p_jax": ours}
+    for code, runner, steps in (("pysph", "run_pysph.py", 1000), ("jaxsph", "run_jaxsph.py", 100)):
+      py = os.path.join(pdir, f"{code}-venv", "bin", "python")
+      if not os.path.exists(py):
+        rec[code] = {"error": f"not set up: run benchmarks/peers/setup_{code}.sh"}
+        continue
+      env = dict(os.environ, OMP_NUM_THREADS="2")
+      try:
+        res = subprocess.run([py, os.path.join(HERE, "peers", runner), "--dp", str(dp),
+                              "--steps", str(steps)], capture_output=True, text=True,
+                             timeout=900, env=env)
+        line = [l for l in res.stdout.splitlines() if l.startswith("{")][-1]
+        rec[code] = json.loads(line)
+      except Exception as err:
+        rec[code] = {"error": f"{type(err).__name__}: {err}"}
+    for code in ("pysph", "jaxsph"):
+      if "particle_steps_per_s" in rec.get(code, {}):
+        rec[f"ratio_vs_{code}"] = {k: v["particle_steps_per_s"] / rec[code]["particle_steps_per_s"]
+                                   for k, v in ours.items()}
+    print(f"  peers dp={dp}: " + json.dumps({k: v for k, v in rec.items() if k.startswith("ratio")}), flush=True)
+    out.append(rec)
+  return out
+
+
+def figure(payload: dict, path: str) -> None:
+  import matplotlib
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+  fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+  ax = axes[0]
+  acc = payload.get("accuracy", [])
+  for series in sorted({r["series"] for r in acc}):
+    rs = [r for r in acc if r["series"] == series and r["rmse_buchner_P1_Pa"] is not None]
+    if rs:
+      ax.loglog([r["wall_s_per_sim_s"] for r in rs], [r["rmse_buchner_P1_Pa"] for r in rs], "o-",
+                label=series)
+      for r in rs:
+        ax.annotate(f"dp={r['dp']}", (r["wall_s_per_sim_s"], r["rmse_buchner_P1_Pa"]), fontsize=6)
+  ax.set_xlabel("wall seconds per simulated second")
+  ax.set_ylabel("RMSE of p at P vs Buchner P1 [Pa]")
+  ax.set_title("speed against accuracy (Zhou dam break)")
+  ax.legend(fontsize=7)
+  ax = axes[1]
+  g = payload.get("growth", {}).get("records", [])
+  if g:
+    ax.loglog([r["particles"]["total"] for r in g], [r["s_per_step"] for r in g], "s-")
+    ax.set_title(f"cost growth, slope {payload['growth']['loglog_slope']:.2f}")
+  ax.set_xlabel("particles")
+  ax.set_ylabel("seconds per step")
+  ax = axes[2]
+  lv = payload.get("levers", [])
+  if lv:
+    ax.barh([r["setting"] for r in lv], [r["particle_steps_per_s"] / 1e6 for r in lv])
+    ax.set_xlabel("M particle-steps/s")
+    ax.tick_params(labelsize=6)
+    ax.set_title("levers (two-phase Zhou)")
+  fig.tight_layout()
+  fig.savefig(path, dpi=120)
+  plt.close(fig)
+
+
+def main(argv=None) -> int:
+  ap = argparse.ArgumentParser()
+  ap.add_argument("--suite", choices=sorted(SUITES), default="quick")
+  ap.add_argument("--only", help="comma list of sections: accuracy,growth,air,levers,peers")
+  args = ap.parse_args(argv)
+  spec = SUITES[args.suite]
+  sections = (args.only or "accuracy,growth,air,levers,peers").split(",")
+  payload = {"suite": args.suite, "machine": machine(), "started": time.strftime("%Y-%m-%dT%H:%M:%S")}
+  for name, fn in (("growth", growth), ("levers", levers), ("peers", peers),
+                   ("accuracy", accuracy), ("air", air_extent)):
+    if name in sections:
+      print(f"[{name}]", flush=True)
+      payload[name] = fn(spec)
+      path = write_result(args.suite, payload)   # keep what is done if a later part fails
+  figure(payload, path.replace(".json", ".png"))
+  print(f"wrote {path}")
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())
