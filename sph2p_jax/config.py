@@ -24,7 +24,10 @@ class ConfigError(ValueError):
 
   def __init__(self, key: str, message: str):
     self.key = key
-    super().__init__(f"{key}: {message}" if key else message)
+    text = f"{key}: {message}" if key else message
+    # one line whatever the input held: control and separator characters are escaped
+    text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+    super().__init__(text)
 
 
 @dataclass(frozen=True)
@@ -274,16 +277,21 @@ def _check_geometry(cfg: dict) -> None:
       raise ConfigError(f"health.{name}", f"must be [lo, hi] with 0 < lo < 1 < hi, got {band}")
   out = cfg["output"]
   ratio = out["snapshot_every"] / out["every"]
+  if not math.isfinite(ratio) or ratio > 1e9:
+    raise ConfigError("output.every", f"{out['every']:g} s is too small beside "
+                                      f"output.snapshot_every = {out['snapshot_every']:g} s")
   if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
     raise ConfigError("output.snapshot_every",
                       f"must be a whole multiple of output.every = {out['every']:g} s")
   n = estimate_particles(cfg)
   limit = cfg["numerics"]["max_particles"]
-  mem = n * BYTES_PER_PARTICLE
+  mem = float(min(n, 10**30)) * BYTES_PER_PARTICLE
   avail = _available_memory()
   if n > limit or (avail and mem > 0.8 * avail):
-    raise ConfigError("scene.dp", f"dp = {dp:g} m gives about {n:,} particles "
-                                  f"(about {mem / 2**30:.1f} GiB), more than this machine "
+    shown = f"{n:,}" if n < 10**30 else "more than 10^30"
+    gib = f"{mem / 2**30:.1f}" if mem < 1e15 else f"{mem / 2**30:.2g}"
+    raise ConfigError("scene.dp", f"dp = {dp:g} m gives about {shown} particles "
+                                  f"(about {gib} GiB), more than this machine "
                                   f"can hold ({(avail or 0) / 2**30:.1f} GiB available, "
                                   f"numerics.max_particles = {limit:,}): raise dp")
 
@@ -295,11 +303,15 @@ def estimate_particles(cfg: dict) -> int:
   inner = 1
   outer = 1
   for t in sc["tank"]:
-    k = max(int(round(t / dp)), 1)
+    ratio = t / dp
+    if not math.isfinite(ratio) or ratio > 1e12:
+      return 10**30          # beyond any machine: refused with its estimate
+    k = max(int(round(ratio)), 1)
     inner *= k
     outer *= k + 2 * layers
   fluid = inner if sc["air"] else min(inner, sum(
-      math.prod(max(int(round(s / dp)), 1) for s in block["size"]) for block in sc["water"]))
+      math.prod(max(int(round(min(s / dp, 1e12))), 1) for s in block["size"])
+      for block in sc["water"]))
   return int(fluid + (outer - inner))
 
 
@@ -320,13 +332,18 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     raise ConfigError(key, "an override key must be section.key, e.g. scene.dp")
   try:
     parsed = tomllib.loads(f"v = {value.strip()}")["v"]
+  except RecursionError:
+    raise ConfigError(key, "the override value is nested too deeply") from None
   except tomllib.TOMLDecodeError:
     parsed = value.strip()  # a bare word is a string: --set numerics.precision=float64
   return path, parsed
 
 
 def apply_overrides(raw: dict, overrides) -> dict:
-  raw = copy.deepcopy(raw)
+  try:
+    raw = copy.deepcopy(raw)
+  except RecursionError:
+    raise ConfigError("", "the scene is nested too deeply") from None
   for text in overrides or ():
     path, value = parse_override(text)
     node = raw

@@ -7,6 +7,11 @@ jit with more room and the chunk redone from its start) and the health record is
 (a failure raises ``SimulationUnstable`` with a diagnostic). What to record is an
 argument: ``probes`` maps names to jittable functions of the state, evaluated at each
 instant, and ``on_output(t, state, values)`` is called after each, on the host.
+
+To continue a run exactly (checkpoint.py), ``simulate`` takes the neighbour list and
+health record the run had at its last output instant (``nbrs=``, ``health=``); while it
+runs, ``runner.nbrs`` and ``runner.health`` hold those of the instant just reached, so
+that ``on_output`` can save them.
 """
 from __future__ import annotations
 
@@ -61,6 +66,8 @@ class Runner:
     self.physics, self.search, self.limits, self.length = physics, search, limits, chunk
     self._compiled = {}
     self.stats = Stats(neighbour_method=search.method)
+    self.nbrs = None      # the list and health record at the last output instant
+    self.health = None
 
   def _get(self, state, nbrs, hl):
     key = (nbrs.max_occupancy, nbrs.cell_list_capacity)
@@ -116,8 +123,11 @@ def diagnostic(state, hl, limits, physics) -> dict:
 
 
 def output_times(t_start: float, t_end: float, every: float) -> np.ndarray:
-  """The instants every, 2 every, ... after t_start up to t_end (t_end included)."""
-  k0 = int(math.floor(t_start / every + 1e-9)) + 1
+  """The instants every, 2 every, ... after t_start up to t_end (t_end included).
+
+  t_start within 1e-4 every of an instant counts as that instant (float32 clocks).
+  """
+  k0 = int(math.floor(t_start / every + 1e-4)) + 1   # a float32 clock at 0.0199999 is at 0.02
   k1 = int(math.floor(t_end / every + 1e-9))
   times = [k * every for k in range(k0, k1 + 1)]
   if not times or times[-1] < t_end - 1e-9 * max(t_end, 1.0):
@@ -129,20 +139,27 @@ def simulate(state: ParticleState, physics: Physics, t_end: float, *,
              search: neighbours.NeighbourSearch, limits: health_mod.Limits,
              every: float, probes: Mapping[str, Callable] | None = None,
              on_output: Callable | None = None, chunk: int = 64,
-             runner: Runner | None = None) -> Solution:
+             runner: Runner | None = None, nbrs=None,
+             health: health_mod.Health | None = None) -> Solution:
   """Advances ``state`` to ``t_end`` [s], recording ``probes`` every ``every`` seconds.
 
+  nbrs, health: the neighbour list and health record to start from (a resumed run:
+  see checkpoint.py); by default a fresh list and record.
   Raises health.SimulationUnstable on the first failed check; ``on_output`` has already
   been called for every instant completed before it.
   """
   runner = runner or Runner(physics, search, limits, chunk)
   probes = dict(probes or {})
   probe_fn = jax.jit(lambda s: {k: f(s) for k, f in probes.items()})
-  nbrs = runner.allocate(state)
-  hl = health_mod.initial(float(state.time), state.density.dtype)
+  if nbrs is None:
+    nbrs = runner.allocate(state)
+  hl = health if health is not None else health_mod.initial(float(state.time),
+                                                             state.density.dtype)
+  runner.nbrs, runner.health = nbrs, hl
   times, series = [], {k: [] for k in probes}
   for t in output_times(float(state.time), t_end, every):
     state, nbrs, hl = runner.advance_to(state, nbrs, hl, t)
+    runner.nbrs, runner.health = nbrs, hl
     if int(hl.cause):
       raise health_mod.SimulationUnstable(diagnostic(state, hl, limits, physics))
     values = {k: float(v) for k, v in probe_fn(state).items()}

@@ -1,20 +1,41 @@
-"""One run of a scene to its directory: the work behind `python -m sph2p_jax run`."""
+"""One run of a scene to its directory: the work behind `python -m sph2p_jax run`.
+
+``run(cfg, DIR)`` starts a run; ``resume(DIR)`` continues one from DIR/checkpoint.h5
+(checkpoint.py) with DIR/config.toml: probes.csv and results.h5 are cut back to the
+checkpoint's instant and appended to, results.xdmf and summary.json rewritten. A
+checkpoint is written every output.checkpoint_every simulated seconds, and in any case
+at the end, on Ctrl-C and on failure (then: the last output instant reached, healthy).
+See docs/robustness.md.
+"""
 from __future__ import annotations
 
 import csv
+import math
 import os
 import sys
 import time
+import tomllib
 
+import h5py
 import numpy as np
 
-from sph2p_jax import api, config as config_mod, health, metrics, output, probes
+from sph2p_jax import api, checkpoint, config as config_mod, health, metrics, output, probes
 from sph2p_jax import driver as simulate_mod
 from sph2p_jax.state import counts
+
+# What may differ between a checkpoint's config and the resumed run's (DIR/config.toml
+# and --set): stepping and stopping choices. Anything else would change the particles,
+# the model, the neighbour search or the layout of the output files.
+RESUMABLE_SECTIONS = ("time", "health")
+RESUMABLE_KEYS = ("output.checkpoint_every",)
+STATS_FIELDS = ("steps", "chunks", "reallocations", "compile_s", "run_s")
 
 
 class RunDirExists(FileExistsError):
   pass
+
+
+ResumeError = checkpoint.CheckpointError
 
 
 def zhou_gauges(cfg: dict) -> tuple[str | None, dict]:
@@ -43,27 +64,295 @@ def run(cfg: dict, out_dir: str, *, progress: bool = True, force: bool = False) 
   """Runs a validated scene, writing every output into out_dir; returns the summary.
 
   Raises health.SimulationUnstable (after writing the summary) or KeyboardInterrupt
-  (after closing the files); nothing completed before either is lost.
+  (after closing the files); nothing completed before either is lost, and a checkpoint
+  of the last output instant reached is left to resume from.
   """
   prepare_dir(out_dir, force)
+  for stale in (checkpoint.path_in(out_dir), checkpoint.path_in(out_dir) + ".tmp"):
+    if os.path.exists(stale):           # --force over an old run: its checkpoint goes
+      os.remove(stale)
+  return _execute(cfg, out_dir, progress, None)
+
+
+def resume(out_dir: str, overrides=(), *, progress: bool = True) -> dict:
+  """Continues the run in out_dir from its checkpoint; returns the summary.
+
+  overrides: --set style KEY=VALUE for time.*, health.* and output.checkpoint_every
+  (e.g. time.t_end=2.0 to extend a finished run). Raises ResumeError (no or unusable
+  checkpoint, a config that would change the run) or config.ConfigError.
+  """
+  cfg, ck = prepare_resume(out_dir, overrides)
+  return _execute(cfg, out_dir, progress, ck)
+
+
+def resume_prepared(out_dir: str, cfg: dict, ck: dict, *, progress: bool = True) -> dict:
+  """resume() with what prepare_resume(out_dir, ...) returned."""
+  return _execute(cfg, out_dir, progress, ck)
+
+
+def _resumable(path: str) -> bool:
+  return path.split(".")[0] in RESUMABLE_SECTIONS or path in RESUMABLE_KEYS
+
+
+def _differences(a, b, prefix=""):
+  """Dotted keys where two resolved configs differ."""
+  if isinstance(a, dict) and isinstance(b, dict):
+    out = []
+    for k in list(a) + [k for k in b if k not in a]:
+      out += _differences(a.get(k), b.get(k), f"{prefix}.{k}" if prefix else k)
+    return out
+  return [] if a == b else [prefix]
+
+
+def prepare_resume(out_dir: str, overrides=()) -> tuple[dict, dict]:
+  """The config and the checkpoint (checkpoint.load) of a run to resume; checks both."""
+  if not os.path.isdir(out_dir):
+    raise ResumeError(f"{out_dir} is not a run directory")
+  ck_path = checkpoint.path_in(out_dir)
+  if not os.path.exists(ck_path):
+    raise ResumeError(f"{out_dir} holds no {checkpoint.NAME} to resume from (a run writes "
+                      "one at its end, on Ctrl-C or failure, and every "
+                      "output.checkpoint_every s)")
+  for text in overrides or ():
+    key = config_mod.parse_override(text)[0]
+    if not _resumable(".".join(key)):
+      raise ResumeError(f"--set {'.'.join(key)}: a resumed run may change only "
+                        f"{', '.join(s + '.*' for s in RESUMABLE_SECTIONS)} and "
+                        f"{', '.join(RESUMABLE_KEYS)}")
+  cfg = config_mod.load_scene(os.path.join(out_dir, "config.toml"), overrides)
+  ck = checkpoint.load(ck_path)
+  try:
+    ck_cfg = config_mod.validate(tomllib.loads(ck["config"]))
+  except (tomllib.TOMLDecodeError, config_mod.ConfigError) as err:
+    raise ResumeError(f"{ck_path}: its config is invalid: {err}") from None
+  bad = [k for k in _differences(ck_cfg, cfg) if not _resumable(k)]
+  if bad:
+    raise ResumeError(f"{out_dir}/config.toml differs from the checkpoint's config in "
+                      f"{', '.join(bad)}: resuming would not continue the same run")
+  t_end = cfg["time"]["t_end"]
+  if ck["time"] >= t_end - 1e-9 * max(t_end, 1.0):
+    raise ResumeError(f"{out_dir} already reached t = {ck['time']:g} s (time.t_end = "
+                      f"{t_end:g} s): nothing to resume; extend it with --set time.t_end=...")
+  return cfg, ck
+
+
+class _AppendWriter(output.RunWriter):
+  """A RunWriter that continues the files of a run directory from a checkpoint.
+
+  probes.csv and results.h5 are cut back to the checkpoint's ``rows`` probe rows and
+  ``n_snapshots`` snapshots (a run killed after its last checkpoint wrote more), then
+  appended to; results.xdmf is rewritten for the snapshots kept, config.toml with the
+  resumed config. results.h5 left by a killed writer cannot be reopened for writing
+  (its superblock still says "open for SWMR write"); it is then rebuilt from what an
+  SWMR reader sees (the records up to the checkpoint) into a new file that replaces it.
+  Nothing is changed before both files are known to hold what the checkpoint counts.
+  """
+
+  def __init__(self, out_dir: str, probe_names, config_toml: str, dim: int, rows: int,
+               n_snapshots: int):
+    self.dir = out_dir
+    self.names = list(probe_names)
+    self.dim = dim
+    self._csv_file = None
+    self.h5 = None
+    csv_text = self._csv_cut_back(rows)
+    path = os.path.join(out_dir, "results.h5")
+    try:
+      self.h5 = h5py.File(path, "a", libver="latest")
+    except OSError:
+      _rebuild_h5(path, rows, n_snapshots)
+      self.h5 = h5py.File(path, "a", libver="latest")
+    try:
+      self._cut_h5(rows, n_snapshots, config_toml)
+      self.h5.swmr_mode = True
+      self.h5.flush()
+    except BaseException:
+      self.h5.close()
+      raise
+    _atomic_write(os.path.join(out_dir, "probes.csv"), csv_text)
+    _atomic_write(os.path.join(out_dir, "config.toml"), config_toml)
+    self._csv_file = open(os.path.join(out_dir, "probes.csv"), "a", newline="")
+    self._csv = csv.writer(self._csv_file)
+    self._write_xdmf()
+
+  def _csv_cut_back(self, rows: int) -> str:
+    """probes.csv's header and first ``rows`` rows (checked whole)."""
+    path = os.path.join(self.dir, "probes.csv")
+    try:
+      with open(path, newline="") as f:
+        lines = f.read().splitlines(keepends=True)
+    except OSError as err:
+      raise ResumeError(f"cannot read {path}: {err}") from None
+    header = ["t"] + self.names
+    if not lines or _csv_cells(lines[0]) != header:
+      raise ResumeError(f"{path}: its header is not {','.join(header)}")
+    body = []
+    for line in lines[1:1 + rows]:
+      if not _complete_row(line, len(header)):
+        break
+      body.append(line)
+    if len(body) < rows:
+      raise ResumeError(f"{path} holds {len(body)} complete rows, the checkpoint {rows}")
+    return "".join([lines[0]] + body)
+
+  def _cut_h5(self, rows: int, n_snapshots: int, config_toml: str) -> None:
+    f = self.h5
+    path = os.path.join(self.dir, "results.h5")
+    if "probes" not in f or "snapshots" not in f:
+      raise ResumeError(f"{path} is not a run's results file")
+    for name in ["t"] + self.names:
+      if name not in f["probes"] or f["probes"][name].shape[0] < rows:
+        raise ResumeError(f"{path}: /probes/{name} holds fewer than the checkpoint's "
+                          f"{rows} rows")
+    keys = sorted(f["snapshots"])
+    if keys[:n_snapshots] != [f"{i:06d}" for i in range(n_snapshots)]:
+      raise ResumeError(f"{path} holds {len(keys)} snapshots, the checkpoint "
+                        f"{n_snapshots}")
+    for name in ["t"] + self.names:
+      f["probes"][name].resize((rows,))
+    for key in keys[n_snapshots:]:
+      del f["snapshots"][key]
+    self.snapshots = []
+    for key in keys[:n_snapshots]:
+      g = f["snapshots"][key]
+      self.snapshots.append((key, float(g.attrs["time"]), int(g["position"].shape[0])))
+    f.attrs["config"] = config_toml
+
+
+def _csv_cells(line: str) -> list:
+  return next(csv.reader([line.rstrip("\r\n")]), [])
+
+
+def _complete_row(line: str, width: int) -> bool:
+  """A probes.csv line that was written whole: its newline, all columns, all numbers."""
+  if not line.endswith("\n"):
+    return False
+  cells = _csv_cells(line)
+  if len(cells) != width:
+    return False
+  try:
+    [float(c) for c in cells]
+  except ValueError:
+    return False
+  return True
+
+
+def _atomic_write(path: str, text: str) -> None:
+  tmp = path + ".tmp"
+  with open(tmp, "w", newline="") as f:
+    f.write(text)
+  os.replace(tmp, path)
+
+
+def _rebuild_h5(path: str, rows: int, n_snapshots: int) -> None:
+  """Copies the complete records of results.h5 (read as an SWMR reader) to a new file."""
+  tmp = path + ".tmp"
+  try:
+    with h5py.File(path, "r", libver="latest", swmr=True) as src, \
+         h5py.File(tmp, "w", libver="latest") as dst:
+      for k, v in src.attrs.items():
+        dst.attrs[k] = v
+      grp = dst.create_group("probes")
+      for name in src["probes"]:
+        data = src["probes"][name][:rows]
+        grp.create_dataset(name, data=data, maxshape=(None,), dtype="f8", chunks=(256,))
+        if data.shape[0] < rows:
+          raise ResumeError(f"{path}: /probes/{name} holds {data.shape[0]} rows, the "
+                            f"checkpoint {rows}")
+      snaps = dst.create_group("snapshots")
+      for i in range(n_snapshots):
+        key = f"{i:06d}"
+        if key not in src["snapshots"]:
+          raise ResumeError(f"{path} holds {i} snapshots, the checkpoint {n_snapshots}")
+        s, d = src["snapshots"][key], snaps.create_group(key)
+        for k, v in s.attrs.items():
+          d.attrs[k] = v
+        for name in s:
+          d.create_dataset(name, data=s[name][()])
+  except (OSError, KeyError, ResumeError) as err:
+    if os.path.exists(tmp):
+      os.remove(tmp)
+    if isinstance(err, ResumeError):
+      raise
+    raise ResumeError(f"{path} cannot be read back: {' '.join(str(err).split())}") from None
+  os.replace(tmp, path)
+
+
+def _execute(cfg: dict, out_dir: str, progress: bool, ck: dict | None) -> dict:
   t_wall = time.perf_counter()
   scene = api.build(cfg)
   search = api.make_search(scene)
   probe_fns = probes.from_config(cfg, scene.physics)
-  writer = output.RunWriter(out_dir, probe_fns, config_mod.to_toml(cfg), scene.state.dim)
+  toml = config_mod.to_toml(cfg)
   out = cfg["output"]
   t_end = cfg["time"]["t_end"]
   every_snap = max(int(round(out["snapshot_every"] / out["every"])), 1)
+  ck_every = out["checkpoint_every"]
   runner = simulate_mod.Runner(scene.physics, search, scene.limits, cfg["time"]["chunk"])
   n = scene.state.n
-  bar = _progress(t_end, progress)
-  k = {"i": 0}
+  prior = {"wall_s": 0.0, "resumes": [], "checkpoint_s": 0.0, "checkpoints": 0}
+  if ck is None:
+    state, nbrs, hl, k0 = scene.state, None, None, 0
+    writer = output.RunWriter(out_dir, probe_fns, toml, scene.state.dim)
+  else:
+    state = checkpoint.to_state(ck)
+    for name in ("kind", "phase", "mass"):
+      if not np.array_equal(np.asarray(getattr(state, name)),
+                            np.asarray(getattr(scene.state, name))):
+        raise ResumeError(f"the checkpoint's particles ({state.n}) are not the scene's "
+                          f"({n}): its {name} differs")
+    nbrs = checkpoint.to_neighbours(ck, search)
+    hl = checkpoint.to_health(ck)
+    k0 = ck["next_output"]
+    saved = ck["stats"]
+    for name in STATS_FIELDS:
+      if name in saved:
+        setattr(runner.stats, name, type(getattr(runner.stats, name))(saved[name]))
+    for name in prior:
+      prior[name] = saved.get(name, prior[name])
+    prior["resumes"] = list(prior["resumes"]) + [ck["time"]]
+    writer = _AppendWriter(out_dir, probe_fns, toml, scene.state.dim, k0, ck["snapshots"])
+  bar = _progress(t_end, progress, float(state.time))
+  k = {"i": k0}
+  last = {"k": None}                           # the last output instant reached
+  saved_k = {"k": k0 if ck is not None else None}
+  ck_time = {"s": float(prior["checkpoint_s"]), "n": int(prior["checkpoints"]),
+             "bytes": 0}
+
+  def stats_now() -> dict:
+    """The counters as of now (a checkpoint keeps those of its own instant)."""
+    st = runner.stats
+    return {**{f: getattr(st, f) for f in STATS_FIELDS},
+            "wall_s": prior["wall_s"] + time.perf_counter() - t_wall,
+            "resumes": prior["resumes"], "checkpoint_s": ck_time["s"],
+            "checkpoints": ck_time["n"]}
+
+  def save_checkpoint():
+    if last["k"] is None or saved_k["k"] == last["k"]:
+      return
+    t0 = time.perf_counter()
+    stats = {**last["stats"], "checkpoint_s": ck_time["s"], "checkpoints": ck_time["n"] + 1}
+    ck_time["bytes"] = checkpoint.save(
+        checkpoint.path_in(out_dir), state=last["state"], nbrs=last["nbrs"],
+        health=last["hl"], next_output=last["k"], snapshots=last["snapshots"],
+        config_toml=toml, stats=stats, search=search)
+    ck_time["s"] += time.perf_counter() - t0
+    ck_time["n"] += 1
+    saved_k["k"] = last["k"]
+
+  t_prev = {"t": float(state.time)}
 
   def on_output(t, state, values):
     writer.probe_row(t, values)
     k["i"] += 1
     if out["snapshots"] and (k["i"] % every_snap == 0 or t >= t_end - 1e-12):
       writer.snapshot(t, int(state.step), output.snapshot_arrays(state, scene.physics))
+    last.update(k=k["i"], state=state, nbrs=runner.nbrs, hl=runner.health,
+                snapshots=len(writer.snapshots), stats=stats_now())
+    if ck_every > 0 and (math.floor(t / ck_every + 1e-9)
+                         > math.floor(t_prev["t"] / ck_every + 1e-9)):
+      save_checkpoint()
+    t_prev["t"] = t
     if bar is not None:
       rate = runner.stats.steps / runner.stats.run_s if runner.stats.run_s else 0.0
       bar.n = round(t, 6)
@@ -72,11 +361,12 @@ def run(cfg: dict, out_dir: str, *, progress: bool = True, force: bool = False) 
 
   summary = {"status": "running", "particles": counts(scene.state),
              "neighbour_method": search.method, "dt_first_s": None}
-  if out["snapshots"]:
+  if ck is None and out["snapshots"]:
     writer.snapshot(0.0, 0, output.snapshot_arrays(scene.state, scene.physics))
-  sol = None
   try:
-    sol = api.simulate(scene, t_end, probes=probe_fns, on_output=on_output, runner=runner)
+    simulate_mod.simulate(state, scene.physics, t_end, search=search, limits=scene.limits,
+                          every=out["every"], probes=probe_fns, on_output=on_output,
+                          chunk=cfg["time"]["chunk"], runner=runner, nbrs=nbrs, health=hl)
     summary["status"] = "completed"
   except health.SimulationUnstable as err:
     summary["status"] = "unstable"
@@ -89,12 +379,22 @@ def run(cfg: dict, out_dir: str, *, progress: bool = True, force: bool = False) 
     if bar is not None:
       bar.close()
     writer.close()
+    try:
+      save_checkpoint()
+    except Exception as err:  # noqa: BLE001 - never hide the run's own outcome
+      summary["checkpoint_error"] = f"{type(err).__name__}: {err}"
     st = runner.stats
     summary.update({
         "t_end_s": t_end, "steps": st.steps, "chunks": st.chunks,
         "neighbour_reallocations": st.reallocations, "compile_s": st.compile_s,
-        "run_s": st.run_s, "wall_s": time.perf_counter() - t_wall,
-        "particle_steps_per_s": st.particle_steps_per_s(n)})
+        "run_s": st.run_s, "wall_s": prior["wall_s"] + time.perf_counter() - t_wall,
+        "particle_steps_per_s": st.particle_steps_per_s(n),
+        "checkpoints": ck_time["n"], "checkpoint_s": ck_time["s"],
+        "checkpoint_bytes": ck_time["bytes"]})
+    if saved_k["k"] is not None:
+      summary["checkpoint"] = {"file": checkpoint.NAME, "next_output": saved_k["k"]}
+    if prior["resumes"]:
+      summary["resumed_from_t"] = prior["resumes"]
     pname, gauges = zhou_gauges(cfg)
     times, series = _read_probes(os.path.join(out_dir, "probes.csv"))
     if len(times) >= 2 and (pname or gauges):
@@ -104,24 +404,31 @@ def run(cfg: dict, out_dir: str, *, progress: bool = True, force: bool = False) 
 
 
 def _read_probes(path: str):
-  """probes.csv back as (t [T], name -> [T]); empty if it cannot be read."""
+  """probes.csv back as (t [T], name -> [T]); empty if it cannot be read.
+
+  Only whole rows count (a run killed while writing one may leave it cut short)."""
   try:
     with open(path, newline="") as f:
-      rows = list(csv.reader(f))
+      lines = f.read().splitlines(keepends=True)
   except OSError:
     return np.zeros(0), {}
-  if len(rows) < 2:
+  if len(lines) < 2:
     return np.zeros(0), {}
-  values = np.asarray([[float(v) for v in r] for r in rows[1:]], float)
-  return values[:, 0], {name: values[:, i] for i, name in enumerate(rows[0]) if i > 0}
+  names = _csv_cells(lines[0])
+  rows = [[float(v) for v in _csv_cells(line)] for line in lines[1:]
+          if _complete_row(line, len(names))]
+  if not rows:
+    return np.zeros(0), {}
+  values = np.asarray(rows, float)
+  return values[:, 0], {name: values[:, i] for i, name in enumerate(names) if i > 0}
 
 
-def _progress(t_end: float, enabled: bool):
+def _progress(t_end: float, enabled: bool, t_start: float = 0.0):
   if not enabled:
     return None
   try:
     from tqdm import tqdm
   except ImportError:
     return None
-  return tqdm(total=t_end, unit="s sim", bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s "
+  return tqdm(total=t_end, initial=round(t_start, 6), unit="s sim", bar_format="{l_bar}{bar}| {n:.3f}/{total:.3f} s "
               "[{elapsed}<{remaining}{postfix}]", file=sys.stderr, dynamic_ncols=True)

@@ -1,0 +1,197 @@
+"""Checkpoints: everything needed to continue a run exactly, in DIR/checkpoint.h5.
+
+A checkpoint is taken at an output instant (the driver's chunk boundaries), so that a
+resumed run meets the same output instants, runs the same chunks and takes the same
+steps as a run that was never stopped. It holds:
+
+  /state/<field>          every ParticleState field in its own dtype: both Verlet levels
+                          (velocity, velocity_prev, density, density_prev), time, step,
+                          dt_prev, and mass, phase, kind
+  /neighbours/idx         the neighbour list as it was (pairs built at reference_position)
+  /neighbours/reference_position
+     attrs max_occupancy  its capacity (a static shape: the resumed run gets exactly it)
+           cell_list_capacity (-1: no cell list), error_code, format, method
+  /health/<field>         the health record (dt_first keeps the DT_COLLAPSE floor)
+  attrs  next_output      index of the next output instant (= probe rows written)
+         snapshots        snapshots written to results.h5
+         config           the resolved scene as TOML
+         stats            the driver's counters so far (JSON), wall_s included
+         time, step, format_version, sph2p_jax version
+
+``save`` writes a temporary file next to ``path``, flushes and fsyncs it, then
+``os.replace``s it: a kill at any moment leaves either the old checkpoint or the new one.
+Restoring the neighbour list as it was (not a fresh allocation) matters for
+bit-identical resumes: a fresh list is built at other positions, so the pairs inside
+the skin, their order and the capacity differ, and the sums in the rhs round differently.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+
+import h5py
+import numpy as np
+
+FORMAT_VERSION = 1
+STATE_FIELDS = ("position", "velocity", "density", "velocity_prev", "density_prev",
+                "mass", "phase", "kind", "time", "step", "dt_prev")
+HEALTH_FIELDS = ("t_target", "dt_first", "dt_min", "cause", "bad_step", "bad_time")
+NAME = "checkpoint.h5"
+
+
+class CheckpointError(ValueError):
+  """A checkpoint is missing, unreadable or does not fit the run; str() is one line."""
+
+
+def path_in(run_dir: str) -> str:
+  return os.path.join(run_dir, NAME)
+
+
+def save(path: str, *, state, nbrs, health, next_output: int, snapshots: int,
+         config_toml: str, stats: dict | None = None, search=None) -> int:
+  """Writes a checkpoint atomically; returns its size in bytes.
+
+  state: ParticleState; nbrs: the jax-md NeighborList in use at that instant; health:
+  the driver's Health record; next_output: output instants completed so far; snapshots:
+  snapshots written so far; stats: the driver's counters (JSON-able dict).
+  """
+  from sph2p_jax import __version__
+  host = {f: np.asarray(getattr(state, f)) for f in STATE_FIELDS}
+  hl = {f: np.asarray(getattr(health, f)) for f in HEALTH_FIELDS}
+  idx = np.asarray(nbrs.idx)
+  ref = np.asarray(nbrs.reference_position)
+  err = int(np.asarray(nbrs.error.code))
+  tmp = path + ".tmp"
+  if os.path.exists(tmp):
+    os.remove(tmp)
+  with h5py.File(tmp, "w") as f:
+    g = f.create_group("state")
+    for name, arr in host.items():
+      g.create_dataset(name, data=arr)
+    g = f.create_group("neighbours")
+    g.create_dataset("idx", data=idx)
+    g.create_dataset("reference_position", data=ref)
+    g.attrs["max_occupancy"] = int(nbrs.max_occupancy)
+    g.attrs["cell_list_capacity"] = (-1 if nbrs.cell_list_capacity is None
+                                     else int(nbrs.cell_list_capacity))
+    g.attrs["error_code"] = err
+    g.attrs["format"] = getattr(search, "format", "") if search is not None else ""
+    g.attrs["method"] = getattr(search, "method", "") if search is not None else ""
+    g = f.create_group("health")
+    for name, arr in hl.items():
+      g.create_dataset(name, data=arr)
+    f.attrs["format_version"] = FORMAT_VERSION
+    f.attrs["version"] = __version__
+    f.attrs["next_output"] = int(next_output)
+    f.attrs["snapshots"] = int(snapshots)
+    f.attrs["config"] = config_toml
+    f.attrs["stats"] = json.dumps(stats or {})
+    f.attrs["time"] = float(host["time"])
+    f.attrs["step"] = int(host["step"])
+  with open(tmp, "rb+") as fh:
+    os.fsync(fh.fileno())
+  os.replace(tmp, path)
+  try:
+    dfd = os.open(os.path.dirname(os.path.abspath(path)), os.O_RDONLY)
+    try:
+      os.fsync(dfd)
+    finally:
+      os.close(dfd)
+  except OSError:
+    pass
+  return os.path.getsize(path)
+
+
+def load(path: str) -> dict:
+  """A checkpoint back as host (NumPy) arrays; raises CheckpointError.
+
+  Keys: state (field -> array), neighbours (idx, reference_position, max_occupancy,
+  cell_list_capacity (None if no cell list), error_code, format, method), health
+  (field -> array), next_output, snapshots, config, stats, time, step, version.
+  """
+  if not os.path.exists(path):
+    raise CheckpointError(f"no checkpoint: {path} does not exist")
+  try:
+    with h5py.File(path, "r") as f:
+      version = int(f.attrs["format_version"])
+      if version != FORMAT_VERSION:
+        raise CheckpointError(f"{path}: checkpoint format {version}, this version reads "
+                              f"{FORMAT_VERSION}")
+      state = {n: f["state"][n][()] for n in STATE_FIELDS}
+      g = f["neighbours"]
+      cap = int(g.attrs["cell_list_capacity"])
+      neighbours = {"idx": g["idx"][()], "reference_position": g["reference_position"][()],
+                    "max_occupancy": int(g.attrs["max_occupancy"]),
+                    "cell_list_capacity": None if cap < 0 else cap,
+                    "error_code": int(g.attrs["error_code"]),
+                    "format": str(g.attrs["format"]), "method": str(g.attrs["method"])}
+      health = {n: f["health"][n][()] for n in HEALTH_FIELDS}
+      out = {"state": state, "neighbours": neighbours, "health": health,
+             "next_output": int(f.attrs["next_output"]),
+             "snapshots": int(f.attrs["snapshots"]), "config": str(f.attrs["config"]),
+             "stats": json.loads(f.attrs["stats"]), "time": float(f.attrs["time"]),
+             "step": int(f.attrs["step"]), "version": str(f.attrs["version"])}
+  except CheckpointError:
+    raise
+  except (OSError, KeyError, ValueError, TypeError) as err:
+    raise CheckpointError(f"{path} is not a readable checkpoint: "
+                          f"{' '.join(str(err).split())}") from None
+  n = state["position"].shape[0]
+  for name in STATE_FIELDS[:8]:
+    if state[name].shape[:1] != (n,):
+      raise CheckpointError(f"{path}: state.{name} has shape {state[name].shape}, "
+                            f"expected {n} rows")
+  return out
+
+
+def to_state(ck: dict):
+  """The checkpoint's ParticleState as device arrays of the saved dtypes.
+
+  Needs float64 enabled (jax_enable_x64) when the checkpoint is float64: the scene
+  build enables it for numerics.precision = "float64".
+  """
+  import jax.numpy as jnp
+  from sph2p_jax.state import ParticleState
+  fields = {}
+  for name, arr in ck["state"].items():
+    dev = jnp.asarray(arr)
+    if dev.dtype != arr.dtype:
+      raise CheckpointError(f"state.{name} is {arr.dtype} in the checkpoint but would load "
+                            f"as {dev.dtype}: enable float64 (jax_enable_x64)")
+    fields[name] = dev
+  return ParticleState(**fields)
+
+
+def to_health(ck: dict):
+  import jax.numpy as jnp
+  from sph2p_jax.health import Health
+  return Health(**{n: jnp.asarray(v) for n, v in ck["health"].items()})
+
+
+def to_neighbours(ck: dict, search):
+  """The neighbour list exactly as it was saved (pairs, reference positions, capacity).
+
+  A list is first allocated by ``search`` (for its static functions: cell list builder,
+  update rule); its arrays and capacities are then replaced by the saved ones, so the
+  chunks compiled for it have the original shapes.
+  """
+  import jax.numpy as jnp
+  from jax_md import partition
+  nb = ck["neighbours"]
+  if nb["format"] and nb["format"] != search.format:
+    raise CheckpointError(f"the checkpoint's neighbour list is {nb['format']}, the scene "
+                          f"asks for {search.format}")
+  ref = jnp.asarray(nb["reference_position"])
+  template = search.allocate(ref + jnp.asarray(search.origin, ref.dtype))
+  if (template.cell_list_capacity is None) != (nb["cell_list_capacity"] is None):
+    raise CheckpointError("the checkpoint's neighbour list and the scene's search differ "
+                          "in their use of a cell list")
+  idx = jnp.asarray(nb["idx"])
+  if idx.ndim != template.idx.ndim or idx.shape[:-1] != template.idx.shape[:-1]:
+    raise CheckpointError(f"the checkpoint's neighbour list has shape {tuple(idx.shape)}, "
+                          f"the scene's {tuple(template.idx.shape)}")
+  err = partition.PartitionError(jnp.asarray(nb["error_code"], template.error.code.dtype))
+  return dataclasses.replace(template, idx=idx, reference_position=ref, error=err,
+                             max_occupancy=nb["max_occupancy"],
+                             cell_list_capacity=nb["cell_list_capacity"])

@@ -1,0 +1,602 @@
+"""Runs that survive: checkpoints, `run --resume`, and output that outlives a SIGKILL.
+
+The trajectory tests run the Zhou scene at dp = 0.06 in float64 on the CPU:
+  reference   one run to 0.06 s;
+  interrupted the same run stopped by Ctrl-C (KeyboardInterrupt) at 0.025 s, leaving a
+              checkpoint of 0.02 s, then resumed in-process to 0.06 s;
+  killed      a real CLI run (to 1 s) sent SIGKILL after 8 probe rows, then resumed
+              with `run --resume DIR --set time.t_end=0.06`.
+Both resumed runs must equal the reference bit for bit (the checkpoint restores the
+neighbour list as it was, so the same chunks take the same steps with the same sums).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+import xml.etree.ElementTree as ET
+
+import h5py
+import numpy as np
+import pytest
+
+from sph2p_jax import checkpoint, cli, config, neighbours, output, run
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCENE = os.path.join(ROOT, "configs", "zhou1999_two_phase.toml")
+BASE = ["scene.dp=0.06", "numerics.precision=float64", "output.every=0.005"]
+EVERY = 0.005
+T_END = 0.06
+N_ROWS = 12
+
+
+def _cfg(*extra):
+  return config.load_scene(SCENE, BASE + list(extra))
+
+
+def _env():
+  env = dict(os.environ)
+  env["PYTHONPATH"] = ROOT + os.pathsep + env.get("PYTHONPATH", "")
+  env["JAX_PLATFORMS"] = "cpu"
+  env.setdefault("MPLBACKEND", "Agg")
+  return env
+
+
+def _cli(*args, timeout=600):
+  return subprocess.run([sys.executable, "-m", "sph2p_jax", *args], cwd=ROOT, env=_env(),
+                        capture_output=True, text=True, timeout=timeout)
+
+
+def _csv_rows(d):
+  with open(os.path.join(d, "probes.csv"), newline="") as f:
+    return list(csv.reader(f))
+
+
+def _snapshots(d):
+  return {round(s["time"], 9): s for s in output.read_run(d)["snapshots"]}
+
+
+# ---------------------------------------------------------------------------------------
+# checkpoint.save / load
+
+
+def _small_search(state, method):
+  x = np.asarray(state.position)
+  return neighbours.make_search(state.kind, x.min(0) - 0.05, x.max(0) + 0.05, 0.03, 0.01,
+                                fmt="dense", method=method)
+
+
+@pytest.mark.parametrize("method", ["cell_list", "all_pairs"])
+def test_checkpoint_round_trip(tmp_path, method):
+  from helpers import random_cloud
+  from sph2p_jax import health
+  st = random_cloud(n=200, seed=4)
+  st = st.replace(velocity_prev=st.velocity * 0.5, density_prev=st.density + 1.0,
+                  time=st.time + 0.125, step=st.step + 17, dt_prev=st.dt_prev + 1e-4)
+  search = _small_search(st, method)
+  nbrs = search.allocate(st.position, extra_capacity=3)
+  hl = health.initial(0.125, st.density.dtype).replace(dt_first=np.float64(2e-5))
+  path = str(tmp_path / "checkpoint.h5")
+  size = checkpoint.save(path, state=st, nbrs=nbrs, health=hl, next_output=7, snapshots=3,
+                         config_toml="[time]\nt_end = 1.0\n", stats={"steps": 17},
+                         search=search)
+  assert size == os.path.getsize(path) > 0
+  assert os.listdir(tmp_path) == ["checkpoint.h5"]               # no temporary left
+  ck = checkpoint.load(path)
+  assert (ck["next_output"], ck["snapshots"], ck["step"]) == (7, 3, 17)
+  assert ck["time"] == 0.125 and ck["stats"] == {"steps": 17}
+  assert ck["config"] == "[time]\nt_end = 1.0\n"
+  back = checkpoint.to_state(ck)
+  for name in checkpoint.STATE_FIELDS:
+    a, b = np.asarray(getattr(st, name)), np.asarray(getattr(back, name))
+    assert a.dtype == b.dtype and a.shape == b.shape, name
+    np.testing.assert_array_equal(a, b, err_msg=name)
+  assert float(checkpoint.to_health(ck).dt_first) == 2e-5
+  nb = checkpoint.to_neighbours(ck, search)
+  assert nb.max_occupancy == nbrs.max_occupancy
+  assert nb.cell_list_capacity == nbrs.cell_list_capacity
+  np.testing.assert_array_equal(np.asarray(nb.idx), np.asarray(nbrs.idx))
+  np.testing.assert_array_equal(np.asarray(nb.reference_position),
+                                np.asarray(nbrs.reference_position))
+  # the restored list updates like the original one
+  moved = st.position + 0.004
+  np.testing.assert_array_equal(np.asarray(search.update(moved, nb).idx),
+                                np.asarray(search.update(moved, nbrs).idx))
+
+
+def test_checkpoint_load_errors(tmp_path):
+  with pytest.raises(checkpoint.CheckpointError, match="does not exist"):
+    checkpoint.load(str(tmp_path / "none.h5"))
+  bad = tmp_path / "bad.h5"
+  bad.write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 100)
+  with pytest.raises(checkpoint.CheckpointError, match="not a readable checkpoint"):
+    checkpoint.load(str(bad))
+  with h5py.File(tmp_path / "empty.h5", "w") as f:
+    f.attrs["format_version"] = checkpoint.FORMAT_VERSION
+  with pytest.raises(checkpoint.CheckpointError, match="not a readable checkpoint"):
+    checkpoint.load(str(tmp_path / "empty.h5"))
+
+
+# ---------------------------------------------------------------------------------------
+# cutting back and continuing the files of a run (no simulation)
+
+
+def _arrays(k, n=5):
+  z = np.full((n, 2), float(k))
+  s = np.full(n, float(k))
+  i = np.zeros(n, np.int8)
+  return dict(position=z, velocity=z, density=s, pressure=s, phase=i, kind=i)
+
+
+def _write_run(d, rows, snaps, kill=False):
+  """A run directory with `rows` probe rows and snapshots after rows `snaps`."""
+  code = textwrap.dedent(f"""
+      import os, signal, numpy as np
+      from sph2p_jax import output
+      w = output.RunWriter({d!r}, ["P"], "[time]\\n", 2)
+      def arr(k):
+        z = np.full((5, 2), float(k)); s = np.full(5, float(k)); i = np.zeros(5, np.int8)
+        return dict(position=z, velocity=z, density=s, pressure=s, phase=i, kind=i)
+      w.snapshot(0.0, 0, arr(0))
+      for k in range(1, {rows} + 1):
+        w.probe_row(0.1 * k, {{"P": float(k)}})
+        if k in {list(snaps)!r}:
+          w.snapshot(0.1 * k, k, arr(k))
+      w._csv_file.write("0.7,1.2")           # a row cut short by the kill
+      w._csv_file.flush()
+      if {kill!r}:
+        os.kill(os.getpid(), signal.SIGKILL)
+      w.close()
+  """)
+  proc = subprocess.run([sys.executable, "-c", code], env=_env(), capture_output=True,
+                        text=True, timeout=120)
+  assert proc.returncode == (-signal.SIGKILL if kill else 0), proc.stderr
+
+
+@pytest.mark.parametrize("kill", [False, True], ids=["closed", "killed"])
+def test_append_writer_cuts_back_and_continues(tmp_path, kill):
+  d = str(tmp_path / "run")
+  _write_run(d, rows=6, snaps=(2, 4, 6), kill=kill)
+  if kill:                                   # the superblock still says "open for write"
+    with pytest.raises(OSError):
+      h5py.File(os.path.join(d, "results.h5"), "a", libver="latest").close()
+  w = run._AppendWriter(d, ["P"], "[time]\nt_end = 2.0\n", 2, rows=4, n_snapshots=3)
+  try:
+    assert [k for k, _, _ in w.snapshots] == ["000000", "000001", "000002"]
+    w.probe_row(0.5, {"P": 50.0})
+    w.snapshot(0.5, 50, _arrays(50))
+  finally:
+    w.close()
+  rows = _csv_rows(d)
+  assert rows[0] == ["t", "P"]
+  assert [[float(x) for x in r] for r in rows[1:]] == [
+      [0.1, 1.0], [0.2, 2.0], [0.30000000000000004, 3.0], [0.4, 4.0], [0.5, 50.0]]
+  back = output.read_run(d)
+  np.testing.assert_array_equal(back["probes"]["P"], [1, 2, 3, 4, 50])
+  assert [s["step"] for s in back["snapshots"]] == [0, 2, 4, 50]
+  np.testing.assert_array_equal(back["snapshots"][-1]["density"], np.full(5, 50.0))
+  assert back["config"] == "[time]\nt_end = 2.0\n"
+  with open(os.path.join(d, "config.toml")) as f:
+    assert f.read() == "[time]\nt_end = 2.0\n"
+  grids = ET.parse(os.path.join(d, "results.xdmf")).getroot().findall("Domain/Grid/Grid")
+  assert [g.get("Name") for g in grids] == ["t000000", "t000001", "t000002", "t000003"]
+  assert not [n for n in os.listdir(d) if n.endswith(".tmp")]
+
+
+def test_append_writer_refuses_files_shorter_than_the_checkpoint(tmp_path):
+  d = str(tmp_path / "run")
+  _write_run(d, rows=3, snaps=(2,))
+  with pytest.raises(run.ResumeError, match="holds 3 complete rows, the checkpoint 5"):
+    run._AppendWriter(d, ["P"], "", 2, rows=5, n_snapshots=2)
+  with pytest.raises(run.ResumeError, match="holds 2 snapshots, the checkpoint 3"):
+    run._AppendWriter(d, ["P"], "", 2, rows=3, n_snapshots=3)
+
+
+# ---------------------------------------------------------------------------------------
+# the trajectory: uninterrupted, interrupted by Ctrl-C and resumed
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+  d = str(tmp_path_factory.mktemp("reference") / "run")
+  t0 = time.perf_counter()
+  summary = run.run(_cfg(f"time.t_end={T_END}", "output.snapshot_every=0.01"), d,
+                    progress=False)
+  return d, summary, time.perf_counter() - t0
+
+
+@pytest.fixture(scope="module")
+def interrupted(tmp_path_factory):
+  """Ctrl-C at the probe row of t = 0.025 s; checkpoint_every = 0 (only on the way out)."""
+  d = str(tmp_path_factory.mktemp("interrupted") / "run")
+  real = output.RunWriter.probe_row
+
+  def probe_row(self, t, values):
+    if t > 0.0249:
+      raise KeyboardInterrupt
+    return real(self, t, values)
+
+  with pytest.MonkeyPatch.context() as mp:
+    mp.setattr(output.RunWriter, "probe_row", probe_row)
+    with pytest.raises(KeyboardInterrupt):
+      run.run(_cfg("time.t_end=1.0", "output.snapshot_every=0.01"), d, progress=False)
+  with open(os.path.join(d, "summary.json")) as f:
+    before = json.load(f)
+  ck = checkpoint.load(checkpoint.path_in(d))
+  summary = run.resume(d, [f"time.t_end={T_END}"], progress=False)
+  return d, before, ck, summary
+
+
+def test_interrupt_leaves_a_checkpoint_of_the_last_output_instant(interrupted):
+  _, before, ck, _ = interrupted
+  assert before["status"] == "interrupted"
+  assert before["checkpoints"] == 1 and before["checkpoint"]["next_output"] == 4
+  assert ck["time"] == pytest.approx(0.02, abs=1e-12)
+  assert ck["next_output"] == 4 and ck["snapshots"] == 3        # t = 0, 0.01, 0.02
+  assert ck["stats"]["steps"] == ck["step"] > 0
+  assert ck["neighbours"]["max_occupancy"] > 0
+  assert config.validate(__import__("tomllib").loads(ck["config"]))["time"]["t_end"] == 1.0
+  assert ck["state"]["position"].dtype == np.float64
+
+
+def test_resume_is_bit_identical_to_the_uninterrupted_run(reference, interrupted):
+  ref_dir, ref_summary, _ = reference
+  d, _, _, summary = interrupted
+  assert summary["status"] == "completed"
+  assert summary["resumed_from_t"] == [pytest.approx(0.02, abs=1e-12)]
+  assert summary["steps"] == ref_summary["steps"]
+  with open(os.path.join(ref_dir, "probes.csv"), "rb") as a, \
+       open(os.path.join(d, "probes.csv"), "rb") as b:
+    assert a.read() == b.read()                 # every probe value, to the last bit
+  ref, got = _snapshots(ref_dir), _snapshots(d)
+  assert sorted(got) == sorted(ref) == [0.0, 0.01, 0.02, 0.03, 0.04, 0.05, 0.06]
+  for t, s in ref.items():
+    assert got[t]["step"] == s["step"], t
+    for name in output.FIELDS:
+      np.testing.assert_array_equal(got[t][name], s[name], err_msg=f"{name} at t = {t}")
+  a, b = output.read_run(ref_dir)["probes"], output.read_run(d)["probes"]
+  assert set(a) == set(b)
+  for name in a:
+    np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+def test_resumed_files_are_complete(interrupted):
+  d, _, _, summary = interrupted
+  grids = ET.parse(os.path.join(d, "results.xdmf")).getroot().findall("Domain/Grid/Grid")
+  assert [g.get("Name") for g in grids] == [f"t{k:06d}" for k in range(7)]
+  with open(os.path.join(d, "summary.json")) as f:
+    on_disk = json.load(f)
+  assert on_disk["status"] == "completed" and on_disk["steps"] == summary["steps"]
+  assert summary["checkpoint"]["next_output"] == N_ROWS
+  ck = checkpoint.load(checkpoint.path_in(d))
+  assert ck["time"] == pytest.approx(T_END) and ck["next_output"] == N_ROWS
+  assert config.load_scene(os.path.join(d, "config.toml"))["time"]["t_end"] == T_END
+  assert not [n for n in os.listdir(d) if n.endswith(".tmp")]
+
+
+def test_resume_of_a_finished_run_says_so(interrupted, capsys):
+  d, _, _, _ = interrupted
+  assert cli.main(["run", "--resume", d, "--no-progress"]) == 2
+  err = capsys.readouterr().err
+  assert err.count("\n") == 1 and "nothing to resume" in err and "time.t_end" in err
+
+
+def test_periodic_checkpoints_and_extending_a_finished_run(tmp_path, reference):
+  d = str(tmp_path / "run")
+  summary = run.run(_cfg("time.t_end=0.02", "output.checkpoint_every=0.01",
+                         "output.snapshots=false"), d, progress=False)
+  assert summary["checkpoints"] == 2                  # t = 0.01 and 0.02 (the end)
+  assert summary["checkpoint_bytes"] == os.path.getsize(checkpoint.path_in(d))
+  assert checkpoint.load(checkpoint.path_in(d))["next_output"] == 4
+  summary = run.resume(d, ["time.t_end=0.03"], progress=False)
+  assert summary["status"] == "completed" and summary["checkpoints"] == 3
+  assert _csv_rows(d) == _csv_rows(reference[0])[:7]  # the same bits as one run to 0.06
+  assert config.load_scene(os.path.join(d, "config.toml"))["time"]["t_end"] == 0.03
+
+
+def test_a_failed_run_leaves_a_checkpoint_of_its_last_healthy_instant(tmp_path, reference,
+                                                                     monkeypatch):
+  """A health check fails at 0.015 s: the checkpoint is of 0.01 s, and resuming from it
+  (here without the failure) gives the reference trajectory."""
+  import jax.numpy as jnp
+  from sph2p_jax import driver, health
+  real = driver.Runner.advance_to
+
+  def advance_to(self, state, nbrs, hl, t):
+    state, nbrs, hl = real(self, state, nbrs, hl, t)
+    if t > 0.0149:
+      hl = hl.replace(cause=jnp.asarray(health.DENSITY, jnp.int32), bad_step=state.step,
+                      bad_time=state.time)
+    return state, nbrs, hl
+
+  d = str(tmp_path / "run")
+  monkeypatch.setattr(driver.Runner, "advance_to", advance_to)
+  with pytest.raises(health.SimulationUnstable):
+    run.run(_cfg("time.t_end=0.02", "output.snapshot_every=0.01"), d, progress=False)
+  monkeypatch.setattr(driver.Runner, "advance_to", real)
+  with open(os.path.join(d, "summary.json")) as f:
+    assert json.load(f)["status"] == "unstable"
+  ck = checkpoint.load(checkpoint.path_in(d))
+  assert ck["next_output"] == 2 and ck["snapshots"] == 2
+  assert ck["time"] == pytest.approx(0.01, abs=1e-12) and int(ck["health"]["cause"]) == 0
+  summary = run.resume(d, progress=False)
+  assert summary["status"] == "completed"
+  assert _csv_rows(d) == _csv_rows(reference[0])[:5]
+  got, ref = _snapshots(d), _snapshots(reference[0])
+  assert sorted(got) == [0.0, 0.01, 0.02]
+  for name in output.FIELDS:
+    np.testing.assert_array_equal(got[0.02][name], ref[0.02][name], err_msg=name)
+
+
+def test_sigterm_ends_the_run_like_ctrl_c(tmp_path, monkeypatch, capsys):
+  real = output.RunWriter.probe_row
+
+  def probe_row(self, t, values):
+    real(self, t, values)
+    if t > 0.0099:
+      os.kill(os.getpid(), signal.SIGTERM)          # as a batch scheduler's stop would
+
+  monkeypatch.setattr(output.RunWriter, "probe_row", probe_row)
+  before = signal.getsignal(signal.SIGTERM)
+  d = str(tmp_path / "run")
+  args = ["run", SCENE, "--out", d, "--no-progress"]
+  for o in BASE + ["time.t_end=1.0", "output.snapshots=false"]:
+    args += ["--set", o]
+  assert cli.main(args) == 130
+  assert signal.getsignal(signal.SIGTERM) == before
+  err = capsys.readouterr().err
+  assert f"interrupted: outputs up to now are in {d}; continue with" in err
+  assert f"run --resume {d}" in err
+  with open(os.path.join(d, "summary.json")) as f:
+    assert json.load(f)["status"] == "interrupted"
+  # the row of 0.01 s was written, the instant not finished: the checkpoint is of 0.005 s
+  assert len(_csv_rows(d)) == 1 + 2
+  assert checkpoint.load(checkpoint.path_in(d))["next_output"] == 1
+
+
+def test_force_removes_the_old_checkpoint(tmp_path, monkeypatch):
+  """A new run over an old one (--force) must not leave the old run's checkpoint."""
+  d = tmp_path / "run"
+  d.mkdir()
+  (d / "checkpoint.h5").write_bytes(b"old")
+  (d / "checkpoint.h5.tmp").write_bytes(b"old")
+  (d / "probes.csv").write_text("old")
+  monkeypatch.setattr(run, "_execute", lambda cfg, out_dir, progress, ck: {"ran": True})
+  with pytest.raises(run.RunDirExists):
+    run.run({}, str(d))
+  assert (d / "checkpoint.h5").exists()
+  assert run.run({}, str(d), force=True) == {"ran": True}
+  assert sorted(os.listdir(d)) == ["probes.csv"]
+
+
+# ---------------------------------------------------------------------------------------
+# CLI: --resume and its errors
+
+
+@pytest.mark.parametrize("args,message", [
+    (["run", "--resume", "{d}", SCENE], "give a SCENE file or --resume DIR, not both"),
+    (["run", "--resume", "{d}", "--force"], "--force has no meaning with --resume"),
+    (["run", "--resume", "{d}", "--out", "elsewhere"], "--out has no meaning with --resume"),
+    (["run"], "a SCENE file is required (or --resume DIR)"),
+    (["run", "--resume", "{d}/nope"], "is not a run directory"),
+    (["run", "--resume", "{d}"], "holds no checkpoint.h5 to resume from"),
+])
+def test_resume_usage_errors_exit_2(tmp_path, capsys, args, message):
+  args = [a.replace("{d}", str(tmp_path)) for a in args]
+  assert cli.main(args + ["--no-progress"]) == 2
+  err = capsys.readouterr().err
+  assert err.startswith("error: ") and err.count("\n") == 1, err
+  assert message in err
+
+
+def test_resume_refuses_changes_that_would_change_the_run(interrupted, capsys, tmp_path):
+  d, _, _, _ = interrupted
+  assert cli.main(["run", "--resume", d, "--set", "scene.dp=0.05", "--no-progress"]) == 2
+  err = capsys.readouterr().err
+  assert "--set scene.dp: a resumed run may change only time.*, health.*" in err
+  # a hand-edited config.toml that changes the physics
+  import shutil
+  copy = str(tmp_path / "copy")
+  shutil.copytree(d, copy)
+  path = os.path.join(copy, "config.toml")
+  with open(path) as f:
+    text = f.read()
+  with open(path, "w") as f:
+    f.write(text.replace("delta = 0.1", "delta = 0.2"))
+  assert cli.main(["run", "--resume", copy, "--set", "time.t_end=0.1", "--no-progress"]) == 2
+  err = capsys.readouterr().err
+  assert err.count("\n") == 1 and "differs from the checkpoint's config in physics.delta" in err
+
+
+# ---------------------------------------------------------------------------------------
+# SIGKILL: a real CLI run, killed, read back, resumed
+
+
+def _wait_rows(path, n, proc, timeout=300):
+  t0 = time.monotonic()
+  while time.monotonic() - t0 < timeout:
+    if proc.poll() is not None:
+      raise AssertionError(f"the run ended before it was killed: {proc.stderr.read()}")
+    try:
+      with open(path) as f:
+        if f.read().count("\n") >= n + 1:
+          return
+    except FileNotFoundError:
+      pass
+    time.sleep(0.01)
+  raise AssertionError(f"no {n} rows in {path} after {timeout} s")
+
+
+def _check_readable(d):
+  """What a killed run left: whole csv rows, complete snapshots, a valid xdmf."""
+  with open(os.path.join(d, "probes.csv"), newline="") as f:
+    lines = f.read().splitlines(keepends=True)
+  header = next(csv.reader([lines[0]]))
+  whole = [l for l in lines[1:] if l.endswith("\n")]
+  assert len(whole) >= len(lines) - 2               # at most the last line is cut short
+  rows = [[float(x) for x in next(csv.reader([l]))] for l in whole]
+  assert all(len(r) == len(header) for r in rows)
+  np.testing.assert_allclose([r[0] for r in rows], EVERY * np.arange(1, len(rows) + 1),
+                             rtol=0, atol=1e-9)
+  grids = ET.parse(os.path.join(d, "results.xdmf")).getroot().findall("Domain/Grid/Grid")
+  with h5py.File(os.path.join(d, "results.h5"), "r", libver="latest", swmr=True) as f:
+    keys = sorted(f["snapshots"])
+    n = f["snapshots/000000/position"].shape[0]
+    complete = []
+    for key in keys:
+      g = f["snapshots"][key]
+      if all(name in g for name in output.FIELDS):
+        assert g["position"].shape == g["velocity"].shape == (n, 2), key
+        for name in ("density", "pressure", "phase", "kind"):
+          assert g[name].shape == (n,), key
+        assert np.all(np.isfinite(g["position"][()])) and np.all(g["density"][()] > 0), key
+        complete.append(key)
+    # every snapshot the index lists is there and whole; at most the last one is partial
+    assert [g.get("Name")[1:] for g in grids] == complete[:len(grids)]
+    assert keys[:len(complete)] == complete and len(keys) - len(complete) <= 1
+    assert len(complete) >= len(rows)                 # one per row, plus t = 0 ...
+    assert len(complete) <= len(rows) + 1             # (row first, then snapshot)
+    t_h5 = f["probes/t"][()]
+    assert len(rows) - 1 <= t_h5.size <= len(rows) + 1
+    np.testing.assert_array_equal(t_h5[:len(rows)], [r[0] for r in rows][:t_h5.size])
+  return len(rows), len(complete)
+
+
+@pytest.fixture(scope="module")
+def killed(tmp_path_factory):
+  d = str(tmp_path_factory.mktemp("killed") / "run")
+  args = ["-m", "sph2p_jax", "run", SCENE, "--out", d, "--no-progress"]
+  for o in BASE + ["time.t_end=1.0", "output.snapshot_every=0.005",
+                   "output.checkpoint_every=0.02"]:
+    args += ["--set", o]
+  proc = subprocess.Popen([sys.executable, *args], cwd=ROOT, env=_env(),
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+  try:
+    _wait_rows(os.path.join(d, "probes.csv"), 8, proc)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=60)
+  finally:
+    if proc.poll() is None:
+      proc.kill()
+      proc.wait()
+  assert proc.returncode == -signal.SIGKILL
+  rows, snaps = _check_readable(d)
+  ck = checkpoint.load(checkpoint.path_in(d))
+  resumed = _cli("run", "--resume", d, "--set", f"time.t_end={T_END}", "--no-progress")
+  return d, rows, snaps, ck, resumed
+
+
+def test_a_killed_run_keeps_whole_rows_and_snapshots(killed):
+  _, rows, snaps, ck, _ = killed
+  assert rows >= 8 and snaps >= 8
+  # the periodic checkpoint is of an instant before the kill, a multiple of 0.02 s
+  k = ck["time"] / 0.02
+  assert round(k) >= 1 and abs(k - round(k)) < 1e-6, ck["time"]
+  assert ck["next_output"] <= rows and ck["snapshots"] <= snaps
+
+
+def test_a_killed_run_resumes_to_the_reference_trajectory(killed, reference):
+  d, _, _, ck, proc = killed
+  assert proc.returncode == 0, proc.stderr[-3000:]
+  assert "Traceback" not in proc.stderr
+  assert proc.stdout.startswith("done: ") and "resumed at t = " in proc.stdout
+  rows = _csv_rows(d)
+  ref_rows = _csv_rows(reference[0])
+  assert rows == ref_rows                              # no row lost, none twice, same bits
+  got, ref = _snapshots(d), _snapshots(reference[0])
+  assert sorted(got) == [round(EVERY * k, 9) for k in range(N_ROWS + 1)]
+  with h5py.File(os.path.join(d, "results.h5"), "r") as f:
+    assert sorted(f["snapshots"]) == [f"{k:06d}" for k in range(N_ROWS + 1)]
+  for t, s in ref.items():                             # 0, 0.01, ... 0.06: both sides of the kill
+    for name in output.FIELDS:
+      np.testing.assert_array_equal(got[t][name], s[name], err_msg=f"{name} at t = {t}")
+  grids = ET.parse(os.path.join(d, "results.xdmf")).getroot().findall("Domain/Grid/Grid")
+  assert len(grids) == N_ROWS + 1
+  with open(os.path.join(d, "summary.json")) as f:
+    summary = json.load(f)
+  assert summary["status"] == "completed"
+  assert summary["resumed_from_t"] == [pytest.approx(ck["time"])]
+  assert summary["steps"] == reference[1]["steps"]
+
+
+# ---------------------------------------------------------------------------------------
+# the writer under SIGKILL at random moments (no simulation: large records, fast)
+
+STRESS = textwrap.dedent("""
+    import sys, types, numpy as np
+    from sph2p_jax import checkpoint, output
+    d = sys.argv[1]
+    n = 40000
+    w = output.RunWriter(d, ["P", "H"], "[time]\\n", 2)
+    def arr(k):
+      z = np.full((n, 2), float(k)); s = np.full(n, float(k)); i = np.full(n, k % 2, np.int8)
+      return dict(position=z, velocity=z, density=s, pressure=s, phase=i, kind=i)
+    w.snapshot(0.0, 0, arr(0))
+    k = 0
+    while True:
+      k += 1
+      w.probe_row(0.005 * k, {"P": float(k), "H": -float(k)})
+      w.snapshot(0.005 * k, k, arr(k))
+      a = arr(k)
+      st = types.SimpleNamespace(position=a["position"], velocity=a["velocity"],
+          density=a["density"], velocity_prev=a["velocity"], density_prev=a["density"],
+          mass=a["density"], phase=a["phase"], kind=a["kind"], time=np.float64(0.005 * k),
+          step=np.int32(k), dt_prev=np.float64(1e-4))
+      nb = types.SimpleNamespace(idx=np.full((n, 30), k, np.int32), reference_position=a["position"],
+          error=types.SimpleNamespace(code=np.uint8(0)), max_occupancy=30, cell_list_capacity=9)
+      hl = types.SimpleNamespace(t_target=np.float64(0.005 * k), dt_first=np.float64(1e-4),
+          dt_min=np.float64(1e-4), cause=np.int32(0), bad_step=np.int32(-1), bad_time=np.float64(0))
+      checkpoint.save(checkpoint.path_in(d), state=st, nbrs=nb, health=hl, next_output=k,
+                      snapshots=k + 1, config_toml="[time]\\n")
+      print(k, flush=True)
+""")
+
+
+def test_writer_and_checkpoint_survive_sigkill_at_random_moments(tmp_path):
+  rng = np.random.default_rng(8)
+  script = tmp_path / "stress.py"
+  script.write_text(STRESS)
+  for trial in range(4):
+    d = str(tmp_path / f"t{trial}")
+    proc = subprocess.Popen([sys.executable, str(script), d], env=_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+      assert proc.stdout.readline().strip() == "1", proc.stderr.read()
+      time.sleep(float(rng.uniform(0.05, 0.8)))
+      proc.send_signal(signal.SIGKILL)
+      proc.wait(timeout=60)
+    finally:
+      if proc.poll() is None:
+        proc.kill()
+        proc.wait()
+    with open(os.path.join(d, "probes.csv"), newline="") as f:
+      lines = f.read().splitlines(keepends=True)
+    rows = [next(csv.reader([l])) for l in lines[1:] if l.endswith("\n")]
+    assert rows and all(len(r) == 3 for r in rows)
+    assert [float(r[1]) for r in rows] == list(range(1, len(rows) + 1))
+    with h5py.File(os.path.join(d, "results.h5"), "r", libver="latest", swmr=True) as f:
+      whole = [k for k in sorted(f["snapshots"])
+               if all(name in f["snapshots"][k] for name in output.FIELDS)]
+      for key in whole:
+        g = f["snapshots"][key]
+        for name in output.FIELDS:
+          np.testing.assert_array_equal(g[name][()].ravel()[[0, -1]],
+                                        [int(key) % 2 if name in ("phase", "kind")
+                                         else float(int(key))] * 2, err_msg=f"{key}/{name}")
+      assert len(whole) >= len(rows)
+      p = f["probes/P"][()]
+      np.testing.assert_array_equal(p[:len(rows)], np.arange(1, min(p.size, len(rows)) + 1))
+    ck = checkpoint.load(checkpoint.path_in(d))      # the old one or the new one, whole
+    assert ck["next_output"] in (len(rows), len(rows) - 1)
+    assert ck["state"]["position"][0, 0] == ck["next_output"]
+    # and the run can be continued from it
+    w = run._AppendWriter(d, ["P", "H"], "[time]\n", 2, ck["next_output"], ck["snapshots"])
+    w.close()
+    back = output.read_run(d)
+    assert back["probes"]["P"].size == ck["next_output"]
+    assert len(back["snapshots"]) == ck["snapshots"]
