@@ -70,7 +70,9 @@ class Runner:
     self.health = None
 
   def _get(self, state, nbrs, hl):
-    key = (nbrs.max_occupancy, nbrs.cell_list_capacity)
+    # the list's static fields (its cell-list function) are part of the compiled
+    # signature: a reallocated list of the same capacity still needs its own executable
+    key = jax.tree_util.tree_structure((state, nbrs, hl))
     if key not in self._compiled:
       t0 = _time.perf_counter()
       fn = make_chunk(self.physics, self.search, self.length, self.limits)

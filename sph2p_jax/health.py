@@ -81,8 +81,9 @@ def failing(state, limits: Limits, physics):
           + jnp.where(outside, OUTSIDE, 0)).astype(jnp.int32)
 
 
-def check(hl: Health, state, dt_cfl, limits: Limits, physics) -> Health:
-  """Updates the record after one step (jittable)."""
+def check(hl: Health, state, dt_cfl, limits: Limits, physics, t_prev=None) -> Health:
+  """Updates the record after one step (jittable). t_prev: the time before the step,
+  reported when the step's own time is not finite (a NaN dt)."""
   dt_first = jnp.where(hl.dt_first > 0, hl.dt_first, dt_cfl)
   bits = failing(state, limits, physics)
   cause = sum(jnp.where(jnp.any((bits & bit) != 0), bit, 0)
@@ -94,7 +95,8 @@ def check(hl: Health, state, dt_cfl, limits: Limits, physics) -> Health:
       dt_first=dt_first, dt_min=jnp.minimum(hl.dt_min, dt_cfl),
       cause=jnp.where(hl.cause == 0, cause, hl.cause).astype(jnp.int32),
       bad_step=jnp.where(first, state.step, hl.bad_step),
-      bad_time=jnp.where(first, state.time, hl.bad_time))
+      bad_time=jnp.where(first, state.time if t_prev is None else
+                         jnp.where(jnp.isfinite(state.time), state.time, t_prev), hl.bad_time))
 
 
 def describe(cause: int) -> str:

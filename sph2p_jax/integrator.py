@@ -70,7 +70,7 @@ def run_steps(state: ParticleState, nbrs, hl, physics: Physics, search,
     dt_cfl = lax.stop_gradient(physics.cfl * d.dt_max)
     dt = jnp.minimum(dt_cfl, lax.stop_gradient(hl.t_target - state.time))
     new = advance(state, d, dt, physics)
-    hl = health_mod.check(hl, new, dt_cfl, limits, physics)
+    hl = health_mod.check(hl, new, dt_cfl, limits, physics, t_prev=state.time)
     return new, nbrs, hl
 
   if checkpoint_steps:

@@ -50,7 +50,9 @@ def viscosity_term(*, ur, r2, cbar, rho_a, rho_b, visc_alpha, visc_beta, h, eta2
   linear = visc_alpha * cbar / (0.5 * (rho_a + rho_b))
   if mixed is not None:
     eta_a, eta_b = alpha_a * c_a * rho_a, alpha_b * c_b * rho_b
-    harmonic = 2.0 * eta_a * eta_b / ((eta_a + eta_b) * rho_a * rho_b)
+    eta_sum = eta_a + eta_b        # 0 only when both alphas are 0: no viscosity then
+    harmonic = jnp.where(eta_sum > 0, 2.0 * eta_a * eta_b, 0.0) / (
+        jnp.where(eta_sum > 0, eta_sum, 1.0) * rho_a * rho_b)
     linear = jnp.where(mixed, harmonic, linear)
   pi = -linear * mu + visc_beta * mu**2 / (0.5 * (rho_a + rho_b))
   return jnp.where(ur < 0.0, pi, 0.0), mu

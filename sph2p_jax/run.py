@@ -360,7 +360,7 @@ def _execute(cfg: dict, out_dir: str, progress: bool, ck: dict | None) -> dict:
       bar.refresh()
 
   summary = {"status": "running", "particles": counts(scene.state),
-             "neighbour_method": search.method, "dt_first_s": None}
+             "neighbour_method": search.method}
   if ck is None and out["snapshots"]:
     writer.snapshot(0.0, 0, output.snapshot_arrays(scene.state, scene.physics))
   try:

@@ -1,0 +1,123 @@
+"""Interface mixing index: how many particles sit inside the other phase. Jittable.
+
+For each fluid particle a, count its fluid neighbours b != a with |r_ab| < 2h (walls are
+not counted) and the share of them that belong to the other phase. A particle is
+*mixed* when that share is above one half (its neighbourhood is mostly the other phase):
+an air particle among water, or a water particle among air. Particles on a clean
+interface are not mixed: an air particle dp/2 above a flat water surface sees less than
+half water within 2h, and so does a water particle dp/2 below it. Isolated particles
+(no fluid neighbour) are not mixed.
+
+    air       mixed air particles / air particles
+    water     mixed water particles / water particles
+    combined  all mixed particles / all fluid particles
+
+(each 0 when its denominator is 0; a single-phase scene gives 0 everywhere).
+
+Neighbours come from a jax-md list passed in (``neighbours.make_search(...).allocate`` /
+``update``; any layout: "dense" [N, K] rows, "sparse" or "ordered_sparse" [2, P], padding
+index N), cut at 2h since a list holds its skin too; without one, a dense all-pairs
+distance matrix is used, which is allowed only for N <= ``ALL_PAIRS_MAX``.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from sph2p_jax.state import AIR, FLUID, WATER
+
+ALL_PAIRS_MAX = 4096   # N^2 distances: 16.8 M pairs, ~130 MB of float64 at most
+
+
+class MixingIndex(NamedTuple):
+  """Fractions in [0, 1] (arrays []): mixed air, mixed water, all mixed fluid."""
+  air: jax.Array
+  water: jax.Array
+  combined: jax.Array
+
+
+def neighbour_counts(state, physics, pairs=None, layout: str = "dense"):
+  """(fluid neighbours [N], other-phase fluid neighbours [N]) within 2h, self excluded."""
+  n = state.n
+  fluid = state.kind == FLUID
+  air = state.phase == AIR
+  cut2 = (2.0 * physics.h) ** 2
+  x = state.position
+  dtype = x.dtype
+  if pairs is None:
+    if n > ALL_PAIRS_MAX:
+      raise ValueError(f"all-pairs mixing index is for N <= {ALL_PAIRS_MAX} particles "
+                       f"(got {n}): pass a neighbour list")
+    d = x[:, None, :] - x[None, :, :]
+    close = (jnp.sum(d * d, axis=-1) < cut2) & ~jnp.eye(n, dtype=bool)
+    live = close & fluid[None, :]
+    other = live & (air[:, None] != air[None, :])
+    return jnp.sum(live, axis=1).astype(dtype), jnp.sum(other, axis=1).astype(dtype)
+  if layout == "dense":
+    b = pairs
+    valid = b < n
+    bb = jnp.where(valid, b, 0)
+    d = x[:, None, :] - x[bb]
+    live = valid & (jnp.sum(d * d, axis=-1) < cut2) & fluid[bb] & (bb != jnp.arange(n)[:, None])
+    other = live & (air[:, None] != air[bb])
+    return jnp.sum(live, axis=1).astype(dtype), jnp.sum(other, axis=1).astype(dtype)
+  if layout not in ("sparse", "ordered_sparse"):
+    raise ValueError(f"layout must be dense, sparse or ordered_sparse, got {layout!r}")
+  a, b = pairs[0], pairs[1]
+  valid = (a < n) & (b < n)
+  a = jnp.where(valid, a, 0)
+  b = jnp.where(valid, b, 0)
+  d = x[a] - x[b]
+  close = valid & (jnp.sum(d * d, axis=-1) < cut2) & (a != b)
+  diff = air[a] != air[b]
+  # a receives b when b is fluid; in ordered_sparse each pair is stored once: b receives a
+  to_a = (close & fluid[b]).astype(dtype)
+  live = jax.ops.segment_sum(to_a, a, num_segments=n)
+  other = jax.ops.segment_sum(to_a * diff, a, num_segments=n)
+  if layout == "ordered_sparse":
+    to_b = (close & fluid[a]).astype(dtype)
+    live = live + jax.ops.segment_sum(to_b, b, num_segments=n)
+    other = other + jax.ops.segment_sum(to_b * diff, b, num_segments=n)
+  return live, other
+
+
+def mixed_particles(state, physics, pairs=None, layout: str = "dense"):
+  """[N] bool: fluid particles whose fluid neighbours are mostly the other phase."""
+  live, other = neighbour_counts(state, physics, pairs, layout)
+  fluid = state.kind == FLUID
+  return fluid & (live > 0) & (2.0 * other > live)
+
+
+def mixing_index(state, physics, pairs=None, layout: str = "dense") -> MixingIndex:
+  """The mixing index of ``state`` (see the module doc). Jittable; physics.h is static.
+
+  pairs: ``nbrs.idx`` of a jax-md list for ``state.position`` in ``layout``; None: all
+  pairs (N <= ALL_PAIRS_MAX).
+  """
+  mixed = mixed_particles(state, physics, pairs, layout)
+  fluid = state.kind == FLUID
+  air = fluid & (state.phase == AIR)
+  water = fluid & (state.phase == WATER)
+  dtype = state.position.dtype
+
+  def frac(num, den):
+    num, den = jnp.sum(num).astype(dtype), jnp.sum(den).astype(dtype)
+    return jnp.where(den > 0, num / jnp.maximum(den, 1.0), 0.0)
+
+  return MixingIndex(frac(mixed & air, air), frac(mixed & water, water), frac(mixed, fluid))
+
+
+_mixing_all_pairs = jax.jit(mixing_index)
+_mixing_listed = jax.jit(mixing_index, static_argnames="layout")
+
+
+def mixing_index_of(state, physics, search=None) -> MixingIndex:
+  """Host-side convenience: all pairs for small N, else a fresh list from ``search``."""
+  if state.n <= ALL_PAIRS_MAX:
+    return _mixing_all_pairs(state, physics)
+  if search is None:
+    raise ValueError(f"{state.n} particles: pass a neighbour search (make_search)")
+  nbrs = search.allocate(state.position)
+  return _mixing_listed(state, physics, nbrs.idx, layout=search.format)

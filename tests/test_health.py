@@ -1,0 +1,189 @@
+"""Each failure mode stops the run with its own diagnostic (health.py, driver.py, cli.py).
+
+A tiny two-phase dam break (252 particles, 96 fluid). Neighbour overflow, the one
+recoverable failure, is tested in test_neighbours.py (test_driver_recovers_from_overflow_mid_run).
+"""
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import math
+import os
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sph2p_jax import api, cli, config, driver, health, output
+from sph2p_jax.state import AIR, FLUID, WATER
+
+RAW = {"scene": {"dp": 0.04, "tank": [0.48, 0.32], "air": True,
+                 "water": [{"origin": [0.0, 0.0], "size": [0.16, 0.2]}]},
+       "time": {"t_end": 0.02},
+       "probes": {"pressure": [{"name": "P", "point": [0.48, 0.04]}]},
+       "output": {"every": 0.0005, "snapshot_every": 0.001}}
+DIAGNOSTIC_KEYS = {"time", "step", "cause", "cause_bits", "particles"}
+
+
+def _cfg(**overrides):
+  raw = copy.deepcopy(RAW)
+  for key, value in overrides.items():
+    section, name = key.split("__")
+    raw.setdefault(section, {})[name] = value
+  return config.validate(raw)
+
+
+def _simulate(scene, state=None, runner=None, t_end=0.01):
+  """Runs to t_end; returns (diagnostic or None, probe rows written before it)."""
+  rows = []
+  try:
+    api.simulate(scene, t_end, state=state, runner=runner,
+                 on_output=lambda t, s, v: rows.append((t, v)))
+  except health.SimulationUnstable as err:
+    assert str(err).startswith("simulation unstable at t = ")
+    return err.diagnostic, rows
+  return None, rows
+
+
+@pytest.fixture(scope="module")
+def healthy():
+  """The default scene (each run gets its own Runner: see test_runner_reuse_...)."""
+  return api.build(_cfg())
+
+
+def _fluid_id(scene, phase=WATER) -> int:
+  kind, ph = np.asarray(scene.state.kind), np.asarray(scene.state.phase)
+  return int(np.nonzero((kind == FLUID) & (ph == phase))[0][5])
+
+
+def _check_diagnostic(d, bits, t_max):
+  assert DIAGNOSTIC_KEYS <= set(d)
+  assert d["cause_bits"] == bits, d
+  assert d["cause"] == health.describe(bits) == health.CAUSES[bits]
+  assert isinstance(d["step"], int) and d["step"] >= 1
+  assert isinstance(d["particles"], list)
+  assert math.isfinite(d["time"]) and 0.0 <= d["time"] <= t_max
+
+
+def test_cfl_3_stops_with_a_named_cause_via_api():
+  scene = api.build(_cfg(time__cfl=3.0))
+  d, rows = _simulate(scene, t_end=0.02)
+  assert d is not None, "cfl = 3 must not run to the end"
+  bits = d["cause_bits"]
+  assert bits and not bits & health.NONFINITE, d   # caught before anything is NaN
+  assert d["cause"] != "healthy" and d["cause"] == health.describe(bits)
+  assert 0.0 < d["time"] < 0.02 and d["step"] >= 1
+  assert d["particles"] and all(0 <= i < scene.state.n for i in d["particles"])
+  assert rows and all(np.isfinite(v["P"]) for _, v in rows)
+  assert all(t < d["time"] + 1e-9 for t, _ in rows)
+
+
+def test_cfl_3_via_cli_exits_3_with_one_line_and_readable_outputs(tmp_path, capsys):
+  scene_file = tmp_path / "cfl3.toml"
+  scene_file.write_text(config.to_toml(_cfg(time__cfl=3.0)))
+  out = str(tmp_path / "run")
+  rc = cli.main(["run", str(scene_file), "--out", out, "--no-progress"])
+  captured = capsys.readouterr()
+  assert rc == 3
+  assert captured.out == ""
+  lines = captured.err.splitlines()
+  assert len(lines) == 1 and captured.err.endswith("\n"), captured.err
+  assert lines[0].startswith("unstable: simulation unstable at t = ")
+  assert "(step " in lines[0] and "particles [" in lines[0]
+  assert lines[0].endswith(f"outputs up to then are in {out}")
+  assert "nan" not in lines[0].split("; outputs")[0].lower()
+  assert "Traceback" not in captured.err
+
+  with open(os.path.join(out, "summary.json")) as f:
+    summary = json.load(f)
+  assert summary["status"] == "unstable"
+  d = summary["diagnostic"]
+  assert DIAGNOSTIC_KEYS <= set(d) and d["cause"] in lines[0]
+  assert f"(step {d['step']})" in lines[0] and 0.0 < d["time"] < 0.02
+  with open(os.path.join(out, "probes.csv")) as f:
+    rows = list(csv.reader(f))
+  assert rows[0] == ["t", "P"] and len(rows) >= 2
+  body = np.asarray([[float(x) for x in r] for r in rows[1:]])
+  assert np.all(np.isfinite(body)) and body[-1, 0] <= d["time"] + 1e-9
+  run = output.read_run(out)                    # results.h5 is closed and readable
+  np.testing.assert_array_equal(run["probes"]["P"], body[:, 1])
+  assert run["snapshots"] and run["snapshots"][0]["time"] == 0.0
+  for snap in run["snapshots"]:
+    assert np.all(np.isfinite(snap["position"])) and np.all(np.isfinite(snap["density"]))
+
+
+def test_particle_outside_the_domain(healthy):
+  scene = healthy
+  i = _fluid_id(scene, AIR)
+  far = jnp.asarray([scene.hi[0] + 1.0, scene.hi[1] + 1.0], scene.dtype)
+  st = scene.state.replace(position=scene.state.position.at[i].set(far))
+  d, rows = _simulate(scene, st)
+  _check_diagnostic(d, health.OUTSIDE, 0.01)
+  assert d["particles"] == [i] and d["step"] == 1 and rows == []
+
+
+def test_density_out_of_band(healthy):
+  scene = healthy
+  i = _fluid_id(scene, WATER)
+  rho = 1.5 * float(scene.physics.rho0_water)          # water band is [0.8, 1.25] rho0
+  st = scene.state.replace(density=scene.state.density.at[i].set(rho),
+                           density_prev=scene.state.density_prev.at[i].set(rho))
+  d, _ = _simulate(scene, st)
+  _check_diagnostic(d, health.DENSITY, 0.01)
+  assert d["particles"] == [i] and d["step"] == 1
+
+
+def test_air_density_band_is_the_air_one(healthy):
+  """An air particle at 2 rho0_air is inside the air band [0.3, 3]: no failure from it."""
+  scene = healthy
+  i = _fluid_id(scene, AIR)
+  bits = health.failing(scene.state.replace(
+      density=scene.state.density.at[i].set(2.0 * scene.physics.rho0_air)),
+      scene.limits, scene.physics)
+  assert int(bits[i]) == 0
+  bits = health.failing(scene.state.replace(
+      density=scene.state.density.at[i].set(3.5 * scene.physics.rho0_air)),
+      scene.limits, scene.physics)
+  assert int(bits[i]) == health.DENSITY
+
+
+@pytest.fixture(scope="module")
+def nan_run(healthy):
+  scene = healthy
+  i = _fluid_id(scene, WATER)
+  st = scene.state.replace(velocity=scene.state.velocity.at[i, 0].set(jnp.nan))
+  return _simulate(scene, st)
+
+
+def test_nan_velocity_is_nonfinite(nan_run):
+  d, rows = nan_run
+  _check_diagnostic(d, health.NONFINITE, 0.01)
+  assert d["step"] == 1 and d["particles"] and rows == []   # NaN spreads through dt to all
+
+
+def test_nan_velocity_diagnostic_time_is_finite(nan_run):
+  d, _ = nan_run
+  assert math.isfinite(d["time"]), d
+
+
+def test_dt_collapse_with_a_tight_floor():
+  """dt_floor = 0.999: the first decrease of the CFL step below 0.999 dt_first trips it."""
+  scene = api.build(_cfg(health__dt_floor=0.999))
+  d, _ = _simulate(scene)
+  _check_diagnostic(d, health.DT_COLLAPSE, 0.01)
+  assert d["particles"] == []          # a global failure: no particle is to blame
+
+
+def test_healthy_run_reports_no_cause(healthy):
+  d, rows = _simulate(healthy, t_end=0.002)
+  assert d is None and len(rows) == 4
+  assert health.describe(0) == "healthy"
+  assert health.describe(health.DENSITY | health.OUTSIDE) == (
+      "density outside its band, particle outside the domain")
+
+
+def test_runner_reuse_across_simulate_calls(healthy):
+  runner = driver.Runner(healthy.physics, api.make_search(healthy), healthy.limits, 16)
+  for _ in range(2):
+    api.simulate(healthy, 0.0005, runner=runner)

@@ -1,0 +1,181 @@
+"""The interface mixing index (sph2p_jax/mixing.py), the gas correction's effect on it,
+and finite gradients through a stable rollout.
+
+The gas-correction scene: a 0.2 m x 0.2 m block of water released at the top left of a
+closed 0.4 m x 0.4 m air-filled box (dp = 0.025 m, 484 particles), which falls, hits the
+floor and splashes, trapping air. Measured over 0.4 s, sampled every 0.02 s (mean over
+the 20 instants of the combined index; docs/stability.md):
+
+  gas_alpha   float32 combined / air     float64 combined / air
+  0           0.0396 / 0.0224            0.0395 / 0.0224
+  0.5         0.0328 / 0.0172            0.0316 / 0.0164
+  2.0               -                    0.0258 / 0.0070
+
+and at dp = 0.02 (676 particles) 0.0378 -> 0.0292 (float32), 0.0360 -> 0.0295 (float64).
+The index at one instant is noisy (a few particles of ~200 air, ~64 water): the final
+value is not always ordered (0.047 for both at dp = 0.02 with the block moved off the
+wall), which is why the time mean is asserted.
+"""
+from __future__ import annotations
+
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sph2p_jax import api, calibrate, config, mixing, neighbours
+from sph2p_jax.state import AIR, BOUNDARY, FLUID, WATER, make_state
+
+from helpers import physics_for
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ZHOU = os.path.join(ROOT, "configs", "zhou1999_two_phase.toml")
+FALLING_BLOCK = {
+    "scene": {"dp": 0.025, "tank": [0.4, 0.4], "air": True,
+              "water": [{"origin": [0.0, 0.2], "size": [0.2, 0.2]}]},
+    "time": {"t_end": 0.4},
+    "output": {"every": 0.02, "snapshot_every": 0.02},
+}
+
+
+def _lattice(nx, ny, dp):
+  g = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij"), -1).reshape(-1, 2)
+  return (g + 0.5) * dp
+
+
+def _state(x, phase, kind=None, dtype=jnp.float64):
+  n = len(x)
+  kind = np.full(n, FLUID) if kind is None else kind
+  rho = np.where(phase == AIR, 1.29, 1000.0)
+  return make_state(x, np.zeros_like(x), rho, rho * 0.02**2, phase, kind, dtype)
+
+
+# --- the index itself -------------------------------------------------------------
+
+def test_one_air_particle_inside_water_is_mixed():
+  dp = 0.02
+  x = _lattice(11, 11, dp)
+  centre = 5 * 11 + 5
+  phase = np.full(len(x), WATER)
+  phase[centre] = AIR
+  st = _state(x, phase)
+  ph = physics_for(st, dp=dp, two_phase=True)
+  m = mixing.mixing_index(st, ph)
+  assert float(m.air) == 1.0 and float(m.water) == 0.0
+  assert float(m.combined) == pytest.approx(1.0 / len(x))
+  mixed = np.asarray(mixing.mixed_particles(st, ph))
+  assert np.nonzero(mixed)[0].tolist() == [centre]
+
+
+def test_flat_interface_is_not_mixing_and_walls_do_not_count():
+  dp = 0.02
+  x = _lattice(12, 12, dp)
+  phase = np.where(x[:, 1] > 6 * dp, AIR, WATER)
+  kind = np.where(x[:, 0] < 2 * dp, BOUNDARY, FLUID)     # a wall on the left
+  phase = np.where(kind == BOUNDARY, WATER, phase)
+  st = _state(x, phase, kind)
+  ph = physics_for(st, dp=dp, two_phase=True)
+  m = mixing.mixing_index(st, ph)
+  assert float(m.air) == 0.0 and float(m.water) == 0.0 and float(m.combined) == 0.0
+  live, other = mixing.neighbour_counts(st, ph)
+  assert float(jnp.max(live)) <= 28      # fluid within 2h = 3 dp, itself excluded
+
+
+def test_single_phase_and_empty_phases_give_zero():
+  dp = 0.02
+  x = _lattice(6, 6, dp)
+  st = _state(x, np.full(len(x), WATER))
+  m = mixing.mixing_index(st, physics_for(st, dp=dp, two_phase=False))
+  assert (float(m.air), float(m.water), float(m.combined)) == (0.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("fmt", ["dense", "sparse", "ordered_sparse"])
+def test_neighbour_list_layouts_match_all_pairs(fmt):
+  """Random phases on the Zhou lattice (1380 particles): every layout counts the same."""
+  cfg = config.load_scene(ZHOU, ["scene.dp=0.06", f'numerics.neighbour_format="{fmt}"'])
+  sc = api.build(cfg)
+  rng = np.random.default_rng(0)
+  phase = np.where(np.asarray(sc.state.kind) == FLUID, rng.integers(0, 2, sc.state.n), WATER)
+  st = sc.state.replace(phase=jnp.asarray(phase, jnp.int8))
+  search = api.make_search(sc)
+  nbrs = search.allocate(st.position)
+  assert not neighbours.overflowed(nbrs)
+  fn = jax.jit(mixing.mixing_index, static_argnames="layout")
+  listed = fn(st, sc.physics, nbrs.idx, layout=fmt)
+  full = mixing.mixing_index(st, sc.physics)
+  for a, b in zip(listed, full):
+    assert float(a) == float(b)
+  assert 0.2 < float(full.combined) < 0.8
+
+
+def test_clean_initial_zhou_state_barely_mixes():
+  sc = api.build(config.load_scene(ZHOU, ["scene.dp=0.06"]))
+  m = mixing.mixing_index_of(sc.state, sc.physics)
+  assert float(m.air) == 0.0
+  assert float(m.water) <= 0.011        # only the column's top-right corner particles
+
+
+def test_all_pairs_refuses_large_scenes():
+  n = mixing.ALL_PAIRS_MAX + 1
+  st = _state(np.zeros((n, 2)), np.full(n, WATER))
+  with pytest.raises(ValueError, match="neighbour list"):
+    mixing.mixing_index(st, physics_for(st, two_phase=False))
+  with pytest.raises(ValueError, match="neighbour search"):
+    mixing.mixing_index_of(st, physics_for(st, two_phase=False))
+
+
+# --- the gas correction mixes less -------------------------------------------------
+
+def _falling_block(gas_alpha: float):
+  raw = {k: dict(v) for k, v in FALLING_BLOCK.items()}
+  raw["physics"] = {"gas_alpha": gas_alpha}
+  sc = api.build(config.validate(raw))
+  ph = sc.physics
+  probe = {"combined": lambda s: mixing.mixing_index(s, ph).combined,
+           "air": lambda s: mixing.mixing_index(s, ph).air}
+  sol = api.simulate(sc, probes=probe)        # raises SimulationUnstable if unhealthy
+  return sol
+
+
+@pytest.fixture(scope="module")
+def falling_block_runs():
+  return {ga: _falling_block(ga) for ga in (0.0, 0.5)}
+
+
+def test_gas_correction_reduces_mixing(falling_block_runs):
+  plain, corrected = falling_block_runs[0.0], falling_block_runs[0.5]
+  assert int(plain.health.cause) == 0 and int(corrected.health.cause) == 0
+  np.testing.assert_allclose(plain.times, corrected.times)
+  assert len(plain.times) == 20
+  # the same duration in about the same steps (the CFL step is the acoustic one)
+  assert abs(plain.stats.steps - corrected.stats.steps) < 0.02 * plain.stats.steps
+  mix0, mix1 = (float(np.mean(s.probes["combined"])) for s in (plain, corrected))
+  air0, air1 = (float(np.mean(s.probes["air"])) for s in (plain, corrected))
+  assert mix1 < mix0, (mix0, mix1)
+  assert air1 < air0, (air0, air1)
+  # the splash does mix: well above the clean start (0.012 of the fluid)
+  assert mix0 > 0.025 and float(plain.probes["combined"][0]) < 0.02
+
+
+# --- gradients ----------------------------------------------------------------------
+
+def test_stable_rollout_has_finite_gradients():
+  """float32, the corrected model: d loss / d (gas_alpha, delta) through 0.03 s."""
+  raw = {"scene": {"dp": 0.04, "tank": [0.48, 0.32], "air": True,
+                   "water": [{"origin": [0.0, 0.0], "size": [0.16, 0.2]}]},
+         "time": {"t_end": 0.03},
+         "physics": {"gas_alpha": 0.5},
+         "probes": {"pressure": [{"name": "P", "point": [0.48, 0.04]}]},
+         "output": {"every": 0.01, "snapshot_every": 0.01}}
+  cfg = config.validate(raw)
+  pb = calibrate.Problem(cfg, "P", [0.01, 0.02, 0.03], [50.0, 100.0, 150.0], None,
+                         ("gas_alpha", "delta"))
+  theta = jnp.asarray([calibrate.to_unconstrained("gas_alpha", 0.5),
+                       calibrate.to_unconstrained("delta", 0.1)], jnp.float32)
+  loss, grad, values = pb.value_and_grad(theta)     # raises SimulationUnstable if unhealthy
+  assert np.isfinite(loss) and loss > 0
+  assert values.shape == (3,) and np.all(np.isfinite(values))
+  assert grad.shape == (2,) and np.all(np.isfinite(grad)), grad
+  assert np.any(grad != 0.0), grad
