@@ -88,19 +88,15 @@ def _per_particle(state, fields) -> dict:
           "gamma": fields.gamma, "bd": state.kind == BOUNDARY, "air": state.phase == AIR}
 
 
-def pair_sums(state, fields, pairs, physics: Physics, layout: str, rows=None):
-  """Summed pair rates [M, 1 + d] (drho/dt, then du/dt without gravity) and max |mu|.
-
-  rows (dense only): the particles whose rows ``pairs`` holds (default: all, M = N).
-  """
+def pair_sums(state, fields, pairs, physics: Physics, layout: str):
+  """Summed pair rates [N, 1 + d] (drho/dt, then du/dt without gravity) and max |mu|."""
   n = state.n
   per = _per_particle(state, fields)
   take = lambda idx: {k: v[idx] for k, v in per.items()}
   if layout == "dense":
     b = pairs
     valid = b < n
-    own = per if rows is None else take(rows)
-    A = {k: v[:, None] for k, v in own.items()}
+    A = {k: v[:, None] for k, v in per.items()}
     t = _pair_rates(A, take(jnp.where(valid, b, 0)), valid, physics, both=False)
     return jnp.sum(t["rates_a"], axis=1), jnp.max(t["mu"], initial=0.0)
   a, b = pairs[0], pairs[1]
