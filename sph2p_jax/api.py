@@ -31,10 +31,18 @@ def build(cfg: dict) -> scene_mod.Scene:
   return scene_mod.build(cfg)
 
 
+DEFAULT_SKIN = {True: 0.1, False: 0.3}   # x h; measured: docs/performance.md
+
+
 def make_search(scene: scene_mod.Scene) -> neighbours.NeighbourSearch:
+  """The scene's neighbour search. The default skin follows the time step: two-phase
+  steps are 12x shorter, so a thin skin rebuilds as rarely as a thick one single-phase
+  (measured whole runs: two-phase dp=0.04 63.5 s at 0.1 h against 85.1 s at 0.3 h;
+  single-phase dp=0.03 13.5 s at 0.1 h against 7.8 s at 0.3 h)."""
   nu = scene.config["numerics"]
+  skin = nu["skin"] if nu["skin"] is not None else DEFAULT_SKIN[scene.physics.two_phase]
   return neighbours.make_search(
-      scene.state.kind, scene.lo, scene.hi, scene.physics.h, nu["skin"] * scene.physics.h,
+      scene.state.kind, scene.lo, scene.hi, scene.physics.h, skin * scene.physics.h,
       fmt=nu["neighbour_format"], capacity_multiplier=nu["capacity_multiplier"],
       method=nu["neighbour_method"])
 

@@ -95,7 +95,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
   },
   "numerics": {
     "precision": Key("str", "float32", choices=("float32", "float64")),
-    "skin": Key("float", 0.3, lo=0.0, hi=5.0, doc="neighbour skin in units of h"),
+    "skin": Key("float", None, lo=0.0, hi=5.0,
+                doc="neighbour skin in units of h (default: 0.1 two-phase, 0.3 single-phase)"),
     "neighbour_format": Key("str", "dense",
                             choices=("ordered_sparse", "sparse", "dense"),
                             doc="pair layout (docs/performance.md measures each)"),
