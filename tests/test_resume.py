@@ -11,6 +11,7 @@ neighbour list as it was, so the same chunks take the same steps with the same s
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
@@ -34,6 +35,19 @@ EVERY = 0.005
 T_END = 0.06
 N_ROWS = 12
 
+
+
+@contextlib.contextmanager
+def _killed_at_exit(proc):
+  """SIGKILLs ``proc`` when the block ends (or fails) and reaps it."""
+  try:
+    yield proc
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=60)
+  finally:
+    if proc.poll() is None:
+      proc.kill()
+      proc.wait()
 
 def _cfg(*extra):
   return config.load_scene(SCENE, BASE + list(extra))
@@ -476,14 +490,8 @@ def killed(tmp_path_factory):
     args += ["--set", o]
   proc = subprocess.Popen([sys.executable, *args], cwd=ROOT, env=_env(),
                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-  try:
+  with _killed_at_exit(proc):
     _wait_rows(os.path.join(d, "probes.csv"), 8, proc)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait(timeout=60)
-  finally:
-    if proc.poll() is None:
-      proc.kill()
-      proc.wait()
   assert proc.returncode == -signal.SIGKILL
   rows, snaps = _check_readable(d)
   ck = checkpoint.load(checkpoint.path_in(d))
@@ -565,15 +573,9 @@ def test_writer_and_checkpoint_survive_sigkill_at_random_moments(tmp_path):
     d = str(tmp_path / f"t{trial}")
     proc = subprocess.Popen([sys.executable, str(script), d], env=_env(),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
+    with _killed_at_exit(proc):
       assert proc.stdout.readline().strip() == "1", proc.stderr.read()
       time.sleep(float(rng.uniform(0.05, 0.8)))
-      proc.send_signal(signal.SIGKILL)
-      proc.wait(timeout=60)
-    finally:
-      if proc.poll() is None:
-        proc.kill()
-        proc.wait()
     with open(os.path.join(d, "probes.csv"), newline="") as f:
       lines = f.read().splitlines(keepends=True)
     rows = [next(csv.reader([l])) for l in lines[1:] if l.endswith("\n")]
