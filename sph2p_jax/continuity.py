@@ -30,11 +30,12 @@ def hydrostatic_density_difference(rho0, B, gamma, g_dot_r):
   return rho0 * rho0 * g_dot_r / (gamma * B)
 
 
-def pair_terms(*, rho_a, rho_b, vol_a, vol_b, F, ur, r2, cbar, diffuse, delta, h, eta2,
+def pair_terms(*, rho_a, rho_b, vol_a, vol_b, F, ur, r2, inv_d, cbar, diffuse, delta, h,
                rho_hydro=0.0, rho_hydro_ba=0.0):
   """Density rates that pair (a, b) adds to a and to b [kg/m^3/s].
 
-  F: (dW/dr)/r of the pair; ur = u_ab . r_ab; r2 = |r_ab|^2; diffuse: 1 where eq. 4 applies;
+  F: (dW/dr)/r of the pair; ur = u_ab . r_ab; r2 = |r_ab|^2; inv_d = 1 / (r2 + eta^2)
+  (shared with the viscosity, so the pair divides once); diffuse: 1 where eq. 4 applies;
   rho_hydro: the hydrostatic part of rho_a - rho_b, removed from the diffused difference
   (0 for the paper's Molteni-Colagrossi form; see hydrostatic_density_difference), and
   rho_hydro_ba that of rho_b - rho_a.
@@ -42,6 +43,6 @@ def pair_terms(*, rho_a, rho_b, vol_a, vol_b, F, ur, r2, cbar, diffuse, delta, h
   s = F * ur                                   # u_ab . grad_a W_ab
   to_a = rho_a * vol_b * s                     # eq. 3, and its mirror for b
   to_b = rho_b * vol_a * s
-  k = 2.0 * delta * h * cbar * F * r2 / (r2 + eta2) * diffuse          # eq. 4
+  k = 2.0 * delta * h * cbar * F * r2 * inv_d * diffuse          # eq. 4
   return (to_a + vol_b * k * (rho_a - rho_b - rho_hydro),
           to_b + vol_a * k * (rho_b - rho_a - rho_hydro_ba))

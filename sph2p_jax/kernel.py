@@ -36,8 +36,7 @@ def gradient_factor(r2, h: float, dim: int):
 
   dW/dr = alpha_D * (-5 q / h) (1 - q/2)^3, so F = -5 alpha_D / h^2 (1 - q/2)^3.
   """
-  q = safe_sqrt(r2) / h
-  t = jnp.clip(1.0 - 0.5 * q, 0.0, None)
+  t = jnp.clip(1.0 - (0.5 / h) * safe_sqrt(r2), 0.0, None)   # 1 - q/2, one multiply
   return (-5.0 * normalisation(dim, h) / h**2) * t**3
 
 

@@ -24,40 +24,47 @@ cbar and rhobar instead (c_air = 12 c_water, rhobar = 500 kg/m^3) an air layer d
 water with about a third of g: measured, it delays the Zhou impact by 0.3 s
 (docs/model.md). Within a phase the two forms coincide up to rho_a != rho_b.
 Every term is symmetric in (a, b), so m_a a_a + m_b a_b = 0 for each pair.
+
+Divisions are what a pair costs most on a CPU, so the terms take 1/rho per particle
+(inv_rho_a, inv_rho_b) and 1/(r^2 + eta^2) per pair (inv_d, shared with eq. 4) and
+multiply; a pair then divides once, by rhobar (twice across phases).
 """
 from __future__ import annotations
 
 import jax.numpy as jnp
 
 
-def pressure_term(p_a, p_b, rho_a, rho_b, form: str):
-  """P_ab of eq. 5 [m^5 / (kg s^2)] in the chosen form."""
+def pressure_term(p_a, p_b, inv_rho_a, inv_rho_b, form: str):
+  """P_ab of eq. 5 [m^5 / (kg s^2)] in the chosen form, from 1/rho of each side."""
   if form == "interface":
-    return (p_a + p_b) / (rho_a * rho_b)
+    return (p_a + p_b) * (inv_rho_a * inv_rho_b)
   if form == "printed":
-    return p_a / rho_a**2 + p_b / rho_b**2
+    return p_a * inv_rho_a**2 + p_b * inv_rho_b**2
   raise ValueError(f"unknown pressure form {form!r}")
 
 
-def viscosity_term(*, ur, r2, cbar, rho_a, rho_b, visc_alpha, visc_beta, h, eta2,
-                   c_a=None, c_b=None, mixed=None, alpha_a=None, alpha_b=None):
+def viscosity_term(*, ur, inv_d, cbar, rho_a, rho_b, visc_alpha, visc_beta, h,
+                   inv_rho_a=None, inv_rho_b=None, c_a=None, c_b=None, mixed=None,
+                   alpha_a=None, alpha_b=None):
   """Pi_ab of eq. 7 and mu_ab of eq. 8 (mu is also what the acoustic time step needs).
 
-  mixed (optional, with c_a, c_b and each side's alpha): pairs across phases, which take
-  the harmonic-mean form; visc_alpha is then the alpha of same-phase pairs (per pair).
+  inv_d = 1 / (r_ab^2 + eta^2). mixed (optional, with inv_rho_a, inv_rho_b, c_a, c_b and
+  each side's alpha): pairs across phases, which take the harmonic-mean form; visc_alpha
+  is then the alpha of same-phase pairs (per pair).
   """
-  mu = h * ur / (r2 + eta2)
-  linear = visc_alpha * cbar / (0.5 * (rho_a + rho_b))
+  mu = h * ur * inv_d
+  inv_rhobar = 2.0 / (rho_a + rho_b)
+  linear = visc_alpha * cbar * inv_rhobar
   if mixed is not None:
     eta_a, eta_b = alpha_a * c_a * rho_a, alpha_b * c_b * rho_b
     eta_sum = eta_a + eta_b        # 0 only when both alphas are 0: no viscosity then
-    harmonic = jnp.where(eta_sum > 0, 2.0 * eta_a * eta_b, 0.0) / (
-        jnp.where(eta_sum > 0, eta_sum, 1.0) * rho_a * rho_b)
+    harmonic = (jnp.where(eta_sum > 0, 2.0 * eta_a * eta_b, 0.0) * (inv_rho_a * inv_rho_b)
+                / jnp.where(eta_sum > 0, eta_sum, 1.0))
     linear = jnp.where(mixed, harmonic, linear)
-  pi = -linear * mu + visc_beta * mu**2 / (0.5 * (rho_a + rho_b))
+  pi = -linear * mu + visc_beta * mu**2 * inv_rhobar
   return jnp.where(ur < 0.0, pi, 0.0), mu
 
 
-def cohesion_term(p_coh, rho_a, rho_b, gas_gas):
+def cohesion_term(p_coh, inv_rho_a, inv_rho_b, gas_gas):
   """The eq. 6 correction folded into P_ab: -2 p_coh / (rho_a rho_b) for gas-gas pairs."""
-  return -2.0 * p_coh / (rho_a * rho_b) * gas_gas
+  return -2.0 * p_coh * (inv_rho_a * inv_rho_b) * gas_gas

@@ -83,7 +83,16 @@ def rhs(state: ParticleState, pairs: jax.Array, physics: Physics,
 
 
 def _per_particle(state, fields) -> dict:
-  return {"x": state.position, "v": state.velocity, "rho": state.density,
+  """The fields a pair reads, per particle; 1/rho and m/rho here save divisions per pair.
+
+  Vectors are tuples of their components ([N] each): the pair arithmetic is then
+  elementwise on [N, K] (or [P]) arrays, which XLA fuses into one loop with the gathers,
+  where a reduction over a trailing axis of size d would end a fusion and store its
+  operands (measured: the trailing-axis form kept about ten [N, K] intermediates)."""
+  inv_rho = 1.0 / state.density
+  comp = lambda v: tuple(v[:, i] for i in range(v.shape[1]))
+  return {"x": comp(state.position), "v": comp(state.velocity), "rho": state.density,
+          "inv_rho": inv_rho, "vol": state.mass * inv_rho,
           "m": state.mass, "p": fields.pressure, "c0": fields.c0, "rho0": fields.rho0,
           "gamma": fields.gamma, "bd": state.kind == BOUNDARY, "air": state.phase == AIR}
 
@@ -92,23 +101,36 @@ def pair_sums(state, fields, pairs, physics: Physics, layout: str):
   """Summed pair rates [N, 1 + d] (drho/dt, then du/dt without gravity) and max |mu|."""
   n = state.n
   per = _per_particle(state, fields)
-  take = lambda idx: {k: v[idx] for k, v in per.items()}
+  take = lambda idx: jax.tree.map(lambda v: v[idx], per)
   if layout == "dense":
     b = pairs
     valid = b < n
-    A = {k: v[:, None] for k, v in per.items()}
+    A = jax.tree.map(lambda v: v[:, None], per)
     t = _pair_rates(A, take(jnp.where(valid, b, 0)), valid, physics, both=False)
-    return jnp.sum(t["rates_a"], axis=1), jnp.max(t["mu"], initial=0.0)
+    rates = jnp.stack([jnp.sum(c, axis=1) for c in t["rates_a"]], axis=1)
+    return rates, max_of(jnp.max(t["mu"], axis=1, initial=0.0))
   a, b = pairs[0], pairs[1]
   valid = (a < n) & (b < n)
   a = jnp.where(valid, a, 0)
   b = jnp.where(valid, b, 0)
   both = layout == "ordered_sparse"
   t = _pair_rates(take(a), take(b), valid, physics, both=both)
-  rates = jax.ops.segment_sum(t["rates_a"], a, num_segments=n)
+  rates = jax.ops.segment_sum(jnp.stack(t["rates_a"], axis=-1), a, num_segments=n)
   if both:
-    rates = rates + jax.ops.segment_sum(t["rates_b"], b, num_segments=n)
-  return rates, jnp.max(t["mu"], initial=0.0)
+    rates = rates + jax.ops.segment_sum(jnp.stack(t["rates_b"], axis=-1), b, num_segments=n)
+  return rates, max_of(t["mu"])
+
+
+def max_of(x, initial=0.0):
+  """max(initial, max(x)) of a 1-D array, as a row reduction over blocks of 128.
+
+  XLA on CPU rewrites a long reduction into a reduce-window tree that costs about 0.2 ms
+  per call at 7,000 elements; reducing the rows of a [n/128, 128] view is fused and
+  vectorised."""
+  x = jnp.ravel(x)
+  pad = (-x.size) % 128
+  x = jnp.concatenate([x, jnp.full((pad,), initial, x.dtype)]) if pad else x
+  return jnp.max(jnp.max(x.reshape(-1, 128), axis=1, initial=initial), initial=initial)
 
 
 def _pair_rates(A: dict, B: dict, valid, physics: Physics, both: bool) -> dict:
@@ -116,14 +138,16 @@ def _pair_rates(A: dict, B: dict, valid, physics: Physics, both: bool) -> dict:
   h, eta2 = physics.h, physics.eta2
   bd_a, bd_b = A["bd"], B["bd"]
   live = (valid & ~(bd_a & bd_b)).astype(A["rho"].dtype)
-  r = A["x"] - B["x"]
-  r2 = jnp.sum(r * r, axis=-1)
+  r = tuple(xa - xb for xa, xb in zip(A["x"], B["x"]))
+  r2 = sum(ri * ri for ri in r)
   F = kernel.gradient_factor(r2, h, physics.dim) * live
-  u = A["v"] - B["v"]
-  ur = jnp.sum(u * r, axis=-1)
+  u = tuple(va - vb for va, vb in zip(A["v"], B["v"]))
+  ur = sum(ui * ri for ui, ri in zip(u, r))
   rho_a, rho_b = A["rho"], B["rho"]
+  inv_a, inv_b = A["inv_rho"], B["inv_rho"]
   m_a, m_b = A["m"], B["m"]
-  vol_a, vol_b = m_a / rho_a, m_b / rho_b
+  vol_a, vol_b = A["vol"], B["vol"]
+  inv_d = 1.0 / (r2 + eta2)                      # the pair's one division (eq. 4, 8)
   cbar = 0.5 * (A["c0"] + B["c0"])
   fluid_pair = ~bd_a & ~bd_b
   if physics.two_phase:
@@ -135,35 +159,36 @@ def _pair_rates(A: dict, B: dict, valid, physics: Physics, both: bool) -> dict:
 
   rho_hydro = rho_hydro_ba = 0.0
   if physics.diffusion == "fourtakas":
-    g_dot_r = r @ physics.gravity
+    g_dot_r = sum(physics.gravity[i] * ri for i, ri in enumerate(r))
     rho_hydro = continuity.hydrostatic_density_difference(
         A["rho0"], physics.B, A["gamma"], g_dot_r)
     rho_hydro_ba = -rho_hydro   # same phase (diffusion acts within a phase only)
   drho_a, drho_b = continuity.pair_terms(
-      rho_a=rho_a, rho_b=rho_b, vol_a=vol_a, vol_b=vol_b, F=F, ur=ur, r2=r2,
-      cbar=cbar, diffuse=diffuse, delta=physics.delta, h=h, eta2=eta2,
+      rho_a=rho_a, rho_b=rho_b, vol_a=vol_a, vol_b=vol_b, F=F, ur=ur, r2=r2, inv_d=inv_d,
+      cbar=cbar, diffuse=diffuse, delta=physics.delta, h=h,
       rho_hydro=rho_hydro, rho_hydro_ba=rho_hydro_ba)
 
-  x = momentum.pressure_term(A["p"], B["p"], rho_a, rho_b, physics.pressure_form)
+  x = momentum.pressure_term(A["p"], B["p"], inv_a, inv_b, physics.pressure_form)
   if physics.two_phase:
     alpha_a = jnp.where(A["air"], physics.visc_alpha_air, physics.visc_alpha)
     alpha_b = jnp.where(B["air"], physics.visc_alpha_air, physics.visc_alpha)
     pi, mu = momentum.viscosity_term(
-        ur=ur, r2=r2, cbar=cbar, rho_a=rho_a, rho_b=rho_b, visc_alpha=alpha_a,
-        visc_beta=physics.visc_beta, h=h, eta2=eta2, c_a=A["c0"], c_b=B["c0"],
-        mixed=A["air"] != B["air"], alpha_a=alpha_a, alpha_b=alpha_b)
+        ur=ur, inv_d=inv_d, cbar=cbar, rho_a=rho_a, rho_b=rho_b, visc_alpha=alpha_a,
+        visc_beta=physics.visc_beta, h=h, inv_rho_a=inv_a, inv_rho_b=inv_b,
+        c_a=A["c0"], c_b=B["c0"], mixed=A["air"] != B["air"], alpha_a=alpha_a,
+        alpha_b=alpha_b)
   else:
-    pi, mu = momentum.viscosity_term(ur=ur, r2=r2, cbar=cbar, rho_a=rho_a, rho_b=rho_b,
-                                     visc_alpha=physics.visc_alpha,
-                                     visc_beta=physics.visc_beta, h=h, eta2=eta2)
+    pi, mu = momentum.viscosity_term(ur=ur, inv_d=inv_d, cbar=cbar, rho_a=rho_a,
+                                     rho_b=rho_b, visc_alpha=physics.visc_alpha,
+                                     visc_beta=physics.visc_beta, h=h)
   x = x + pi
   if physics.two_phase:
-    x = x + momentum.cohesion_term(physics.cohesion_pressure, rho_a, rho_b, gas_gas)
-  f = (x * F)[..., None] * r                     # P_ab grad_a W_ab, per unit masses
-  out = {"rates_a": jnp.concatenate([drho_a[..., None], -m_b[..., None] * f], axis=-1),
+    x = x + momentum.cohesion_term(physics.cohesion_pressure, inv_a, inv_b, gas_gas)
+  xF = x * F                                     # P_ab grad_a W_ab = xF r, per unit masses
+  out = {"rates_a": (drho_a,) + tuple(-m_b * xF * ri for ri in r),
          "mu": jnp.abs(mu) * live}
   if both:
-    out["rates_b"] = jnp.concatenate([drho_b[..., None], m_a[..., None] * f], axis=-1)
+    out["rates_b"] = (drho_b,) + tuple(m_a * xF * ri for ri in r)
   return out
 
 
@@ -178,11 +203,12 @@ def time_step_limit(state, fields, accel, mu_max, physics: Physics):
   h = physics.h
   fluid = state.kind == FLUID
   big = jnp.asarray(jnp.finfo(state.density.dtype).max, state.density.dtype)
-  a_norm = jnp.sqrt(jnp.sum(accel * accel, axis=-1))
-  dt_f = jnp.min(jnp.where(fluid, jnp.sqrt(h / jnp.maximum(a_norm, 1e-30)), big))
-  c_max = jnp.max(jnp.where(fluid, fields.sound_speed, 0.0))
+  a_norm = jnp.sqrt(sum(accel[:, i] ** 2 for i in range(accel.shape[1])))
+  # min_a sqrt(h / |f_a|) = sqrt(h / max_a |f_a|)
+  dt_f = jnp.sqrt(h / jnp.maximum(max_of(jnp.where(fluid, a_norm, 0.0)), 1e-30))
+  c_max = max_of(jnp.where(fluid, fields.sound_speed, 0.0))
   dt_cv = h / (c_max + jnp.maximum(mu_max, 0.0))
-  c_max = jnp.max(jnp.where(fluid, fields.c0, 0.0))
+  c_max = max_of(jnp.where(fluid, fields.c0, 0.0))
   nu = physics.visc_alpha * h * c_max / (2.0 * (physics.dim + 2))
   dt_v = jnp.where(nu > 0, 0.125 * h**2 / jnp.maximum(nu, 1e-30), big)
   return jnp.minimum(jnp.minimum(dt_f, dt_cv), dt_v)
