@@ -177,7 +177,8 @@ def to_neighbours(ck: dict, search):
   chunks compiled for it have the original shapes.
   """
   import jax.numpy as jnp
-  from jax_md import partition
+  from sph2p_jax.neighbours import _jax_md
+  partition, _ = _jax_md()
   nb = ck["neighbours"]
   if nb["format"] and nb["format"] != search.format:
     raise CheckpointError(f"the checkpoint's neighbour list is {nb['format']}, the scene "

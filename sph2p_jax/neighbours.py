@@ -78,6 +78,34 @@ def pair_count(nbrs) -> int:
   return int(np.sum((a < n) & (b < n)))
 
 
+def _jax_md():
+  """jax-md's ``partition`` and ``space`` modules, imported without its package __init__.
+
+  ``import jax_md`` imports every submodule (energy, nn with e3nn, rigid_body...): about
+  10 s of start-up on a 2-core machine, for two modules that take 0.15 s. Unless jax_md is
+  already imported, a bare package object stands in while the two load, and is removed
+  again: a later ``import jax_md`` runs the real __init__, which reuses these modules.
+  """
+  import importlib.util
+  import sys
+  import types
+  if "jax_md" not in sys.modules:
+    spec = importlib.util.find_spec("jax_md")
+    if spec is not None and spec.submodule_search_locations:
+      bare = types.ModuleType("jax_md")
+      bare.__path__ = list(spec.submodule_search_locations)
+      bare.__spec__ = spec
+      sys.modules["jax_md"] = bare
+      try:
+        from jax_md import partition, space
+      finally:
+        if sys.modules.get("jax_md") is bare:
+          del sys.modules["jax_md"]
+      return partition, space
+  from jax_md import partition, space
+  return partition, space
+
+
 def make_search(kind, lo, hi, h: float, skin: float, *, fmt: str = "ordered_sparse",
                 capacity_multiplier: float = 1.25, method: str = "auto") -> NeighbourSearch:
   """A neighbour search for particles that stay inside [lo, hi] (world coordinates).
@@ -85,7 +113,7 @@ def make_search(kind, lo, hi, h: float, skin: float, *, fmt: str = "ordered_spar
   kind [N]: particle kinds (boundary-boundary pairs are masked); h: smoothing length;
   skin: extra radius [m] (jax-md's dr_threshold); method: "auto", "cell_list", "all_pairs".
   """
-  from jax_md import partition, space  # imported here: jax-md takes seconds to import
+  partition, space = _jax_md()
 
   if fmt not in FORMATS:
     raise ValueError(f"neighbour format must be one of {FORMATS}, got {fmt!r}")

@@ -102,3 +102,27 @@ def test_all_pairs_only_for_tiny_scenes():
   assert _search(big, 0.03, 0.01).method == "cell_list"
   with pytest.raises(ValueError, match="format"):
     _search(big, 0.03, 0.01, fmt="csr")
+
+
+def test_jax_md_loads_only_what_the_search_needs_and_stays_importable():
+  """make_search imports jax_md.partition and space without the package __init__ (which
+  imports every submodule: ~10 s); a later `import jax_md` is still the whole package."""
+  import subprocess
+  import sys
+  from pathlib import Path
+  code = (
+      "import sys, numpy as np\n"
+      "from sph2p_jax import neighbours\n"
+      "s = neighbours.make_search(np.zeros(200, np.int8), [0, 0], [1, 1], 0.05, 0.01)\n"
+      "nb = s.allocate(np.random.default_rng(0).random((200, 2)))\n"
+      "loaded = sorted(k for k in sys.modules if k.startswith('jax_md'))\n"
+      "print(loaded)\n"
+      "assert 'jax_md' not in sys.modules and 'jax_md.energy' not in sys.modules, loaded\n"
+      "import jax_md\n"
+      "assert jax_md.partition is neighbours._jax_md()[0] and hasattr(jax_md, 'energy')\n"
+      "print('ok')\n")
+  root = str(Path(__file__).parents[1])
+  out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=300, cwd=root,
+                       env={**__import__("os").environ, "PYTHONPATH": root})
+  assert out.returncode == 0 and out.stdout.strip().endswith("ok"), out.stderr[-2000:]
