@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import math
 import os
 import sys
@@ -81,6 +82,7 @@ class Problem:
                                      extra_capacity=self._extra(capacity))
     self.steps_per_interval = self._estimate_steps()
     self._value_and_grad = None
+    self._recent = []      # (physical values, result) of the last evaluations
 
   def _extra(self, mult):
     n = self.sc.state.n
@@ -109,19 +111,24 @@ class Problem:
     return ph.replace(**{n: to_physical(n, theta[i]).astype(ph.delta.dtype)
                          for i, n in enumerate(self.params)})
 
-  def series(self, physics):
-    """Probe values at the output instants, plus (overflowed, cause, final time)."""
+  def series(self, physics, search=None, checkpoints: bool = True):
+    """Probe values at the output instants, plus (overflowed, cause, final time).
+
+    ``checkpoints`` (for reverse mode) makes each interval and step a ``jax.checkpoint``.
+    """
     probe = probes.from_config(self.cfg, physics)[self.probe_name]
     K = self.steps_per_interval
-    search, limits = self.search, self.sc.limits
+    search, limits = search or self.search, self.sc.limits
 
-    @jax.checkpoint
     def interval(carry, t_target):
       state, nbrs, hl = carry
       hl = hl.replace(t_target=t_target)
       state, nbrs, hl = run_steps(state, nbrs, hl, physics, search, limits, K,
-                                  checkpoint_steps=True)
+                                  checkpoint_steps=checkpoints)
       return (state, nbrs, hl), probe(state)
+
+    if checkpoints:
+      interval = jax.checkpoint(interval)
 
     st = self.sc.state
     hl = health.initial(0.0, st.density.dtype)
@@ -129,15 +136,119 @@ class Problem:
         interval, (st, self.nbrs, hl), jnp.asarray(self.times, st.density.dtype))
     return values, (nbrs.did_buffer_overflow, hl.cause, st.time)
 
-  def loss_fn(self, theta):
-    values, aux = self.series(self.physics_for(theta))
+  def loss_of_series(self, values):
+    """The loss of a probe series at the output instants (docs/calibration.md)."""
     sim = jnp.interp(jnp.asarray(self.t_ref, values.dtype),
                      jnp.asarray(self.times, values.dtype), values)
     err = (sim - jnp.asarray(self.p_ref, values.dtype)) / self.scale
-    return jnp.mean(err**2), (values, aux)
+    return jnp.mean(err**2)
+
+  def loss_fn(self, theta):
+    values, aux = self.series(self.physics_for(theta))
+    return self.loss_of_series(values), (values, aux)
+
+  def landscape(self, candidates):
+    """Loss and probe series of many parameter sets, evaluated as one ``jax.vmap``.
+
+    candidates [C, P]: physical values, in the order of ``self.params``. Forward only.
+    Every time step is one vmapped step of all candidates; what is not vmapped is the
+    neighbour-list rebuild decision, taken once for the batch (rebuild every member when
+    any particle of any member has moved more than half the skin). Under a plain vmap,
+    jax-md's rebuild test is a select and every member would rebuild at every step; a
+    list rebuilt early is still exact, so each member's physics is the unbatched one up
+    to summation order. With several devices (``jax.devices()``) the candidates are
+    sharded over them with ``jax.sharding`` (padded to a multiple of the device count).
+    A member whose list overflowed or that ran short of steps is evaluated again on its
+    own (``value_and_grad`` resizes and redoes); an unstable one gets loss inf.
+    Returns (losses [C], series [C, T], a description of how it ran).
+    """
+    cand = np.atleast_2d(np.asarray(candidates, float))
+    if cand.shape[1] != len(self.params):
+      raise ValueError(f"candidates must have {len(self.params)} columns ({self.params})")
+    dtype = self.sc.physics.delta.dtype
+    thetas = np.array([[to_unconstrained(n, v) for n, v in zip(self.params, row)]
+                       for row in cand])
+    devices = jax.devices()
+    pad = (-len(thetas)) % len(devices)
+    thetas = jnp.asarray(np.concatenate([thetas, np.repeat(thetas[-1:], pad, axis=0)]), dtype)
+    if len(devices) > 1:
+      from jax.sharding import Mesh, NamedSharding, PartitionSpec
+      mesh = Mesh(np.asarray(devices), ("candidates",))
+      thetas = jax.device_put(thetas, NamedSharding(mesh, PartitionSpec("candidates")))
+    losses, values, (overflow, cause, t_final) = jax.jit(self._batched_losses)(thetas)
+    n = len(cand)
+    losses, values = np.array(losses)[:n], np.array(values)[:n]
+    redo = (np.asarray(overflow)[:n].astype(bool)
+            | (np.asarray(t_final)[:n] < self.times[-1] * (1 - 1e-6)))
+    for i in np.nonzero(redo | (np.asarray(cause)[:n] != 0))[0]:
+      try:
+        losses[i], _, values[i] = self.value_and_grad(jnp.asarray(thetas[i], dtype))
+      except health.SimulationUnstable:
+        losses[i], values[i] = np.inf, np.nan
+    return losses, values, f"jax.vmap over {len(thetas)} candidates on {len(devices)} device(s)"
+
+  def _batched_losses(self, thetas):
+    """(losses [C], series [C, T], (overflowed, cause, final time) [C]) of thetas [C, P]."""
+    from sph2p_jax.integrator import is_active, step
+    C = thetas.shape[0]
+    search, limits, K = self.search, self.sc.limits, self.steps_per_interval
+    physics = jax.vmap(self.physics_for)(thetas)
+    probe_fns = lambda ph: probes.from_config(self.cfg, ph)[self.probe_name]
+    probe = jax.vmap(lambda st, ph: probe_fns(ph)(st))
+    bcast = lambda tree: jax.tree.map(lambda x: jnp.broadcast_to(x, (C,) + jnp.shape(x)), tree)
+    origin = jnp.asarray(search.origin, self.sc.state.position.dtype)
+    threshold_sq = (search.skin / 2.0) ** 2
+    vstep = jax.vmap(lambda st, nb, hl, ph: step(st, nb, hl, ph, search, limits,
+                                                 update_lists=False))
+
+    def rebuild(st, nb):
+      # a reference position far away makes jax-md's own test true in every member
+      far = dataclasses.replace(nb, reference_position=st.position - origin
+                                + (4.0 * search.skin + 1.0))
+      return jax.vmap(search.update)(st.position, far)
+
+    def one_step(carry, _):
+      st, nb, hl = carry
+      moved = jnp.sum((st.position - origin - nb.reference_position) ** 2, axis=-1)
+      nb = jax.lax.cond(jnp.any(moved > threshold_sq), rebuild, lambda st, nb: nb, st, nb)
+      active = jax.vmap(is_active)(st, hl)
+      new_st, _, new_hl = vstep(st, nb, hl, physics)
+      keep = lambda new, old: jnp.where(
+          active.reshape((C,) + (1,) * (new.ndim - 1)), new, old)
+      return (jax.tree.map(keep, new_st, st), nb, jax.tree.map(keep, new_hl, hl)), None
+
+    def interval(carry, t_target):
+      st, nb, hl = carry
+      hl = hl.replace(t_target=jnp.broadcast_to(t_target, (C,)))
+      carry = jax.lax.cond(jnp.any(jax.vmap(is_active)(st, hl)),
+                           lambda c: jax.lax.scan(one_step, c, None, length=K)[0],
+                           lambda c: c, (st, nb, hl))
+      return carry, probe(carry[0], physics)
+
+    st0 = self.sc.state
+    init = (bcast(st0), bcast(self.nbrs), bcast(health.initial(0.0, st0.density.dtype)))
+    (st, nb, hl), values = jax.lax.scan(interval, init,
+                                        jnp.asarray(self.times, st0.density.dtype))
+    values = values.T                                             # [C, T]
+    return (jax.vmap(self.loss_of_series)(values), values,
+            (nb.did_buffer_overflow, hl.cause, st.time))
 
   def value_and_grad(self, theta):
-    """(loss, grad, probe series) with overflow and health checked; host-side driver."""
+    """(loss, grad, probe series) with overflow and health checked; host-side driver.
+
+    The last few results are kept by parameter value, so re-evaluating the start or the
+    best iterate of a fit (for its report) costs nothing.
+    """
+    theta = jnp.asarray(theta, self.sc.physics.delta.dtype)
+    values = np.array([float(to_physical(n, theta[i])) for i, n in enumerate(self.params)])
+    for seen, result in self._recent:
+      if np.allclose(seen, values, rtol=1e-9, atol=1e-12):
+        return result
+    result = self._evaluate(theta)
+    self._recent = (self._recent + [(values, result)])[-4:]
+    return result
+
+  def _evaluate(self, theta):
     for _ in range(6):
       if self._value_and_grad is None:
         self._value_and_grad = jax.jit(jax.value_and_grad(self.loss_fn, has_aux=True))
@@ -163,28 +274,42 @@ class Problem:
 
 def fit(problem: Problem, start: dict, iters: int = 30, lr: float = 0.1, log=print,
         tol: float = 0.0):
-  """Adam in the unconstrained space; returns (best params, history rows)."""
+  """Adam in the unconstrained space; returns (best params, history rows).
+
+  An iterate whose run becomes unstable is logged (loss inf, its cause) and not taken:
+  the parameters go back half way towards the best iterate and Adam goes on from there.
+  Instability at the start raises ``health.SimulationUnstable``.
+  """
   import optax
   theta = jnp.asarray([to_unconstrained(n, start[n]) for n in problem.params],
                       problem.sc.physics.delta.dtype)
   opt = optax.adam(lr)
   state = opt.init(theta)
   history = []
-  best = (np.inf, None)
+  best = (np.inf, None, None)
   for it in range(iters + 1):
     t0 = time.perf_counter()
-    loss, grad, _ = problem.value_and_grad(theta)
     values = {n: float(to_physical(n, theta[i])) for i, n in enumerate(problem.params)}
+    try:
+      loss, grad, _ = problem.value_and_grad(theta)
+      unstable = ""
+    except health.SimulationUnstable as err:
+      if best[2] is None:
+        raise
+      loss, grad, unstable = np.inf, np.full(len(problem.params), np.nan), str(err)
     row = {"iter": it, "loss": loss, **values,
            **{f"grad_{n}": float(grad[i]) for i, n in enumerate(problem.params)},
            "wall_s": time.perf_counter() - t0}
     history.append(row)
     log("  ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}"
-                  for k, v in row.items()))
+                  for k, v in row.items()) + (f"  unstable: {unstable}" if unstable else ""))
     if loss < best[0]:
-      best = (loss, values)
+      best = (loss, values, theta)
     if it == iters or loss <= tol:
       break
+    if unstable:
+      theta = 0.5 * (theta + best[2])
+      continue
     updates, state = opt.update(jnp.asarray(grad), state, theta)
     theta = optax.apply_updates(theta, updates)
   return best[1], history
@@ -210,6 +335,9 @@ def main(argv=None) -> int:
   ap.add_argument("--iters", type=int, default=20)
   ap.add_argument("--lr", type=float, default=0.2)
   ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+  ap.add_argument("--landscape", metavar="A1,A2,...",
+                  help="also evaluate the loss at these gas_alpha values (other parameters "
+                       "at their start) as one jax.vmap: landscape.csv, landscape.png")
   ap.add_argument("--out", default="runs/calibration")
   args = ap.parse_args(argv)
   try:
@@ -225,6 +353,16 @@ def main(argv=None) -> int:
         assert len(window) == 2 and window[0] < window[1]
       except (ValueError, AssertionError):
         raise config_mod.ConfigError("--window", f"must read T0,T1 with T0 < T1, got {args.window!r}") from None
+    landscape = None
+    if args.landscape:
+      try:
+        landscape = [float(v) for v in args.landscape.split(",")]
+        assert landscape and min(landscape) >= 0
+      except (ValueError, AssertionError):
+        raise config_mod.ConfigError("--landscape", "must read A1,A2,... with gas_alpha "
+                                     f"values >= 0, got {args.landscape!r}") from None
+      if "gas_alpha" not in params:
+        raise config_mod.ConfigError("--landscape", "scans gas_alpha: add it to --params")
     t_ref, p_ref = reference(args.data, args.probe)
     if not cfg["scene"]["air"] and "gas_alpha" in params:
       raise config_mod.ConfigError("scene.air", "gas_alpha acts on air: calibrate a two-phase scene")
@@ -239,6 +377,8 @@ def main(argv=None) -> int:
   print(f"calibrating {params} from {start} against {args.data} ({len(problem.t_ref)} points), "
         f"{problem.steps_per_interval} steps per {cfg['output']['every']} s interval")
   try:
+    if landscape is not None:
+      _landscape(problem, start, landscape, args.out)
     before = problem.value_and_grad(jnp.asarray([to_unconstrained(n, start[n]) for n in params]))
     best, history = fit(problem, start, args.iters, args.lr)
   except health.SimulationUnstable as err:
@@ -251,11 +391,52 @@ def main(argv=None) -> int:
     w.writerows(history)
   with open(os.path.join(args.out, "calibrated.toml"), "w") as f:
     f.write(f"# fitted by sph2p_jax.calibrate against {args.data}, loss {after[0]:.6g} "
-            f"(start {before[0]:.6g})\n[physics]\n")
+            f"(start {before[0]:.6g});\n# use: python -m sph2p_jax run SCENE.toml --with "
+            f"{os.path.join(args.out, 'calibrated.toml')}\n[physics]\n")
     f.writelines(f"{n} = {best[n]!r}\n" for n in params)
   _figure(problem, before[2], after[2], start, best, os.path.join(args.out, "calibration.png"))
   print(f"best {best}: loss {before[0]:.6g} -> {after[0]:.6g}; wrote {args.out}/calibrated.toml")
   return 0
+
+
+def _landscape(problem, start, values, out):
+  """The loss over gas_alpha candidates (one vmapped run): landscape.csv, landscape.png."""
+  cand = np.array([[a if n == "gas_alpha" else start[n] for n in problem.params]
+                   for a in values])
+  t0 = time.perf_counter()
+  losses, series, how = problem.landscape(cand)
+  wall = time.perf_counter() - t0
+  ref = series[int(np.argmin(values))]
+  rms = np.sqrt(np.nanmean((series - ref) ** 2, axis=1))
+  with open(os.path.join(out, "landscape.csv"), "w", newline="") as f:
+    w = csv.writer(f)
+    w.writerow(["gas_alpha", "loss", "rms_change_of_probe_Pa"])
+    w.writerows([[a, float(l), float(r)] for a, l, r in zip(values, losses, rms)])
+  with open(os.path.join(out, "landscape_series.csv"), "w", newline="") as f:
+    w = csv.writer(f)
+    w.writerow(["t"] + [f"{problem.probe_name}_gas_alpha={a:g}" for a in values])
+    w.writerows([[t, *map(float, col)] for t, col in zip(problem.times, series.T)])
+  print(f"landscape ({how}, {wall:.1f} s):")
+  for a, l, r in zip(values, losses, rms):
+    print(f"  gas_alpha={a:.4g}  loss={l:.6g}  probe change {r:.0f} Pa rms")
+  import matplotlib
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+  fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.6))
+  ax1.plot(values, losses, "o-")
+  ax1.set_xlabel("gas_alpha")
+  ax1.set_ylabel("loss")
+  ax1.set_title(f"loss landscape ({how})", fontsize=8)
+  ax2.plot(problem.t_ref, problem.p_ref / 1e3, "k.", ms=3, label="data")
+  for a, sr in zip(values, series):
+    ax2.plot(problem.times, sr / 1e3, lw=1, label=f"gas_alpha={a:.3g}")
+  ax2.set_xlabel("t [s]")
+  ax2.set_ylabel(f"{problem.probe_name} [kPa]")
+  ax2.legend(fontsize=6)
+  fig.tight_layout()
+  fig.savefig(os.path.join(out, "landscape.png"), dpi=130)
+  plt.close(fig)
+  return losses, series
 
 
 def _figure(problem, before, after, start, best, path):

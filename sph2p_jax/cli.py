@@ -26,6 +26,9 @@ def _parser() -> argparse.ArgumentParser:
   r.add_argument("--resume", metavar="DIR",
                  help="continue the run in DIR from DIR/checkpoint.h5 (with DIR/config.toml)")
   r.add_argument("--out", help="run directory (default runs/<scene name>)")
+  r.add_argument("--with", dest="fragments", action="append", default=[], metavar="FILE",
+                 help="a TOML fragment laid over the scene before --set, e.g. the "
+                      "calibrated.toml that calibrate writes (repeatable)")
   r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                  help="override a key, value read as TOML (repeatable)")
   r.add_argument("--force", action="store_true", help="overwrite an existing run directory")
@@ -62,6 +65,8 @@ def _run(args) -> int:
     if args.out is not None and os.path.abspath(args.out) != os.path.abspath(args.resume):
       return _error("--out has no meaning with --resume: the run continues in its "
                     "own directory")
+    if args.fragments:
+      return _error("--with has no meaning with --resume: the run keeps its own scene")
     if args.force:
       return _error("--force has no meaning with --resume: the run directory is "
                     "continued, not overwritten")
@@ -75,7 +80,7 @@ def _run(args) -> int:
     if args.resume is not None:
       cfg, ck = run.prepare_resume(out, args.set)
     else:
-      cfg, ck = config.load_scene(args.scene, args.set), None
+      cfg, ck = config.load_scene(args.scene, args.set, args.fragments), None
   except (run.ResumeError, config.ConfigError) as err:
     return _error(str(err))
   except Exception as err:  # noqa: BLE001 - a scene that crashes the checks is still input

@@ -373,9 +373,34 @@ def read_toml(path) -> dict:
     raise ConfigError("", f"{path} is nested too deeply") from None
 
 
-def load_scene(path, overrides=()) -> dict:
-  """Reads, overrides and validates a scene file; raises ConfigError."""
-  return validate(apply_overrides(read_toml(path), overrides))
+def merge_fragment(raw: dict, fragment: dict, source: str = "fragment") -> dict:
+  """The scene with a TOML fragment's keys laid over it, table by table (a fragment such
+  as calibrate's ``calibrated.toml``, ``[physics] gas_alpha = ...``)."""
+  out = copy.deepcopy(raw)
+
+  def lay(node, frag, prefix):
+    for key, value in frag.items():
+      if isinstance(value, dict):
+        if key in node and not isinstance(node[key], dict):
+          raise ConfigError(prefix + key, f"{source}: '{key}' is a table there, not in the scene")
+        lay(node.setdefault(key, {}), value, prefix + key + ".")
+      elif isinstance(node.get(key), dict):
+        raise ConfigError(prefix + key, f"{source}: '{key}' is a table in the scene, "
+                          f"not a value")
+      else:
+        node[key] = copy.deepcopy(value)
+
+  lay(out, fragment, "")
+  return out
+
+
+def load_scene(path, overrides=(), fragments=()) -> dict:
+  """Reads a scene file, lays the fragment files over it, then the overrides, and
+  validates; raises ConfigError."""
+  raw = read_toml(path)
+  for frag in fragments or ():
+    raw = merge_fragment(raw, read_toml(frag), os.fspath(frag))
+  return validate(apply_overrides(raw, overrides))
 
 
 def to_toml(cfg: dict) -> str:

@@ -53,6 +53,28 @@ def advance(state: ParticleState, d: Derivatives, dt, physics: Physics) -> Parti
                        dt_prev=jnp.asarray(dt, state.dt_prev.dtype))
 
 
+def step(state: ParticleState, nbrs, hl, physics: Physics, search,
+         limits: health_mod.Limits, update_lists: bool = True):
+  """One time step (eq. 12-14): list update, rates, dt, advance, health record.
+
+  Returns (state, nbrs, hl). With ``update_lists=False`` the caller has brought ``nbrs``
+  up to date for ``state.position`` (a batch of runs that shares its rebuild decision).
+  """
+  if update_lists:
+    nbrs = search.update(state.position, nbrs)
+  d = rhs(state, nbrs.idx, physics, search.format)
+  dt_cfl = lax.stop_gradient(physics.cfl * d.dt_max)
+  dt = jnp.minimum(dt_cfl, lax.stop_gradient(hl.t_target - state.time))
+  new = advance(state, d, dt, physics)
+  hl = health_mod.check(hl, new, dt_cfl, limits, physics, t_prev=state.time)
+  return new, nbrs, hl
+
+
+def is_active(state: ParticleState, hl) -> jnp.ndarray:
+  """True while a run has not reached its target time and no health check has failed."""
+  return (state.time < hl.t_target) & (hl.cause == 0)
+
+
 def run_steps(state: ParticleState, nbrs, hl, physics: Physics, search,
               limits: health_mod.Limits, length: int, checkpoint_steps: bool = False):
   """``length`` steps of one lax.scan (pure; jit or differentiate it as you need).
@@ -61,25 +83,15 @@ def run_steps(state: ParticleState, nbrs, hl, physics: Physics, search,
   inside every step). With checkpoint_steps, each step is a ``jax.checkpoint``: reverse
   mode then keeps one state per step instead of every pair intermediate.
   """
-  layout = search.format
-
   def one_step(carry):
-    state, nbrs, hl = carry
-    nbrs = search.update(state.position, nbrs)
-    d = rhs(state, nbrs.idx, physics, layout)
-    dt_cfl = lax.stop_gradient(physics.cfl * d.dt_max)
-    dt = jnp.minimum(dt_cfl, lax.stop_gradient(hl.t_target - state.time))
-    new = advance(state, d, dt, physics)
-    hl = health_mod.check(hl, new, dt_cfl, limits, physics, t_prev=state.time)
-    return new, nbrs, hl
+    return step(*carry, physics, search, limits)
 
   if checkpoint_steps:
     one_step = jax.checkpoint(one_step)
 
   def body(carry, _):
     state, nbrs, hl = carry
-    active = (state.time < hl.t_target) & (hl.cause == 0)
-    return lax.cond(active, one_step, lambda c: c, carry), None
+    return lax.cond(is_active(state, hl), one_step, lambda c: c, carry), None
 
   (state, nbrs, hl), _ = lax.scan(body, (state, nbrs, hl), None, length=length)
   return state, nbrs, hl

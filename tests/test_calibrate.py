@@ -1,4 +1,12 @@
 """Gradients through the whole rollout, and a twin experiment that recovers gas_alpha."""
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
 import numpy as np
 import jax.numpy as jnp
 import pytest
@@ -65,3 +73,119 @@ def test_transforms_keep_parameters_in_range():
     assert float(calibrate.to_physical("gas_alpha", jnp.asarray(th))) == pytest.approx(v, rel=1e-6)
   assert 0 < float(calibrate.to_physical("delta", jnp.asarray(-50.0))) < 1e-6
   assert 1 - 1e-6 < float(calibrate.to_physical("delta", jnp.asarray(50.0))) <= 1.0
+
+
+LANDSCAPE = np.array([[0.1, 0.08], [0.3, 0.1], [0.6, 0.05]])
+
+
+@pytest.fixture(scope="module")
+def landscape(problem):
+  return problem.landscape(LANDSCAPE)
+
+
+def test_landscape_is_one_vmap_that_equals_single_runs(problem, landscape):
+  losses, series, how = landscape
+  assert "jax.vmap over 3 candidates" in how and series.shape == (3, len(problem.times))
+  for row, loss, values in zip(LANDSCAPE, losses, series):
+    theta = jnp.asarray([calibrate.to_unconstrained(n, v) for n, v in zip(problem.params, row)])
+    single_loss, _, single = problem.value_and_grad(theta)
+    assert loss == pytest.approx(single_loss, rel=1e-6, abs=1e-12)
+    np.testing.assert_allclose(values, single, rtol=0, atol=1e-6 * problem.scale)
+  assert losses[1] < losses[0] and losses[1] < losses[2]      # the truth is the lowest
+
+
+def test_landscape_shards_over_devices(landscape, tmp_path):
+  """Two CPU devices (XLA_FLAGS): the candidates are split over them, same numbers."""
+  script = tmp_path / "sharded.py"
+  script.write_text(
+      "import json, sys\n"
+      "sys.path.insert(0, %r)\n"
+      "import jax, numpy as np\n"
+      "import test_calibrate as tc\n"
+      "from sph2p_jax import calibrate\n"
+      "cfg = tc._cfg(gas_alpha=0.3)\n"
+      "pb = calibrate.Problem(cfg, 'P', [0.01, 0.06], [0.0, 0.0], None, ('gas_alpha',))\n"
+      "_, _, truth = pb.value_and_grad(np.array([calibrate.to_unconstrained('gas_alpha', 0.3)]))\n"
+      "pb = calibrate.Problem(tc._cfg(), 'P', pb.times, truth, None, ('gas_alpha', 'delta'))\n"
+      "losses, _, how = pb.landscape(tc.LANDSCAPE)\n"
+      "print(json.dumps({'devices': len(jax.devices()), 'how': how, 'losses': losses.tolist()}))\n"
+      % str(Path(__file__).parent))
+  root = str(Path(__file__).parents[1])
+  env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2",
+         "JAX_PLATFORMS": "cpu",
+         "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")])}
+  out = subprocess.run([sys.executable, str(script)], env=env, capture_output=True,
+                       text=True, timeout=600)
+  assert out.returncode == 0, out.stderr[-2000:]
+  got = json.loads(out.stdout.strip().splitlines()[-1])
+  assert got["devices"] == 2 and "on 2 device(s)" in got["how"]
+  np.testing.assert_allclose(got["losses"], landscape[0], rtol=1e-6, atol=1e-12)
+
+
+def test_repeated_evaluation_is_served_from_the_recent_results(problem, monkeypatch):
+  theta = jnp.asarray([calibrate.to_unconstrained("gas_alpha", 0.25),
+                       calibrate.to_unconstrained("delta", 0.09)])
+  first = problem.value_and_grad(theta)
+  monkeypatch.setattr(problem, "_evaluate", lambda th: pytest.fail("evaluated again"))
+  again = problem.value_and_grad(np.asarray(theta).tolist())     # same values, other type
+  assert again[0] == first[0]
+
+
+class _Quadratic:
+  """A stand-in problem: loss (gas_alpha - 0.7)^2, unstable above gas_alpha = 0.8."""
+
+  params = ("gas_alpha",)
+
+  class sc:  # noqa: N801 - mimics Problem.sc
+    class physics:  # noqa: N801
+      delta = jnp.zeros((), jnp.float64)
+
+  def value_and_grad(self, theta):
+    from sph2p_jax import health
+    a = float(calibrate.to_physical("gas_alpha", theta[0]))
+    if a > 0.8:
+      raise health.SimulationUnstable({"time": 0.01, "step": 3, "cause": "density",
+                                       "particles": [], "cause_bits": 2})
+    da_dtheta = float(jax.nn.sigmoid(theta[0]))
+    return (a - 0.7) ** 2, np.array([2 * (a - 0.7) * da_dtheta]), np.zeros(1)
+
+
+def test_an_unstable_iterate_is_logged_and_stepped_back_from():
+  lines = []
+  best, history = calibrate.fit(_Quadratic(), {"gas_alpha": 0.3}, iters=25, lr=1.5,
+                                log=lines.append)
+  bad = [r for r in history if not np.isfinite(r["loss"])]
+  assert bad and all(r["gas_alpha"] > 0.8 for r in bad)
+  assert any("unstable" in line for line in lines)
+  assert best["gas_alpha"] == pytest.approx(0.7, abs=0.05)
+
+
+def test_cli_fits_writes_its_files_and_refuses_bad_arguments(twin_data, tmp_path, capsys):
+  from sph2p_jax import config as config_mod
+  t, p = twin_data
+  scene = tmp_path / "tiny.toml"
+  scene.write_text(config_mod.to_toml(_cfg(gas_alpha=0.45)))
+  data = tmp_path / "probes.csv"
+  data.write_text("t,P\n" + "".join(f"{a},{b}\n" for a, b in zip(t, p)))
+  out = tmp_path / "fit"
+  args = [str(scene), "--data", str(data), "--params", "gas_alpha", "--iters", "3",
+          "--lr", "0.3", "--landscape", "0.1,0.3,0.6", "--out", str(out)]
+  assert calibrate.main(args) == 0
+  printed = capsys.readouterr().out
+  assert "landscape (jax.vmap over 3 candidates" in printed and "best" in printed
+  fitted = config_mod.read_toml(out / "calibrated.toml")
+  history = list(csv.DictReader(open(out / "history.csv")))
+  assert len(history) == 4 and float(history[-1]["loss"]) < float(history[0]["loss"])
+  assert abs(fitted["physics"]["gas_alpha"] - 0.3) < abs(0.45 - 0.3)
+  laid = config_mod.load_scene(scene, fragments=[out / "calibrated.toml"])
+  assert laid["physics"]["gas_alpha"] == fitted["physics"]["gas_alpha"]
+  rows = list(csv.DictReader(open(out / "landscape.csv")))
+  assert [float(r["gas_alpha"]) for r in rows] == [0.1, 0.3, 0.6]
+  assert min(rows, key=lambda r: float(r["loss"]))["gas_alpha"] == "0.3"
+  assert (out / "calibration.png").stat().st_size > 0 and (out / "landscape.png").exists()
+  for bad, message in ((["--landscape", "x"], "--landscape"),
+                       (["--landscape", "0.2", "--params", "delta"], "scans gas_alpha"),
+                       (["--params", "visc"], "--params"), (["--window", "1,0"], "--window")):
+    assert calibrate.main([str(scene), "--data", str(data), "--out", str(tmp_path / "x")]
+                          + bad) == 2
+    assert message in capsys.readouterr().err

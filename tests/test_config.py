@@ -439,3 +439,23 @@ def test_zhou_config_values():
   # gauges 0.495 m and 0.992 m from the impact wall
   assert [round(3.22 - p["x"], 6) for p in cfg["probes"]["level"]] == [0.495, 0.992]
   assert math.isclose(cfg["probes"]["pressure"][0]["point"][1], 0.16)
+
+
+def test_a_fragment_is_laid_over_the_scene_before_the_overrides(tmp_path):
+  frag = tmp_path / "calibrated.toml"
+  frag.write_text("[physics]\ngas_alpha = 0.37\ndelta = 0.05\n")
+  cfg = config.load_scene(ZHOU, ["physics.delta=0.07"], fragments=[frag])
+  assert cfg["physics"]["gas_alpha"] == 0.37 and cfg["physics"]["delta"] == 0.07
+  assert cfg["scene"]["dp"] == config.load_scene(ZHOU)["scene"]["dp"]   # the rest kept
+
+
+def test_a_bad_fragment_names_the_key_and_the_file(tmp_path):
+  frag = tmp_path / "bad.toml"
+  frag.write_text("[physics]\ngas_alpfa = 0.3\n")
+  with pytest.raises(config.ConfigError, match="gas_alpha"):
+    config.load_scene(ZHOU, fragments=[frag])
+  frag.write_text("scene = 3\n")
+  with pytest.raises(config.ConfigError, match="bad.toml"):
+    config.load_scene(ZHOU, fragments=[frag])
+  with pytest.raises(config.ConfigError, match="not found"):
+    config.load_scene(ZHOU, fragments=[tmp_path / "missing.toml"])
