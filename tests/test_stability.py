@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sph2p_jax import api, calibrate, config, mixing, neighbours
+from sph2p_jax import api, calibrate, config, health, mixing, neighbours
 from sph2p_jax.state import AIR, BOUNDARY, FLUID, WATER, make_state
 
 from helpers import physics_for
@@ -179,3 +179,25 @@ def test_stable_rollout_has_finite_gradients():
   assert values.shape == (3,) and np.all(np.isfinite(values))
   assert grad.shape == (2,) and np.all(np.isfinite(grad)), grad
   assert np.any(grad != 0.0), grad
+
+
+# --- density diffusion against the Euler interval --------------------------------------
+
+def _delta_run(delta, verlet_steps):
+  raw = {"scene": {"dp": 0.02, "tank": [0.48, 0.32], "air": True,
+                   "water": [{"origin": [0.0, 0.0], "size": [0.16, 0.2]}]},
+         "time": {"t_end": 0.03, "verlet_steps": verlet_steps},
+         "physics": {"delta": delta},
+         "output": {"every": 0.01, "snapshot_every": 0.01}}
+  return api.simulate(api.build(config.validate(raw)), 0.03, every=0.01)
+
+
+def test_delta_above_its_limit_fails_with_verlet_40_and_runs_with_10():
+  """Leapfrog (eq. 12) amplifies a diffusion term; the Euler step (eq. 13) resets it. With
+  an Euler step every 40 steps the two-phase start fails at delta = 0.15 within 0.01 s
+  (measured limit about 0.1, docs/stability.md); every 10 steps it runs."""
+  with pytest.raises(health.SimulationUnstable) as err:
+    _delta_run(0.15, 40)
+  assert err.value.diagnostic["time"] < 0.01 and "density" in err.value.diagnostic["cause"]
+  ok = _delta_run(0.15, 10)
+  assert len(ok.times) == 3
