@@ -9,6 +9,7 @@ import resource
 import time
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from sph2p_jax import api, config, driver, health, neighbours
@@ -36,14 +37,40 @@ def peak_rss_mib() -> float:
   return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def timed_steps(overrides, steps: int, warm_chunks: int = 1) -> dict:
-  """Builds the Zhou scene with overrides, compiles, then times ``steps`` steps."""
+ORDERS = ("built", "random", "cell_sorted")
+
+
+def reorder(state, order: str, cell: float, seed: int = 0):
+  """The state with its particles permuted: "built" (the lattice order the scene makes,
+  rows of neighbours contiguous), "random" (a shuffled order: the locality a long flow
+  drifts towards) or "cell_sorted" (shuffled, then sorted by cell of size ``cell``,
+  row-major: what a periodic re-sort would restore)."""
+  if order not in ORDERS:
+    raise ValueError(f"order must be one of {ORDERS}")
+  n = state.n
+  if order == "built":
+    return state
+  perm = np.random.default_rng(seed).permutation(n)
+  if order == "cell_sorted":
+    x = np.asarray(state.position)[perm]
+    c = np.floor((x - x.min(axis=0)) / cell).astype(np.int64)
+    perm = perm[np.lexsort(tuple(c[:, i] for i in range(c.shape[1])))]
+  perm = jnp.asarray(perm)
+  return jax.tree.map(lambda v: v[perm] if getattr(v, "ndim", 0) and v.shape[0] == n else v,
+                      state)
+
+
+def timed_steps(overrides, steps: int, warm_chunks: int = 1, order: str = "built") -> dict:
+  """Builds the Zhou scene with overrides, compiles, then times ``steps`` steps
+  (particles in the given ``order``, see ``reorder``). run_s is the time of the steps;
+  a chunk whose list overflowed is redone, and it, the reallocation and the recompile
+  are reported apart (reallocations, realloc_s)."""
   cfg = config.load_scene(ZHOU_TWO_PHASE, overrides)
   sc = api.build(cfg)
   search = api.make_search(sc)
   chunk = cfg["time"]["chunk"]
   runner = driver.Runner(sc.physics, search, sc.limits, chunk)
-  st = sc.state
+  st = reorder(sc.state, order, search.cutoff + search.skin)
   nbrs = runner.allocate(st)
   hl = health.initial(1e3, st.density.dtype)   # a target far ahead: every step runs
   fn = runner._get(st, nbrs, hl)
@@ -52,27 +79,33 @@ def timed_steps(overrides, steps: int, warm_chunks: int = 1) -> dict:
     st, nbrs, hl = fn(st, nbrs, hl)
   jax.block_until_ready(st.time)
   n_chunks = max(steps // chunk, 1)
-  t0 = time.perf_counter()
+  run_s = realloc_s = 0.0
   reallocs = 0
-  for _ in range(n_chunks):
+  done_chunks = 0
+  while done_chunks < n_chunks:
+    t0 = time.perf_counter()
     st2, nbrs2, hl2 = fn(st, nbrs, hl)
     jax.block_until_ready(st2.time)
     if neighbours.overflowed(nbrs2):
+      # the lost chunk, the new list and its compile are counted apart (realloc_s): a
+      # run pays them a few times, not per step
       reallocs += 1
       nbrs = runner.allocate(st, extra=1.5)
       fn = runner._get(st, nbrs, hl)
+      realloc_s += time.perf_counter() - t0
       continue
+    run_s += time.perf_counter() - t0
+    done_chunks += 1
     st, nbrs, hl = st2, nbrs2, hl2
-  run_s = time.perf_counter() - t0
   done = n_chunks * chunk
   n = st.n
   pairs = neighbours.pair_count(nbrs)
-  return {"overrides": list(overrides), "particles": counts(st), "steps": done,
+  return {"overrides": list(overrides), "order": order, "particles": counts(st), "steps": done,
           "run_s": run_s, "compile_s": compile_s, "s_per_step": run_s / done,
           "particle_steps_per_s": n * done / run_s,
           "stored_pairs": pairs, "pair_layout": search.format,
           "dt_s": float(st.dt_prev), "healthy": int(hl.cause) == 0,
-          "reallocations": reallocs, "peak_rss_mib": peak_rss_mib()}
+          "reallocations": reallocs, "realloc_s": realloc_s, "peak_rss_mib": peak_rss_mib()}
 
 
 def write_result(suite: str, payload: dict) -> str:
@@ -81,6 +114,22 @@ def write_result(suite: str, payload: dict) -> str:
   tag = "cpu" if "cpu" in payload["machine"]["device"].lower() else "gpu"
   date = datetime.date.today().isoformat()
   path = os.path.join(out, f"{suite}-{tag}{payload['machine']['cores']}-{date}.json")
-  with open(path, "w") as f:
-    json.dump(payload, f, indent=1, default=float)
+  merged = {}
+  if os.path.exists(path):   # a partial rerun (--only) replaces its sections, keeps the rest
+    try:
+      with open(path) as f:
+        merged = json.load(f)
+    except (OSError, ValueError):
+      merged = {}
+  when = dict(merged.get("measured_at") or {
+      k: merged.get("started") for k in merged if k not in ("suite", "machine", "started")})
+  for key in payload:
+    if key not in ("suite", "machine", "started", "measured_at"):
+      when[key] = payload.get("started")
+  merged.update(payload)
+  merged["measured_at"] = when
+  tmp = path + ".tmp"
+  with open(tmp, "w") as f:
+    json.dump(merged, f, indent=1, default=float)
+  os.replace(tmp, path)
   return path

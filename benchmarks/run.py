@@ -9,7 +9,8 @@ apart from run time. Sections (docs/performance.md reads them):
   growth    time per step against particle count (log-log slope)
   air       cost and P against the tank height (the extent of air); gas code cost in a
             single-phase scene
-  levers    pair layout, skin, chunk length, precision, h/dp, one at a time
+  levers    pair layout, skin, chunk length, precision, h/dp, particle order (memory
+            locality: as built, shuffled, cell-sorted), one at a time
   peers     PySPH and jax-sph dam breaks at the same dp (benchmarks/peers), if set up
 """
 from __future__ import annotations
@@ -33,13 +34,13 @@ from sph2p_jax import config, data, metrics, run as run_mod  # noqa: E402
 
 SUITES = {
   "quick": {"accuracy_dp": [0.06, 0.04], "float64_dp": [0.06], "growth_dp": [0.06, 0.03, 0.02, 0.01, 0.006],
-            "air_heights": [0.7, 0.8, 1.0, 1.2], "air_dp": 0.06, "lever_dp": 0.03, "peers_dp": [0.02]},
+            "air_heights": [0.7, 0.8, 1.0, 1.2], "air_dp": 0.06, "lever_dp": 0.03, "order_dp": 0.01, "peers_dp": [0.02]},
   "full": {"accuracy_dp": [0.06, 0.04, 0.03, 0.02], "float64_dp": [0.06, 0.04],
            "growth_dp": [0.06, 0.03, 0.02, 0.01, 0.006], "air_heights": [0.7, 0.8, 0.9, 1.0, 1.2, 1.4],
-           "air_dp": 0.04, "lever_dp": 0.03, "peers_dp": [0.02, 0.01]},
+           "air_dp": 0.04, "lever_dp": 0.03, "order_dp": 0.01, "peers_dp": [0.02, 0.01]},
   "gpu": {"accuracy_dp": [0.03, 0.02, 0.015, 0.01], "float64_dp": [],
           "growth_dp": [0.03, 0.01, 0.005, 0.003, 0.0018], "air_heights": [], "air_dp": 0.02,
-          "lever_dp": 0.01, "peers_dp": []},
+          "lever_dp": 0.01, "order_dp": 0.005, "peers_dp": []},
 }
 
 
@@ -130,9 +131,13 @@ def levers(spec) -> list:
               ("chunk", "time.chunk=16"), ("chunk", "time.chunk=64"), ("chunk", "time.chunk=256"),
               ("precision", 'numerics.precision="float64"'),
               ("h_factor", "scene.h_factor=1.25"), ("h_factor", "scene.h_factor=1.5")]
+  variants += [("order", f"order={o}") for o in ("built", "random", "cell_sorted")]
   out = []
   for lever, ov in variants:
-    r = timed_steps(base + [ov], steps=512)
+    if lever == "order":   # at a size whose pair arrays do not fit in cache
+      r = timed_steps([f"scene.dp={spec['order_dp']}"], steps=128, order=ov.split("=")[1])
+    else:
+      r = timed_steps(base + [ov], steps=512)
     r["lever"], r["setting"] = lever, ov
     out.append(r)
     print(f"  lever {ov}: {r['s_per_step'] * 1e3:.2f} ms/step, {r['particle_steps_per_s'] / 1e6:.2f} M/s", flush=True)
@@ -146,14 +151,14 @@ def peers(spec) -> list:
   for dp in spec["peers_dp"]:
     # PySPH's dam_break_2d geometry: 1 x 2 m column in a 4 x 4 m tank
     ours = {}
-    for hf in (1.3, 1.5):
+    for hf, prec in ((1.3, "float64"), (1.5, "float64"), (1.3, "float32")):
       r = timed_steps([f"scene.dp={dp}", "scene.air=false", "scene.tank=[4.0,4.0]",
                        "scene.water=[{origin=[0.0,0.0],size=[1.0,2.0]}]",
-                       f"scene.h_factor={hf}", 'numerics.precision="float64"',
-                       "scene.lid=false"], steps=256)
-      ours[f"h_factor={hf}"] = r
+                       f"scene.h_factor={hf}", f'numerics.precision="{prec}"',
+                       "scene.lid=false"], steps=1024)
+      ours[f"h_factor={hf}" + ("" if prec == "float64" else f" {prec}")] = r
     rec = {"dp": dp, "sph2p_jax": ours}
-    for code, runner, steps in (("pysph", "run_pysph.py", 1000), ("jaxsph", "run_jaxsph.py", 100)):
+    for code, runner, steps in (("pysph", "run_pysph.py", 2000), ("jaxsph", "run_jaxsph.py", 100)):
       py = os.path.join(pdir, f"{code}-venv", "bin", "python")
       if not os.path.exists(py):
         rec[code] = {"error": f"not set up: run benchmarks/peers/setup_{code}.sh"}
@@ -227,7 +232,8 @@ def main(argv=None) -> int:
       print(f"[{name}]", flush=True)
       payload[name] = fn(spec)
       path = write_result(args.suite, payload)   # keep what is done if a later part fails
-  figure(payload, path.replace(".json", ".png"))
+  with open(path) as f:
+    figure(json.load(f), path.replace(".json", ".png"))   # every section on file
   print(f"wrote {path}")
   return 0
 
