@@ -39,7 +39,8 @@ def one(steps: int) -> dict:
   t0 = time.perf_counter()
   pb.value_and_grad(theta)           # compile + first
   first = time.perf_counter() - t0
-  t0 = time.perf_counter()
+  theta = jnp.asarray([calibrate.to_unconstrained("gas_alpha", 0.31)])   # a new point:
+  t0 = time.perf_counter()                                               # no cached result
   loss, grad, _ = pb.value_and_grad(theta)
   run = time.perf_counter() - t0
   total_steps = pb.steps_per_interval * len(pb.times)
