@@ -191,10 +191,12 @@ def figure(payload: dict, path: str) -> None:
   for series in sorted({r["series"] for r in acc}):
     rs = [r for r in acc if r["series"] == series and r["rmse_buchner_P1_Pa"] is not None]
     if rs:
-      ax.loglog([r["wall_s_per_sim_s"] for r in rs], [r["rmse_buchner_P1_Pa"] for r in rs], "o-",
+      ax.semilogx([r["wall_s_per_sim_s"] for r in rs], [r["rmse_buchner_P1_Pa"] for r in rs], "o-",
                 label=series)
       for r in rs:
         ax.annotate(f"dp={r['dp']}", (r["wall_s_per_sim_s"], r["rmse_buchner_P1_Pa"]), fontsize=6)
+  from matplotlib.ticker import NullFormatter
+  ax.xaxis.set_minor_formatter(NullFormatter())   # log axis: major labels only
   ax.set_xlabel("wall seconds per simulated second")
   ax.set_ylabel("RMSE of p at P vs Buchner P1 [Pa]")
   ax.set_title("speed against accuracy (Zhou dam break)")
