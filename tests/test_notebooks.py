@@ -134,7 +134,7 @@ def test_02_calibration(monkeypatch):
   summary = json.loads(next(l for l in out.splitlines()
                             if l.startswith("02_calibration: "))[len("02_calibration: "):])
   assert summary["iterations"] == 3                      # ITERS = 2: the start and two steps
-  assert summary["landscape_method"] in ("jax.vmap", "loop")
+  assert summary["landscape_method"].startswith("jax.vmap over 4 candidates")
   assert summary["candidates"] == 4                      # 3 candidates and the truth
   assert summary["loss_after"] <= summary["loss_before"]
   assert _images(nb) >= 3
