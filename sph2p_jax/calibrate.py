@@ -111,24 +111,19 @@ class Problem:
     return ph.replace(**{n: to_physical(n, theta[i]).astype(ph.delta.dtype)
                          for i, n in enumerate(self.params)})
 
-  def series(self, physics, search=None, checkpoints: bool = True):
-    """Probe values at the output instants, plus (overflowed, cause, final time).
-
-    ``checkpoints`` (for reverse mode) makes each interval and step a ``jax.checkpoint``.
-    """
+  def series(self, physics):
+    """Probe values at the output instants, plus (overflowed, cause, final time)."""
     probe = probes.from_config(self.cfg, physics)[self.probe_name]
     K = self.steps_per_interval
-    search, limits = search or self.search, self.sc.limits
+    search, limits = self.search, self.sc.limits
 
+    @jax.checkpoint
     def interval(carry, t_target):
       state, nbrs, hl = carry
       hl = hl.replace(t_target=t_target)
       state, nbrs, hl = run_steps(state, nbrs, hl, physics, search, limits, K,
-                                  checkpoint_steps=checkpoints)
+                                  checkpoint_steps=True)
       return (state, nbrs, hl), probe(state)
-
-    if checkpoints:
-      interval = jax.checkpoint(interval)
 
     st = self.sc.state
     hl = health.initial(0.0, st.density.dtype)
@@ -180,7 +175,9 @@ class Problem:
     losses, values = np.array(losses)[:n], np.array(values)[:n]
     redo = (np.asarray(overflow)[:n].astype(bool)
             | (np.asarray(t_final)[:n] < self.times[-1] * (1 - 1e-6)))
-    for i in np.nonzero(redo | (np.asarray(cause)[:n] != 0))[0]:
+    unstable = ~redo & (np.asarray(cause)[:n] != 0)
+    losses[unstable], values[unstable] = np.inf, np.nan
+    for i in np.nonzero(redo)[0]:
       try:
         losses[i], _, values[i] = self.value_and_grad(jnp.asarray(thetas[i], dtype))
       except health.SimulationUnstable:
