@@ -107,8 +107,8 @@ def pair_sums(state, fields, pairs, physics: Physics, layout: str):
     valid = b < n
     A = jax.tree.map(lambda v: v[:, None], per)
     t = _pair_rates(A, take(jnp.where(valid, b, 0)), valid, physics, both=False)
-    rates = jnp.stack([jnp.sum(c, axis=1) for c in t["rates_a"]], axis=1)
-    return rates, max_of(jnp.max(t["mu"], axis=1, initial=0.0))
+    sums, mu_rows = row_sums_and_max(tuple(t["rates_a"]), t["mu"])
+    return jnp.stack(sums, axis=1), max_of(mu_rows)
   a, b = pairs[0], pairs[1]
   valid = (a < n) & (b < n)
   a = jnp.where(valid, a, 0)
@@ -119,6 +119,36 @@ def pair_sums(state, fields, pairs, physics: Physics, layout: str):
   if both:
     rates = rates + jax.ops.segment_sum(jnp.stack(t["rates_b"], axis=-1), b, num_segments=n)
   return rates, max_of(t["mu"])
+
+
+@jax.custom_jvp
+def row_sums_and_max(cols: tuple, mu):
+  """(row sums of each [N, K] array in cols, row max of mu [N, K]) in one reduction.
+
+  One variadic ``lax.reduce`` instead of a sum per column and a max: XLA on CPU then
+  evaluates the whole pair chain in one fused kernel over the rows, where separate
+  reductions made it store the gathered fields and intermediates as [N, K] arrays and
+  recompute the chain for the max (measured 2.3x on a float64 step, 1.7x float32
+  two-phase; docs/performance.md). Derivatives: the sums are linear; the max carries
+  none (it only sets the time step, which is held fixed, ``stop_gradient``).
+  """
+  zero = jnp.zeros((), mu.dtype)
+
+  def combine(xs, ys):
+    return (tuple(x + y for x, y in zip(xs[:-1], ys[:-1]))
+            + (jnp.maximum(xs[-1], ys[-1]),))
+
+  out = jax.lax.reduce(tuple(cols) + (mu,), (zero,) * (len(cols) + 1), combine, (1,))
+  return tuple(out[:-1]), out[-1]
+
+
+@row_sums_and_max.defjvp
+def _row_sums_and_max_jvp(primals, tangents):
+  cols, mu = primals
+  dcols, _ = tangents
+  sums, mu_rows = row_sums_and_max(cols, mu)
+  return (sums, mu_rows), (tuple(jnp.sum(d, axis=1) for d in dcols),
+                           jnp.zeros_like(mu_rows))
 
 
 def max_of(x, initial=0.0):
