@@ -13,7 +13,7 @@ steps as a run that was never stopped. It holds:
            cell_list_capacity (-1: no cell list), error_code, format, method
   /health/<field>         the health record (dt_first keeps the DT_COLLAPSE floor)
   attrs  next_output      index of the next output instant (= probe rows written)
-         snapshots        snapshots written to results.h5
+         snapshots        snapshot files written (output.py)
          config           the resolved scene as TOML
          stats            the driver's counters so far (JSON), wall_s included
          time, step, format_version, sph2p_jax version

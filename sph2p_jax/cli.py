@@ -133,10 +133,12 @@ def _sigterm_interrupts():
 
 
 def _plot(args) -> int:
-  from sph2p_jax import plots
+  from sph2p_jax import output, plots
   for d in [args.dir] + ([args.compare] if args.compare else []):
-    if not os.path.exists(os.path.join(d, "results.h5")):
-      return _error(f"{d} holds no results.h5: is it a run directory?")
+    try:
+      output.require_run_dir(d)
+    except FileNotFoundError as err:
+      return _error(str(err))
   files = plots.plot_run(args.dir, compare=args.compare)
   print("wrote " + ", ".join(files))
   return 0

@@ -1,27 +1,48 @@
-"""Run output: probes.csv, results.h5 with its .xdmf (ParaView), config.toml, summary.json.
+"""Run output: every file of a run directory, written, continued after a resume, cut back
+and read back.
 
-Everything is written as the run goes and flushed after each record, so a run stopped
-by Ctrl-C or killed keeps every completed row and snapshot. The XDMF index is rewritten
-atomically (temporary file + rename) after each snapshot.
+  DIR/config.toml              the resolved scene (TOML)
+  DIR/provenance.json          package, git commit, jax, device, platform
+  DIR/probes.csv               t and one column a probe, one row an output instant
+  DIR/snapshots/part_NNNNNN.h5 one snapshot a file: position [N,d], velocity [N,d],
+                               density [N], pressure [N], phase [N], kind [N],
+                               vertices [N] (0..N-1, the XDMF topology); attrs time [s], step
+  DIR/results.xdmf             the snapshots' index for ParaView (XDMF 3, temporal)
+  DIR/summary.json             at the end (run.py)
 
-results.h5 layout:
-  /snapshots/NNNNNN/{position [N,d], velocity [N,d], density [N], pressure [N],
-                     phase [N], kind [N]}   attrs: time [s], step
-  /probes/t [T], /probes/<name> [T]          (resizable, appended)
-  attrs: config (the resolved scene as TOML), provenance (JSON)
+The guarantee: between two writes every file is closed and whole, so that any client
+(``h5py.File(path, "r")``, ParaView's Xdmf3 reader) opens it without flags, also after
+``kill -9``. A whole file (snapshot, index, config, provenance, summary) is written to
+``NAME.tmp``, closed and renamed over NAME (``os.replace`` is atomic on POSIX); the index
+is rewritten after its snapshot is renamed, so every snapshot it names exists. probes.csv
+grows by one flushed row per write: a kill leaves at most its last line cut short, and
+readers skip it. Records reach the operating system, not the disk (no fsync).
 """
 from __future__ import annotations
 
 import csv
+import glob
+import io
 import json
 import os
 import platform
+import re
 import subprocess
 
 import h5py
 import numpy as np
 
 FIELDS = ("position", "velocity", "density", "pressure", "phase", "kind")
+PROBES = "probes.csv"
+CONFIG = "config.toml"
+PROVENANCE = "provenance.json"
+INDEX = "results.xdmf"
+SNAPSHOTS = "snapshots"
+_PART = re.compile(r"part_(\d{6})\.h5")
+
+
+class RunFilesError(ValueError):
+  """A run directory's files do not hold what a checkpoint counts; str() is one line."""
 
 
 def provenance() -> dict:
@@ -39,85 +60,190 @@ def provenance() -> dict:
           "platform": platform.platform(), "processor": platform.processor()}
 
 
-class RunWriter:
-  """Streams probes and snapshots of one run into ``out_dir``."""
+def snapshot_path(run_dir: str, k: int) -> str:
+  """DIR/snapshots/part_NNNNNN.h5 of snapshot k (numbered from 0, the run's first)."""
+  return os.path.join(run_dir, SNAPSHOTS, f"part_{k:06d}.h5")
 
-  def __init__(self, out_dir: str, probe_names, config_toml: str, dim: int):
+
+def snapshot_files(run_dir: str) -> list[tuple[int, str]]:
+  """(k, path) of the snapshot files in run_dir, by k; temporary files are not listed."""
+  found = []
+  for path in glob.glob(os.path.join(run_dir, SNAPSHOTS, "part_*.h5")):
+    m = _PART.fullmatch(os.path.basename(path))
+    if m:
+      found.append((int(m.group(1)), path))
+  return sorted(found)
+
+
+class RunWriter:
+  """Writes the probes and snapshots of one run into ``out_dir`` as the run goes.
+
+  resume: None starts the directory afresh (snapshot files and an index left by an
+  earlier run there are removed); ``(rows, n_snapshots)`` of a checkpoint continues it:
+  probes.csv and the snapshots are first cut back to that instant (a run killed after
+  its checkpoint wrote more), config.toml is rewritten with ``config_toml``. Raises
+  RunFilesError, before changing anything, if the files hold less than the checkpoint.
+  ``snapshots`` lists (time, particles) of the snapshots written so far.
+  """
+
+  def __init__(self, out_dir: str, probe_names, config_toml: str, dim: int,
+               resume: tuple[int, int] | None = None):
     self.dir = out_dir
     self.names = list(probe_names)
     self.dim = dim
-    self.snapshots: list[tuple[str, float, int]] = []
-    os.makedirs(out_dir, exist_ok=True)
-    with open(os.path.join(out_dir, "config.toml"), "w") as f:
-      f.write(config_toml)
-    self._csv_file = open(os.path.join(out_dir, "probes.csv"), "w", newline="")
-    self._csv = csv.writer(self._csv_file)
-    self._csv.writerow(["t"] + self.names)
-    self._csv_file.flush()
-    self.h5 = h5py.File(os.path.join(out_dir, "results.h5"), "w", libver="latest")
-    self.h5.attrs["config"] = config_toml
-    self.h5.attrs["provenance"] = json.dumps(provenance())
-    grp = self.h5.create_group("probes")
-    for name in ["t"] + self.names:
-      grp.create_dataset(name, shape=(0,), maxshape=(None,), dtype="f8", chunks=(256,))
-    self.h5.create_group("snapshots")
-    self.h5.swmr_mode = True
-    self.h5.flush()
+    if resume is None:
+      self.snapshots = _start(out_dir, self.names, config_toml)
+    else:
+      self.snapshots = _cut_back(out_dir, self.names, config_toml, dim, *resume)
+    self._csv_file = open(os.path.join(out_dir, PROBES), "a", newline="")
+    self._csv = csv.writer(self._csv_file, lineterminator="\n")
 
   def probe_row(self, t: float, values: dict) -> None:
     row = [t] + [values[n] for n in self.names]
-    self._csv.writerow([repr(float(v)) for v in row])
+    self._csv.writerow([repr(float(v)) for v in row])   # repr: the float64 exactly
     self._csv_file.flush()
-    grp = self.h5["probes"]
-    for name, v in zip(["t"] + self.names, row):
-      ds = grp[name]
-      ds.resize((ds.shape[0] + 1,))
-      ds[-1] = v
-    self.h5.flush()
 
   def snapshot(self, t: float, step: int, arrays: dict) -> None:
-    key = f"{len(self.snapshots):06d}"
-    grp = self.h5["snapshots"].create_group(key)
-    grp.attrs["time"], grp.attrs["step"] = t, step
-    for name in FIELDS:
-      grp.create_dataset(name, data=np.asarray(arrays[name]))
-    self.h5.flush()
-    self.snapshots.append((key, t, int(np.asarray(arrays["position"]).shape[0])))
-    self._write_xdmf()
-
-  def _write_xdmf(self) -> None:
-    geom = "XY" if self.dim == 2 else "XYZ"
-    grids = []
-    for key, t, n in self.snapshots:
-      p = f"results.h5:/snapshots/{key}"
-      attrs = [f'<Attribute Name="velocity" AttributeType="Vector" Center="Node">'
-               f'<DataItem Dimensions="{n} {self.dim}" NumberType="Float" Precision="8" '
-               f'Format="HDF">{p}/velocity</DataItem></Attribute>']
-      for name, typ, prec in (("density", "Float", 8), ("pressure", "Float", 8),
-                              ("phase", "Char", 1), ("kind", "Char", 1)):
-        attrs.append(f'<Attribute Name="{name}" AttributeType="Scalar" Center="Node">'
-                     f'<DataItem Dimensions="{n}" NumberType="{typ}" Precision="{prec}" '
-                     f'Format="HDF">{p}/{name}</DataItem></Attribute>')
-      grids.append(
-          f'<Grid Name="t{key}" GridType="Uniform"><Time Value="{t!r}"/>'
-          f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}"/>'
-          f'<Geometry GeometryType="{geom}"><DataItem Dimensions="{n} {self.dim}" '
-          f'NumberType="Float" Precision="8" Format="HDF">{p}/position</DataItem></Geometry>'
-          + "".join(attrs) + "</Grid>")
-    text = ('<?xml version="1.0" ?>\n<Xdmf Version="3.0"><Domain>'
-            '<Grid Name="particles" GridType="Collection" CollectionType="Temporal">\n'
-            + "\n".join(grids) + "\n</Grid></Domain></Xdmf>\n")
-    path = os.path.join(self.dir, "results.xdmf")
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-      f.write(text)
-    os.replace(tmp, path)
+    path = snapshot_path(self.dir, len(self.snapshots))
+    with h5py.File(path + ".tmp", "w") as f:
+      f.attrs["time"], f.attrs["step"] = t, step
+      for name in FIELDS:
+        f.create_dataset(name, data=np.asarray(arrays[name]))
+      n = f["position"].shape[0]
+      # Xdmf3 makes no cells of a Polyvertex topology without its connectivity: the
+      # particles would be points that ParaView does not draw
+      f.create_dataset("vertices", data=np.arange(n, dtype=np.int32))
+    os.replace(path + ".tmp", path)
+    self.snapshots.append((t, n))
+    _write_index(self.dir, self.snapshots, self.dim)
 
   def close(self) -> None:
-    if self._csv_file and not self._csv_file.closed:
+    if not self._csv_file.closed:
       self._csv_file.close()
-    if self.h5 and self.h5.id.valid:
-      self.h5.close()
+
+
+def xdmf_text(snapshots, dim: int) -> str:
+  """The XDMF 3 index of snapshots [(time, particles)], one Polyvertex grid each."""
+  geom = "XY" if dim == 2 else "XYZ"
+  grids = []
+  for k, (t, n) in enumerate(snapshots):
+    p = f"{SNAPSHOTS}/part_{k:06d}.h5:"
+    attrs = [f'<Attribute Name="velocity" AttributeType="Vector" Center="Node">'
+             f'<DataItem Dimensions="{n} {dim}" NumberType="Float" Precision="8" '
+             f'Format="HDF">{p}/velocity</DataItem></Attribute>']
+    for name, typ, prec in (("density", "Float", 8), ("pressure", "Float", 8),
+                            ("phase", "Char", 1), ("kind", "Char", 1)):
+      attrs.append(f'<Attribute Name="{name}" AttributeType="Scalar" Center="Node">'
+                   f'<DataItem Dimensions="{n}" NumberType="{typ}" Precision="{prec}" '
+                   f'Format="HDF">{p}/{name}</DataItem></Attribute>')
+    grids.append(
+        f'<Grid Name="t{k:06d}" GridType="Uniform"><Time Value="{t!r}"/>'
+        f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}" NodesPerElement="1">'
+        f'<DataItem Dimensions="{n}" NumberType="Int" Precision="4" Format="HDF">'
+        f'{p}/vertices</DataItem></Topology>'
+        f'<Geometry GeometryType="{geom}"><DataItem Dimensions="{n} {dim}" '
+        f'NumberType="Float" Precision="8" Format="HDF">{p}/position</DataItem></Geometry>'
+        + "".join(attrs) + "</Grid>")
+  return ('<?xml version="1.0" ?>\n<Xdmf Version="3.0"><Domain>'
+          '<Grid Name="particles" GridType="Collection" CollectionType="Temporal">\n'
+          + "\n".join(grids) + "\n</Grid></Domain></Xdmf>\n")
+
+
+def _write_index(run_dir: str, snapshots, dim: int) -> None:
+  """results.xdmf for snapshots [(time, particles)]; none without snapshots."""
+  path = os.path.join(run_dir, INDEX)
+  if snapshots:
+    _atomic_write(path, xdmf_text(snapshots, dim))
+  elif os.path.exists(path):
+    os.remove(path)
+
+
+def _atomic_write(path: str, text: str) -> None:
+  """path holds text, whole: written to path.tmp, closed, renamed."""
+  with open(path + ".tmp", "w", newline="") as f:
+    f.write(text)
+  os.replace(path + ".tmp", path)
+
+
+def _csv_line(cells) -> str:
+  buf = io.StringIO()
+  csv.writer(buf, lineterminator="\n").writerow(cells)
+  return buf.getvalue()
+
+
+def _remove_stale(run_dir: str, keep: int) -> None:
+  """Removes the snapshot files from number ``keep`` on and every temporary file."""
+  for k, path in snapshot_files(run_dir):
+    if k >= keep:
+      os.remove(path)
+  stale = glob.glob(os.path.join(run_dir, SNAPSHOTS, "*.tmp"))
+  stale += [os.path.join(run_dir, n + ".tmp") for n in (PROBES, CONFIG, PROVENANCE, INDEX)]
+  for path in stale:
+    if os.path.exists(path):
+      os.remove(path)
+
+
+def _start(out_dir: str, names: list, config_toml: str) -> list:
+  """A fresh run's files: provenance, config, the probes.csv header; no snapshot."""
+  os.makedirs(os.path.join(out_dir, SNAPSHOTS), exist_ok=True)
+  _write_index(out_dir, [], 0)                 # first the index, then what it names
+  _remove_stale(out_dir, 0)
+  _atomic_write(os.path.join(out_dir, PROVENANCE), json.dumps(provenance(), indent=2))
+  _atomic_write(os.path.join(out_dir, CONFIG), config_toml)
+  _atomic_write(os.path.join(out_dir, PROBES), _csv_line(["t"] + names))
+  return []
+
+
+def _cut_back(run_dir: str, names: list, config_toml: str, dim: int, rows: int,
+              n_snapshots: int) -> list:
+  """Cuts a run's files back to a checkpoint's rows and snapshots; returns the kept
+  snapshots' (time, particles). Checks first, then changes, the index before the files
+  it names: a kill in between leaves files that a second resume cuts back the same way."""
+  path = os.path.join(run_dir, PROBES)
+  try:
+    with open(path, newline="") as f:
+      lines = f.read().splitlines(keepends=True)
+  except OSError as err:
+    raise RunFilesError(f"cannot read {path}: {err}") from None
+  header = ["t"] + names
+  if not lines or _cells(lines[0]) != header:
+    raise RunFilesError(f"{path}: its header is not {','.join(header)}")
+  body = _whole_rows(lines[1:1 + rows], len(header))
+  if len(body) < rows:
+    raise RunFilesError(f"{path} holds {len(body)} complete rows, the checkpoint {rows}")
+  present = {k for k, _ in snapshot_files(run_dir)}
+  held = next(k for k in range(len(present) + 1) if k not in present)
+  if held < n_snapshots:
+    raise RunFilesError(f"{os.path.join(run_dir, SNAPSHOTS)} holds {held} snapshots, "
+                        f"the checkpoint {n_snapshots}")
+  kept = []
+  for k in range(n_snapshots):
+    with h5py.File(snapshot_path(run_dir, k), "r") as f:
+      kept.append((float(f.attrs["time"]), int(f["position"].shape[0])))
+  _write_index(run_dir, kept, dim)
+  _remove_stale(run_dir, n_snapshots)
+  _atomic_write(path, "".join([lines[0]] + body))
+  _atomic_write(os.path.join(run_dir, CONFIG), config_toml)
+  return kept
+
+
+def _cells(line: str) -> list:
+  return next(csv.reader([line.rstrip("\r\n")]), [])
+
+
+def _whole_rows(lines, width: int) -> list:
+  """The leading lines written whole: a newline, all columns, all numbers."""
+  whole = []
+  for line in lines:
+    cells = _cells(line)
+    if not line.endswith("\n") or len(cells) != width:
+      break
+    try:
+      [float(c) for c in cells]
+    except ValueError:
+      break
+    whole.append(line)
+  return whole
 
 
 def snapshot_arrays(state, physics) -> dict:
@@ -132,27 +258,43 @@ def snapshot_arrays(state, physics) -> dict:
 
 
 def write_summary(out_dir: str, summary: dict) -> None:
-  path = os.path.join(out_dir, "summary.json")
-  tmp = path + ".tmp"
-  with open(tmp, "w") as f:
-    json.dump(summary, f, indent=2, default=float)
-  os.replace(tmp, path)
+  _atomic_write(os.path.join(out_dir, "summary.json"),
+                json.dumps(summary, indent=2, default=float))
+
+
+def require_run_dir(run_dir: str) -> None:
+  """Raises FileNotFoundError (one line) unless run_dir holds a run's probes.csv."""
+  if not os.path.isfile(os.path.join(run_dir, PROBES)):
+    raise FileNotFoundError(f"{run_dir} holds no {PROBES}: is it a run directory?")
+
+
+def read_probes(run_dir: str) -> dict:
+  """probes.csv back as name -> [T] float64 ('t' included), whole rows only."""
+  require_run_dir(run_dir)
+  with open(os.path.join(run_dir, PROBES), newline="") as f:
+    lines = f.read().splitlines(keepends=True)
+  names = _cells(lines[0])
+  rows = [[float(c) for c in _cells(line)] for line in _whole_rows(lines[1:], len(names))]
+  table = np.asarray(rows, np.float64).reshape(len(rows), len(names))
+  return {name: table[:, i] for i, name in enumerate(names)}
+
+
+def read_snapshot(path: str) -> dict:
+  """One snapshot file back: time, step and the FIELDS arrays in their own dtypes."""
+  with h5py.File(path, "r") as f:
+    return {"time": float(f.attrs["time"]), "step": int(f.attrs["step"]),
+            **{n: f[n][()] for n in FIELDS}}
 
 
 def read_run(run_dir: str) -> dict:
-  """A run back from its directory: probes (t and series), snapshots, config, provenance."""
-  path = os.path.join(run_dir, "results.h5")
-  if not os.path.exists(path):
-    raise FileNotFoundError(f"no results.h5 in {run_dir}: is it a run directory?")
-  with h5py.File(path, "r", libver="latest", swmr=True) as f:
-    probes = {k: f["probes"][k][()] for k in f["probes"]}
-    snaps = []
-    for key in sorted(f["snapshots"]):
-      g = f["snapshots"][key]
-      snaps.append({"time": float(g.attrs["time"]), "step": int(g.attrs["step"]),
-                    **{n: g[n][()] for n in FIELDS if n in g}})
-    config = f.attrs["config"]
-    prov = json.loads(f.attrs["provenance"])
+  """A run back from its directory: probes (t and series), snapshots (by time),
+  config (TOML text), provenance, summary (None before the run ends)."""
+  probes = read_probes(run_dir)
+  snaps = [read_snapshot(path) for _, path in snapshot_files(run_dir)]
+  with open(os.path.join(run_dir, CONFIG)) as f:
+    config = f.read()
+  with open(os.path.join(run_dir, PROVENANCE)) as f:
+    prov = json.load(f)
   summary = None
   if os.path.exists(os.path.join(run_dir, "summary.json")):
     with open(os.path.join(run_dir, "summary.json")) as fh:

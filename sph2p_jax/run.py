@@ -1,22 +1,20 @@
 """One run of a scene to its directory: the work behind `python -m sph2p_jax run`.
 
 ``run(cfg, DIR)`` starts a run; ``resume(DIR)`` continues one from DIR/checkpoint.h5
-(checkpoint.py) with DIR/config.toml: probes.csv and results.h5 are cut back to the
-checkpoint's instant and appended to, results.xdmf and summary.json rewritten. A
+(checkpoint.py) with DIR/config.toml: probes.csv and the snapshot files are cut back to
+the checkpoint's instant and continued (output.RunWriter), summary.json rewritten. A
 checkpoint is written every output.checkpoint_every simulated seconds, and in any case
 at the end, on Ctrl-C and on failure (then: the last output instant reached, healthy).
 See docs/robustness.md.
 """
 from __future__ import annotations
 
-import csv
 import math
 import os
 import sys
 import time
 import tomllib
 
-import h5py
 import numpy as np
 
 from sph2p_jax import api, checkpoint, config as config_mod, health, metrics, output, probes
@@ -136,148 +134,6 @@ def prepare_resume(out_dir: str, overrides=()) -> tuple[dict, dict]:
   return cfg, ck
 
 
-class _AppendWriter(output.RunWriter):
-  """A RunWriter that continues the files of a run directory from a checkpoint.
-
-  probes.csv and results.h5 are cut back to the checkpoint's ``rows`` probe rows and
-  ``n_snapshots`` snapshots (a run killed after its last checkpoint wrote more), then
-  appended to; results.xdmf is rewritten for the snapshots kept, config.toml with the
-  resumed config. results.h5 left by a killed writer cannot be reopened for writing
-  (its superblock still says "open for SWMR write"); it is then rebuilt from what an
-  SWMR reader sees (the records up to the checkpoint) into a new file that replaces it.
-  Nothing is changed before both files are known to hold what the checkpoint counts.
-  """
-
-  def __init__(self, out_dir: str, probe_names, config_toml: str, dim: int, rows: int,
-               n_snapshots: int):
-    self.dir = out_dir
-    self.names = list(probe_names)
-    self.dim = dim
-    self._csv_file = None
-    self.h5 = None
-    csv_text = self._csv_cut_back(rows)
-    path = os.path.join(out_dir, "results.h5")
-    try:
-      self.h5 = h5py.File(path, "a", libver="latest")
-    except OSError:
-      _rebuild_h5(path, rows, n_snapshots)
-      self.h5 = h5py.File(path, "a", libver="latest")
-    try:
-      self._cut_h5(rows, n_snapshots, config_toml)
-      self.h5.swmr_mode = True
-      self.h5.flush()
-    except BaseException:
-      self.h5.close()
-      raise
-    _atomic_write(os.path.join(out_dir, "probes.csv"), csv_text)
-    _atomic_write(os.path.join(out_dir, "config.toml"), config_toml)
-    self._csv_file = open(os.path.join(out_dir, "probes.csv"), "a", newline="")
-    self._csv = csv.writer(self._csv_file)
-    self._write_xdmf()
-
-  def _csv_cut_back(self, rows: int) -> str:
-    """probes.csv's header and first ``rows`` rows (checked whole)."""
-    path = os.path.join(self.dir, "probes.csv")
-    try:
-      with open(path, newline="") as f:
-        lines = f.read().splitlines(keepends=True)
-    except OSError as err:
-      raise ResumeError(f"cannot read {path}: {err}") from None
-    header = ["t"] + self.names
-    if not lines or _csv_cells(lines[0]) != header:
-      raise ResumeError(f"{path}: its header is not {','.join(header)}")
-    body = []
-    for line in lines[1:1 + rows]:
-      if not _complete_row(line, len(header)):
-        break
-      body.append(line)
-    if len(body) < rows:
-      raise ResumeError(f"{path} holds {len(body)} complete rows, the checkpoint {rows}")
-    return "".join([lines[0]] + body)
-
-  def _cut_h5(self, rows: int, n_snapshots: int, config_toml: str) -> None:
-    f = self.h5
-    path = os.path.join(self.dir, "results.h5")
-    if "probes" not in f or "snapshots" not in f:
-      raise ResumeError(f"{path} is not a run's results file")
-    for name in ["t"] + self.names:
-      if name not in f["probes"] or f["probes"][name].shape[0] < rows:
-        raise ResumeError(f"{path}: /probes/{name} holds fewer than the checkpoint's "
-                          f"{rows} rows")
-    keys = sorted(f["snapshots"])
-    if keys[:n_snapshots] != [f"{i:06d}" for i in range(n_snapshots)]:
-      raise ResumeError(f"{path} holds {len(keys)} snapshots, the checkpoint "
-                        f"{n_snapshots}")
-    for name in ["t"] + self.names:
-      f["probes"][name].resize((rows,))
-    for key in keys[n_snapshots:]:
-      del f["snapshots"][key]
-    self.snapshots = []
-    for key in keys[:n_snapshots]:
-      g = f["snapshots"][key]
-      self.snapshots.append((key, float(g.attrs["time"]), int(g["position"].shape[0])))
-    f.attrs["config"] = config_toml
-
-
-def _csv_cells(line: str) -> list:
-  return next(csv.reader([line.rstrip("\r\n")]), [])
-
-
-def _complete_row(line: str, width: int) -> bool:
-  """A probes.csv line that was written whole: its newline, all columns, all numbers."""
-  if not line.endswith("\n"):
-    return False
-  cells = _csv_cells(line)
-  if len(cells) != width:
-    return False
-  try:
-    [float(c) for c in cells]
-  except ValueError:
-    return False
-  return True
-
-
-def _atomic_write(path: str, text: str) -> None:
-  tmp = path + ".tmp"
-  with open(tmp, "w", newline="") as f:
-    f.write(text)
-  os.replace(tmp, path)
-
-
-def _rebuild_h5(path: str, rows: int, n_snapshots: int) -> None:
-  """Copies the complete records of results.h5 (read as an SWMR reader) to a new file."""
-  tmp = path + ".tmp"
-  try:
-    with h5py.File(path, "r", libver="latest", swmr=True) as src, \
-         h5py.File(tmp, "w", libver="latest") as dst:
-      for k, v in src.attrs.items():
-        dst.attrs[k] = v
-      grp = dst.create_group("probes")
-      for name in src["probes"]:
-        data = src["probes"][name][:rows]
-        grp.create_dataset(name, data=data, maxshape=(None,), dtype="f8", chunks=(256,))
-        if data.shape[0] < rows:
-          raise ResumeError(f"{path}: /probes/{name} holds {data.shape[0]} rows, the "
-                            f"checkpoint {rows}")
-      snaps = dst.create_group("snapshots")
-      for i in range(n_snapshots):
-        key = f"{i:06d}"
-        if key not in src["snapshots"]:
-          raise ResumeError(f"{path} holds {i} snapshots, the checkpoint {n_snapshots}")
-        s, d = src["snapshots"][key], snaps.create_group(key)
-        for k, v in s.attrs.items():
-          d.attrs[k] = v
-        for name in s:
-          d.create_dataset(name, data=s[name][()])
-  except (OSError, KeyError, ResumeError) as err:
-    if os.path.exists(tmp):
-      os.remove(tmp)
-    if isinstance(err, ResumeError):
-      raise
-    raise ResumeError(f"{path} cannot be read back: {' '.join(str(err).split())}") from None
-  os.replace(tmp, path)
-
-
 def _execute(cfg: dict, out_dir: str, progress: bool, ck: dict | None) -> dict:
   t_wall = time.perf_counter()
   scene = api.build(cfg)
@@ -311,7 +167,11 @@ def _execute(cfg: dict, out_dir: str, progress: bool, ck: dict | None) -> dict:
     for name in prior:
       prior[name] = saved.get(name, prior[name])
     prior["resumes"] = list(prior["resumes"]) + [ck["time"]]
-    writer = _AppendWriter(out_dir, probe_fns, toml, scene.state.dim, k0, ck["snapshots"])
+    try:
+      writer = output.RunWriter(out_dir, probe_fns, toml, scene.state.dim,
+                                resume=(k0, ck["snapshots"]))
+    except output.RunFilesError as err:
+      raise ResumeError(str(err)) from None
   bar = _progress(t_end, progress, float(state.time))
   k = {"i": k0}
   last = {"k": None}                           # the last output instant reached
@@ -396,31 +256,12 @@ def _execute(cfg: dict, out_dir: str, progress: bool, ck: dict | None) -> dict:
     if prior["resumes"]:
       summary["resumed_from_t"] = prior["resumes"]
     pname, gauges = zhou_gauges(cfg)
-    times, series = _read_probes(os.path.join(out_dir, "probes.csv"))
+    series = output.read_probes(out_dir)
+    times = series.pop("t")
     if len(times) >= 2 and (pname or gauges):
       summary["zhou"] = metrics.zhou_metrics(times, series, pname, gauges)
     output.write_summary(out_dir, summary)
   return summary
-
-
-def _read_probes(path: str):
-  """probes.csv back as (t [T], name -> [T]); empty if it cannot be read.
-
-  Only whole rows count (a run killed while writing one may leave it cut short)."""
-  try:
-    with open(path, newline="") as f:
-      lines = f.read().splitlines(keepends=True)
-  except OSError:
-    return np.zeros(0), {}
-  if len(lines) < 2:
-    return np.zeros(0), {}
-  names = _csv_cells(lines[0])
-  rows = [[float(v) for v in _csv_cells(line)] for line in lines[1:]
-          if _complete_row(line, len(names))]
-  if not rows:
-    return np.zeros(0), {}
-  values = np.asarray(rows, float)
-  return values[:, 0], {name: values[:, i] for i, name in enumerate(names) if i > 0}
 
 
 def _progress(t_end: float, enabled: bool, t_start: float = 0.0):

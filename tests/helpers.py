@@ -1,4 +1,9 @@
-"""Small scenes shared by the tests."""
+"""Small scenes shared by the tests, and ParaView's view of a run directory."""
+import json
+import os
+import shutil
+import subprocess
+
 import jax.numpy as jnp
 import numpy as np
 
@@ -30,3 +35,22 @@ def physics_for(state, dp=0.02, **kw):
   kw.setdefault("u_max", 2.0)
   return make_physics(dim=dim, dp=dp, gravity=kw.pop("gravity", g), water_depth=0.3,
                       h_factor=kw.pop("h_factor", 1.5), dtype=state.density.dtype, **kw)
+
+
+PARAVIEW_SCRIPT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                               "scripts", "paraview_run.py")
+
+
+def paraview_check(*run_dirs, timeout=120) -> list:
+  """What ParaView's Xdmf3 reader reads from each run directory (scripts/paraview_run.py
+  check, under pvpython): a list of {dir, steps: [{time, points, cells, arrays, density,
+  bounds}]}. Skips the test, saying how to install it, where pvpython is missing."""
+  import pytest
+  if shutil.which("pvpython") is None:
+    pytest.skip("pvpython not found: apt-get install paraview python3-paraview")
+  proc = subprocess.run(["pvpython", PARAVIEW_SCRIPT, "check", *run_dirs],
+                        capture_output=True, text=True, timeout=timeout)
+  assert proc.returncode == 0, proc.stderr[-3000:]
+  found = [json.loads(line) for line in proc.stdout.splitlines() if line.startswith("{")]
+  assert [f["dir"] for f in found] == list(run_dirs), proc.stdout[-3000:]
+  return found

@@ -7,7 +7,6 @@ from __future__ import annotations
 import csv
 import json
 import os
-import shutil
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -23,7 +22,8 @@ SCENE = os.path.join("configs", "zhou1999_two_phase.toml")
 OVERRIDES = ["scene.dp=0.06", "time.t_end=0.05"]
 EVERY = 0.005
 N_ROWS = 10                           # 0.05 s / output.every
-FILES = ("probes.csv", "results.h5", "results.xdmf", "config.toml", "summary.json")
+FILES = ("probes.csv", "results.xdmf", "config.toml", "provenance.json", "summary.json",
+         "snapshots/part_000000.h5", "snapshots/part_000001.h5")
 
 
 def _cli(*args, timeout=600):
@@ -115,7 +115,7 @@ def test_config_toml_is_the_resolved_scene(run_dir):
   assert expected["scene"]["dp"] == 0.06 and expected["time"]["t_end"] == 0.05
 
 
-def test_results_h5_matches_csv_and_summary(run_dir, probe_rows, summary):
+def test_read_run_matches_csv_and_summary(run_dir, probe_rows, summary):
   out, _ = run_dir
   run = output.read_run(out)
   body = np.array([[float(x) for x in r] for r in probe_rows[1:]])
@@ -146,19 +146,19 @@ def test_xdmf_names_existing_datasets(run_dir, summary):
   assert len(grids) == 2
   n = summary["particles"]["total"]
   checked = 0
-  with h5py.File(os.path.join(out, "results.h5"), "r") as f:
-    for g in grids:
-      assert int(g.find("Topology").get("NumberOfElements")) == n
-      for item in g.iter("DataItem"):
-        assert item.get("Format") == "HDF"
-        file, path = item.text.strip().split(":", 1)
-        assert file == "results.h5"
+  for k, g in enumerate(grids):
+    assert int(g.find("Topology").get("NumberOfElements")) == n
+    for item in g.iter("DataItem"):
+      assert item.get("Format") == "HDF"
+      file, path = item.text.strip().split(":", 1)
+      assert file == f"snapshots/part_{k:06d}.h5"
+      with h5py.File(os.path.join(out, file), "r") as f:   # closed files: no flags
         assert path in f, path
         dims = tuple(int(x) for x in item.get("Dimensions").split())
         assert f[path].shape == dims, path
         assert f[path].dtype.itemsize == int(item.get("Precision")), path
-        checked += 1
-  assert checked == 2 * 6
+      checked += 1
+  assert checked == 2 * 7                 # topology, geometry, 5 attributes
 
 
 def test_rerun_without_force_exits_2_and_keeps_files(run_dir):
@@ -231,25 +231,18 @@ def test_plot_writes_the_figures(run_dir, capsys):
 def test_plot_of_a_directory_without_a_run_exits_2(tmp_path, capsys):
   assert cli.main(["plot", str(tmp_path)]) == 2
   err = capsys.readouterr().err
-  assert err == f"error: {tmp_path} holds no results.h5: is it a run directory?\n"
+  assert err == f"error: {tmp_path} holds no probes.csv: is it a run directory?\n"
 
 
-@pytest.mark.skipif(shutil.which("pvpython") is None,
-                    reason="ParaView's pvpython is not on PATH")
-def test_paraview_reads_the_xdmf(run_dir, summary, tmp_path):
+def test_paraview_reads_the_finished_run(run_dir, summary):
+  """ParaView's Xdmf3 reader sees what read_run sees: the same time steps, every particle
+  a drawable vertex, the five arrays, the same densities."""
+  from helpers import paraview_check
   out, _ = run_dir
-  script = tmp_path / "pv.py"
-  script.write_text(
-      "import sys\n"
-      "from paraview.simple import XDMFReader\n"
-      "r = XDMFReader(FileNames=[sys.argv[1]])\n"
-      "r.UpdatePipeline(time=0.05)\n"
-      "print('POINTS', r.GetDataInformation().GetNumberOfPoints())\n"
-      "print('TIMES', list(r.TimestepValues))\n")
-  proc = subprocess.run(["pvpython", str(script), os.path.join(out, "results.xdmf")],
-                        capture_output=True, text=True, timeout=300)
-  assert proc.returncode == 0, proc.stderr
-  points = [l for l in proc.stdout.splitlines() if l.startswith("POINTS")]
-  assert points and int(points[-1].split()[1]) == summary["particles"]["total"]
-  times = [l for l in proc.stdout.splitlines() if l.startswith("TIMES")]
-  assert times and "0.05" in times[-1]
+  [seen] = paraview_check(out)
+  snaps = output.read_run(out)["snapshots"]
+  assert [s["time"] for s in seen["steps"]] == [s["time"] for s in snaps] == [0.0, 0.05]
+  for step, snap in zip(seen["steps"], snaps):
+    assert step["points"] == step["cells"] == summary["particles"]["total"]
+    assert step["arrays"] == ["density", "kind", "phase", "pressure", "velocity"]
+    assert step["density"] == [snap["density"].min(), snap["density"].max()]

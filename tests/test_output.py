@@ -1,4 +1,5 @@
-"""RunWriter / read_run round trip, the XDMF index, the summary and provenance."""
+"""RunWriter / read_run round trip, the files and the XDMF index, the summary and
+provenance. (Killed runs: tests/test_crash_output.py and tests/test_resume.py.)"""
 from __future__ import annotations
 
 import csv
@@ -50,11 +51,33 @@ def written(tmp_path_factory):
 
 def test_files_written(written):
   d, _, _ = written
-  for name in ("config.toml", "probes.csv", "results.h5", "results.xdmf"):
+  for name in ("config.toml", "provenance.json", "probes.csv", "results.xdmf"):
     assert os.path.isfile(os.path.join(d, name)), name
-  assert not os.path.exists(os.path.join(d, "results.xdmf.tmp"))
+  assert sorted(os.listdir(os.path.join(d, "snapshots"))) == [
+      "part_000000.h5", "part_000001.h5", "part_000002.h5"]
+  assert not [n for n in os.listdir(d) if n.endswith(".tmp")]
   with open(os.path.join(d, "config.toml")) as f:
     assert f.read() == CONFIG
+
+
+def test_probes_csv_lines_end_in_a_bare_newline(written):
+  d, rows, _ = written
+  with open(os.path.join(d, "probes.csv"), "rb") as f:
+    data = f.read()
+  assert b"\r" not in data
+  assert data.count(b"\n") == 1 + len(rows) and data.endswith(b"\n")
+  assert data.split(b"\n")[0] == b"t,P,H1,front"
+
+
+def test_snapshot_files_open_without_flags(written):
+  d, _, snaps = written
+  for k, (t, step, arrays) in enumerate(snaps):
+    with h5py.File(output.snapshot_path(d, k), "r") as f:
+      assert (f.attrs["time"], f.attrs["step"]) == (t, step)
+      assert set(f) == {*output.FIELDS, "vertices"}
+      np.testing.assert_array_equal(f["vertices"][()], np.arange(7))
+      for name in output.FIELDS:
+        np.testing.assert_array_equal(f[name][()], arrays[name])
 
 
 def test_probes_csv_rows(written):
@@ -95,22 +118,23 @@ def test_xdmf_is_valid_with_one_grid_per_snapshot(written):
   grids = collection.findall("Grid")
   assert len(grids) == len(snaps)
   assert [float(g.find("Time").get("Value")) for g in grids] == [t for t, _, _ in snaps]
-  with h5py.File(os.path.join(d, "results.h5"), "r") as f:
-    for g in grids:
-      assert g.find("Topology").get("NumberOfElements") == "7"
-      assert g.find("Geometry").get("GeometryType") == "XY"
-      items = g.findall(".//DataItem")
-      assert len(items) == 1 + 5                     # geometry + 5 attributes
-      for item in items:
-        file, path = item.text.split(":")
-        assert file == "results.h5"
+  for k, g in enumerate(grids):
+    assert g.find("Topology").get("NumberOfElements") == "7"
+    assert g.find("Geometry").get("GeometryType") == "XY"
+    items = g.findall(".//DataItem")
+    assert len(items) == 1 + 1 + 5                 # topology, geometry, 5 attributes
+    assert g.find("Topology/DataItem").text.endswith(":/vertices")
+    for item in items:
+      file, path = item.text.split(":")
+      assert file == f"snapshots/part_{k:06d}.h5"   # relative to the index
+      with h5py.File(os.path.join(d, file), "r") as f:
         ds = f[path]
         assert tuple(int(x) for x in item.get("Dimensions").split()) == ds.shape
         assert int(item.get("Precision")) == ds.dtype.itemsize, path
-        kind = "Float" if ds.dtype.kind == "f" else "Char"
+        kind = {"f8": "Float", "i4": "Int", "i1": "Char"}[ds.dtype.str[1:]]
         assert item.get("NumberType") == kind, path
-      names = {a.get("Name") for a in g.findall("Attribute")}
-      assert names == {"velocity", "density", "pressure", "phase", "kind"}
+    names = {a.get("Name") for a in g.findall("Attribute")}
+    assert names == {"velocity", "density", "pressure", "phase", "kind"}
 
 
 def test_xdmf_3d_geometry(tmp_path):
@@ -164,10 +188,26 @@ def test_a_killed_writer_keeps_completed_rows_and_snapshots(tmp_path):
     assert len(f.read().splitlines()) == 4
   grids = ET.parse(os.path.join(d, "results.xdmf")).getroot().findall("Domain/Grid/Grid")
   assert len(grids) == 3
+  for k in range(3):
+    h5py.File(output.snapshot_path(d, k), "r").close()
+
+
+def test_a_new_run_over_an_old_one_starts_without_its_snapshots(tmp_path):
+  d = str(tmp_path)
+  w = output.RunWriter(d, ["P"], "", 2)
+  for k in range(3):
+    w.snapshot(0.1 * k, k, _arrays(np.random.default_rng(k), 4, 2))
+  w.close()
+  w = output.RunWriter(d, ["P"], "", 2)          # what run --force does
+  w.probe_row(0.1, {"P": 2.0})
+  w.close()
+  assert output.snapshot_files(d) == [] and not os.path.exists(tmp_path / "results.xdmf")
+  run = output.read_run(d)
+  assert run["snapshots"] == [] and run["probes"]["P"].tolist() == [2.0]
 
 
 def test_read_run_of_a_directory_without_results(tmp_path):
-  with pytest.raises(FileNotFoundError, match="no results.h5"):
+  with pytest.raises(FileNotFoundError, match="holds no probes.csv: is it a run directory"):
     output.read_run(str(tmp_path))
 
 

@@ -173,15 +173,14 @@ def _write_run(d, rows, snaps, kill=False):
 
 
 @pytest.mark.parametrize("kill", [False, True], ids=["closed", "killed"])
-def test_append_writer_cuts_back_and_continues(tmp_path, kill):
+def test_writer_cuts_back_and_continues(tmp_path, kill):
   d = str(tmp_path / "run")
   _write_run(d, rows=6, snaps=(2, 4, 6), kill=kill)
-  if kill:                                   # the superblock still says "open for write"
-    with pytest.raises(OSError):
-      h5py.File(os.path.join(d, "results.h5"), "a", libver="latest").close()
-  w = run._AppendWriter(d, ["P"], "[time]\nt_end = 2.0\n", 2, rows=4, n_snapshots=3)
+  for _, path in output.snapshot_files(d):          # closed files, killed writer or not
+    h5py.File(path, "r").close()
+  w = output.RunWriter(d, ["P"], "[time]\nt_end = 2.0\n", 2, resume=(4, 3))
   try:
-    assert [k for k, _, _ in w.snapshots] == ["000000", "000001", "000002"]
+    assert w.snapshots == [(0.0, 5), (0.2, 5), (0.4, 5)]
     w.probe_row(0.5, {"P": 50.0})
     w.snapshot(0.5, 50, _arrays(50))
   finally:
@@ -199,16 +198,23 @@ def test_append_writer_cuts_back_and_continues(tmp_path, kill):
     assert f.read() == "[time]\nt_end = 2.0\n"
   grids = ET.parse(os.path.join(d, "results.xdmf")).getroot().findall("Domain/Grid/Grid")
   assert [g.get("Name") for g in grids] == ["t000000", "t000001", "t000002", "t000003"]
+  assert [k for k, _ in output.snapshot_files(d)] == [0, 1, 2, 3]   # part 3 rewritten
   assert not [n for n in os.listdir(d) if n.endswith(".tmp")]
 
 
-def test_append_writer_refuses_files_shorter_than_the_checkpoint(tmp_path):
+def test_writer_refuses_files_shorter_than_the_checkpoint(tmp_path):
   d = str(tmp_path / "run")
   _write_run(d, rows=3, snaps=(2,))
-  with pytest.raises(run.ResumeError, match="holds 3 complete rows, the checkpoint 5"):
-    run._AppendWriter(d, ["P"], "", 2, rows=5, n_snapshots=2)
-  with pytest.raises(run.ResumeError, match="holds 2 snapshots, the checkpoint 3"):
-    run._AppendWriter(d, ["P"], "", 2, rows=3, n_snapshots=3)
+  with open(os.path.join(d, "probes.csv"), "rb") as f:
+    before = f.read()
+  with pytest.raises(output.RunFilesError, match="holds 3 complete rows, the checkpoint 5"):
+    output.RunWriter(d, ["P"], "", 2, resume=(5, 2))
+  with pytest.raises(output.RunFilesError, match="snapshots holds 2 snapshots, the "
+                                                 "checkpoint 3"):
+    output.RunWriter(d, ["P"], "", 2, resume=(3, 3))
+  with open(os.path.join(d, "probes.csv"), "rb") as f:
+    assert f.read() == before                                 # nothing changed
+  assert len(output.snapshot_files(d)) == 2
 
 
 # ---------------------------------------------------------------------------------------
@@ -447,7 +453,8 @@ def _wait_rows(path, n, proc, timeout=300):
 
 
 def _check_readable(d):
-  """What a killed run left: whole csv rows, complete snapshots, a valid xdmf."""
+  """What a killed run left: whole csv rows, closed snapshot files that open without
+  flags, an index naming only those; returns (whole rows, snapshot files)."""
   with open(os.path.join(d, "probes.csv"), newline="") as f:
     lines = f.read().splitlines(keepends=True)
   header = next(csv.reader([lines[0]]))
@@ -458,27 +465,21 @@ def _check_readable(d):
   np.testing.assert_allclose([r[0] for r in rows], EVERY * np.arange(1, len(rows) + 1),
                              rtol=0, atol=1e-9)
   grids = ET.parse(os.path.join(d, "results.xdmf")).getroot().findall("Domain/Grid/Grid")
-  with h5py.File(os.path.join(d, "results.h5"), "r", libver="latest", swmr=True) as f:
-    keys = sorted(f["snapshots"])
-    n = f["snapshots/000000/position"].shape[0]
-    complete = []
-    for key in keys:
-      g = f["snapshots"][key]
-      if all(name in g for name in output.FIELDS):
-        assert g["position"].shape == g["velocity"].shape == (n, 2), key
-        for name in ("density", "pressure", "phase", "kind"):
-          assert g[name].shape == (n,), key
-        assert np.all(np.isfinite(g["position"][()])) and np.all(g["density"][()] > 0), key
-        complete.append(key)
-    # every snapshot the index lists is there and whole; at most the last one is partial
-    assert [g.get("Name")[1:] for g in grids] == complete[:len(grids)]
-    assert keys[:len(complete)] == complete and len(keys) - len(complete) <= 1
-    assert len(complete) >= len(rows)                 # one per row, plus t = 0 ...
-    assert len(complete) <= len(rows) + 1             # (row first, then snapshot)
-    t_h5 = f["probes/t"][()]
-    assert len(rows) - 1 <= t_h5.size <= len(rows) + 1
-    np.testing.assert_array_equal(t_h5[:len(rows)], [r[0] for r in rows][:t_h5.size])
-  return len(rows), len(complete)
+  files = output.snapshot_files(d)
+  assert [k for k, _ in files] == list(range(len(files)))
+  n = None
+  for k, path in files:
+    with h5py.File(path, "r") as f:                  # plain open: no SWMR, no flags
+      n = n or f["position"].shape[0]
+      assert f["position"].shape == f["velocity"].shape == (n, 2), path
+      for name in ("density", "pressure", "phase", "kind"):
+        assert f[name].shape == (n,), path
+      assert np.all(np.isfinite(f["position"][()])) and np.all(f["density"][()] > 0), path
+      assert f.attrs["time"] == pytest.approx(EVERY * k, abs=1e-9), path
+  # the index names the files written but (a kill between the two) the last one
+  assert len(files) - 1 <= len(grids) <= len(files)
+  assert len(rows) <= len(files) <= len(rows) + 1   # t = 0, one per row (row first, then
+  return len(rows), len(files)                      # its snapshot)
 
 
 @pytest.fixture(scope="module")
@@ -518,8 +519,7 @@ def test_a_killed_run_resumes_to_the_reference_trajectory(killed, reference):
   assert rows == ref_rows                              # no row lost, none twice, same bits
   got, ref = _snapshots(d), _snapshots(reference[0])
   assert sorted(got) == [round(EVERY * k, 9) for k in range(N_ROWS + 1)]
-  with h5py.File(os.path.join(d, "results.h5"), "r") as f:
-    assert sorted(f["snapshots"]) == [f"{k:06d}" for k in range(N_ROWS + 1)]
+  assert [k for k, _ in output.snapshot_files(d)] == list(range(N_ROWS + 1))
   for t, s in ref.items():                             # 0, 0.01, ... 0.06: both sides of the kill
     for name in output.FIELDS:
       np.testing.assert_array_equal(got[t][name], s[name], err_msg=f"{name} at t = {t}")
@@ -581,24 +581,23 @@ def test_writer_and_checkpoint_survive_sigkill_at_random_moments(tmp_path):
     rows = [next(csv.reader([l])) for l in lines[1:] if l.endswith("\n")]
     assert rows and all(len(r) == 3 for r in rows)
     assert [float(r[1]) for r in rows] == list(range(1, len(rows) + 1))
-    with h5py.File(os.path.join(d, "results.h5"), "r", libver="latest", swmr=True) as f:
-      whole = [k for k in sorted(f["snapshots"])
-               if all(name in f["snapshots"][k] for name in output.FIELDS)]
-      for key in whole:
-        g = f["snapshots"][key]
+    files = output.snapshot_files(d)
+    assert [k for k, _ in files] == list(range(len(files)))
+    for k, path in files:                            # every file whole, opened plainly
+      with h5py.File(path, "r") as f:
         for name in output.FIELDS:
-          np.testing.assert_array_equal(g[name][()].ravel()[[0, -1]],
-                                        [int(key) % 2 if name in ("phase", "kind")
-                                         else float(int(key))] * 2, err_msg=f"{key}/{name}")
-      assert len(whole) >= len(rows)
-      p = f["probes/P"][()]
-      np.testing.assert_array_equal(p[:len(rows)], np.arange(1, min(p.size, len(rows)) + 1))
+          np.testing.assert_array_equal(f[name][()].ravel()[[0, -1]],
+                                        [k % 2 if name in ("phase", "kind")
+                                         else float(k)] * 2, err_msg=f"{k}/{name}")
+    assert len(rows) <= len(files) <= len(rows) + 1
+    grids = ET.parse(os.path.join(d, "results.xdmf")).getroot().findall("Domain/Grid/Grid")
+    assert len(files) - 1 <= len(grids) <= len(files)   # it names no file not yet there
     ck = checkpoint.load(checkpoint.path_in(d))      # the old one or the new one, whole
     assert ck["next_output"] in (len(rows), len(rows) - 1)
     assert ck["state"]["position"][0, 0] == ck["next_output"]
     # and the run can be continued from it
-    w = run._AppendWriter(d, ["P", "H"], "[time]\n", 2, ck["next_output"], ck["snapshots"])
-    w.close()
+    output.RunWriter(d, ["P", "H"], "[time]\n", 2,
+                     resume=(ck["next_output"], ck["snapshots"])).close()
     back = output.read_run(d)
     assert back["probes"]["P"].size == ck["next_output"]
     assert len(back["snapshots"]) == ck["snapshots"]
