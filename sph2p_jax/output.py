@@ -99,11 +99,13 @@ class RunWriter:
     self._csv = csv.writer(self._csv_file, lineterminator="\n")
 
   def probe_row(self, t: float, values: dict) -> None:
+    """Appends the row of output instant t (values: probe name -> value), flushed."""
     row = [t] + [values[n] for n in self.names]
     self._csv.writerow([repr(float(v)) for v in row])   # repr: the float64 exactly
     self._csv_file.flush()
 
   def snapshot(self, t: float, step: int, arrays: dict) -> None:
+    """Writes the next snapshot file (arrays: FIELDS, see snapshot_arrays), then the index."""
     path = snapshot_path(self.dir, len(self.snapshots))
     with h5py.File(path + ".tmp", "w") as f:
       f.attrs["time"], f.attrs["step"] = t, step
@@ -218,8 +220,12 @@ def _cut_back(run_dir: str, names: list, config_toml: str, dim: int, rows: int,
                         f"the checkpoint {n_snapshots}")
   kept = []
   for k in range(n_snapshots):
-    with h5py.File(snapshot_path(run_dir, k), "r") as f:
-      kept.append((float(f.attrs["time"]), int(f["position"].shape[0])))
+    try:
+      with h5py.File(snapshot_path(run_dir, k), "r") as f:
+        kept.append((float(f.attrs["time"]), int(f["position"].shape[0])))
+    except (OSError, KeyError) as err:
+      raise RunFilesError(f"{snapshot_path(run_dir, k)} cannot be read: "
+                          f"{' '.join(str(err).split())}") from None
   _write_index(run_dir, kept, dim)
   _remove_stale(run_dir, n_snapshots)
   _atomic_write(path, "".join([lines[0]] + body))

@@ -212,6 +212,10 @@ def test_writer_refuses_files_shorter_than_the_checkpoint(tmp_path):
   with pytest.raises(output.RunFilesError, match="snapshots holds 2 snapshots, the "
                                                  "checkpoint 3"):
     output.RunWriter(d, ["P"], "", 2, resume=(3, 3))
+  with open(os.path.join(d, "snapshots", "part_000001.h5"), "wb") as f:
+    f.write(b"not HDF5")                                      # damaged by hand
+  with pytest.raises(output.RunFilesError, match="part_000001.h5 cannot be read: "):
+    output.RunWriter(d, ["P"], "", 2, resume=(3, 2))
   with open(os.path.join(d, "probes.csv"), "rb") as f:
     assert f.read() == before                                 # nothing changed
   assert len(output.snapshot_files(d)) == 2
