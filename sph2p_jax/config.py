@@ -64,6 +64,15 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "origin": Key(_VEC, required=True, doc="lower-left corner [m]"),
         "size": Key(_VEC, required=True, doc="extent [m]")}),
   },
+  "walls": {
+    "model": Key("str", "mirror", choices=("mirror", "dbc"),
+                 doc="how fluid meets the wall particles: dynamic boundaries (DualSPHysics "
+                     "DBC) or the per-neighbour generalised wall (Adami et al. 2012), "
+                     "see docs/model.md"),
+    "slip": Key("str", "free_slip", choices=("free_slip", "no_slip"),
+                doc="no_slip: the artificial viscosity acts between fluid and wall; "
+                    "free_slip: it does not"),
+  },
   "time": {
     "t_end": Key("float", required=True, lo=0.0, lo_open=True, hi=1e4,
                  doc="simulated duration [s]"),
@@ -86,6 +95,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "gamma_air": Key("float", 1.4, lo=1.0, hi=20.0, doc="air polytropic exponent"),
     "c_coef": Key("float", 10.0, lo=1.0, lo_open=False, hi=1000.0,
                   doc="c_l = c_coef * max(u_max, sqrt(g L))"),
+    "c_air_ratio": Key("float", None, lo=0.0, lo_open=True, hi=100.0,
+                       doc="c_air / c_water; default: the paper's equal-B rule "
+                           "(12.45 at the default constants)"),
     "u_max": Key("float", 0.0, lo=0.0, hi=1000.0, doc="expected largest speed [m/s]"),
     "p_background": Key("float", 0.0, lo=-1e7, hi=1e7, doc="background pressure [Pa]"),
     "pressure_form": Key("str", "interface", choices=("interface", "printed"),
@@ -108,7 +120,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
   },
   "probes": {
     "pressure": Key("table_list", [], item={
-        "name": Key("str", required=True), "point": Key(_VEC, required=True)}),
+        "name": Key("str", required=True), "point": Key(_VEC, required=True),
+        "method": Key("str", "extrapolated", choices=("extrapolated", "interpolated"),
+                      doc="extrapolated: the fluid pressure carried hydrostatically to "
+                          "the point, as a wall sensor reads it (Adami et al. 2012); "
+                          "interpolated: kernel interpolation h inside the tank")}),
     "level": Key("table_list", [], item={
         "name": Key("str", required=True), "x": Key("float", required=True)}),
     "front": Key("table_list", [], item={
@@ -121,7 +137,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
                  doc="probe interval [s]"),
     "snapshot_every": Key("float", 0.05, lo=0.0, lo_open=True, hi=1e4,
                           doc="snapshot interval [s], a multiple of output.every"),
-    "snapshots": Key("bool", True, doc="write particle snapshots to results.h5"),
+    "snapshots": Key("bool", True, doc="write particle snapshots (snapshots/part_NNNNNN.h5, indexed by results.xdmf)"),
     "checkpoint_every": Key("float", 0.0, lo=0.0, hi=1e4,
                             doc="checkpoint interval [s] (0: only at the end)"),
   },

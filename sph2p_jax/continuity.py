@@ -23,9 +23,9 @@ def hydrostatic_density_difference(rho0, B, gamma, g_dot_r):
 
   p^H_a - p^H_b = rho0 g . r_ab, and rho^H_ab = rho0 [(1 + rho0 g . r_ab / B)^(1/gamma) - 1]
   = rho0^2 g . r_ab / (gamma B) to first order. The first-order form is used: over a
-  kernel support rho0 g . r_ab / B is below 1e-2, so the neglected term is below 1e-4 of
-  a density difference that is itself 1e-3 of rho0; it is exactly antisymmetric and
-  needs no power per pair (which cost 40% of the right-hand side).
+  kernel support x = rho0 g . r_ab / B is about 1e-2, so its relative error
+  (1 - 1/gamma) x / 2 is 4.4e-3 at r = 2h (Zhou, dp = 0.03); it is exactly antisymmetric
+  and needs no power per pair (which cost 40% of the right-hand side).
   """
   return rho0 * rho0 * g_dot_r / (gamma * B)
 

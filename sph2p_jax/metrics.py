@@ -1,10 +1,15 @@
 """Validation metrics of a Zhou dam-break run against the experiment (host side, NumPy).
 
-impact time at P: first crossing of 1 kPa; first peak: the maximum within 0.15 s after
-impact; second peak: the maximum after t* = 4.5 (the re-entrant jet's impact, t* ~ 5.9
-in Buchner's data); RMSE of p at P against Buchner P1 over t* = t sqrt(g/H) in [2.2, 7]
-(the simulation interpolated onto the data's instants, both inside the run's span);
-RMSE of the level at each gauge against Zhou's.
+Nondimensional, as the literature reports this case (shared definitions, docs/validation.md):
+p* = p / (rho g H), t* = t sqrt(g/H), H = 0.6 m, against Buchner's P1.
+  impact         the first t* at which p* > 0.1
+  first peak     max p* within 0.6 t* after the impact
+  plateau        mean p* over t* in [3.5, 5.5]
+  second peak    max p* over t* in (5, 7.5)
+  RMSE           the run's p* interpolated linearly onto the experiment's t* samples
+                 in the window ([2.2, 7] and [2.2, 5.5]), root of the mean squared error
+In SI (kept for earlier tables): impact at 1 kPa, first peak within 0.15 s, second peak
+after t* = 4.5, RMSE [Pa] over t* in [2.2, 7]; RMSE of the level at each gauge [m].
 """
 from __future__ import annotations
 
@@ -14,6 +19,11 @@ from sph2p_jax import data
 
 IMPACT_THRESHOLD = 1000.0   # [Pa]
 RMSE_WINDOW = (2.2, 7.0)    # t sqrt(g/H)
+RMSE_WINDOW_SHORT = (2.2, 5.5)
+IMPACT_P_STAR = 0.1
+FIRST_PEAK_SPAN = 0.6       # t* after the impact
+PLATEAU_WINDOW = (3.5, 5.5)
+SECOND_PEAK_WINDOW = (5.0, 7.5)
 
 
 def rmse_against(t_sim, v_sim, t_ref, v_ref, window=None):
@@ -28,7 +38,40 @@ def rmse_against(t_sim, v_sim, t_ref, v_ref, window=None):
   return float(np.sqrt(np.mean((np.interp(t_ref[keep], t_sim, v_sim) - v_ref[keep]) ** 2)))
 
 
+def p_star_metrics(t_star, p_star, ref_t_star, ref_p_star) -> dict:
+  """The nondimensional metrics of the module docstring for one p*(t*) series.
+
+  A metric whose window the run does not cover (or, for the first peak, that has no
+  impact) is None; an RMSE window must lie inside the run's span."""
+  t, p = np.asarray(t_star, float), np.asarray(p_star, float)
+  out = {"impact_t_star": None, "first_peak_p_star": None, "first_peak_t_star": None,
+         "plateau_p_star": None, "second_peak_p_star": None, "second_peak_t_star": None,
+         "rmse_p_star_2.2_7": None, "rmse_p_star_2.2_5.5": None}
+  above = np.nonzero(p > IMPACT_P_STAR)[0]
+  if above.size:
+    t_imp = float(t[above[0]])
+    out["impact_t_star"] = t_imp
+    w = (t >= t_imp) & (t <= t_imp + FIRST_PEAK_SPAN)
+    k = int(np.argmax(np.where(w, p, -np.inf)))
+    out["first_peak_p_star"], out["first_peak_t_star"] = float(p[k]), float(t[k])
+  lo, hi = PLATEAU_WINDOW
+  if t.size and t.min() <= lo and t.max() >= hi:
+    w = (t >= lo) & (t <= hi)
+    out["plateau_p_star"] = float(np.mean(p[w]))
+  lo, hi = SECOND_PEAK_WINDOW
+  w = (t > lo) & (t < hi)
+  if w.any() and t.max() >= hi - 0.5:
+    k = int(np.argmax(np.where(w, p, -np.inf)))
+    out["second_peak_p_star"], out["second_peak_t_star"] = float(p[k]), float(t[k])
+  for key, win in (("rmse_p_star_2.2_7", RMSE_WINDOW), ("rmse_p_star_2.2_5.5",
+                                                         RMSE_WINDOW_SHORT)):
+    if t.size and t.min() <= win[0] and t.max() >= win[1] - 1e-3:
+      out[key] = rmse_against(t, p, ref_t_star, ref_p_star, win)
+  return out
+
+
 def pressure_metrics(t, p) -> dict:
+  """SI and nondimensional metrics of the pressure p [Pa] at P over t [s]."""
   t, p = np.asarray(t), np.asarray(p)
   out = {"impact_time_s": None, "first_peak_Pa": None, "first_peak_time_s": None,
          "second_peak_Pa": None, "second_peak_time_s": None, "rmse_buchner_P1_Pa": None}
@@ -46,6 +89,9 @@ def pressure_metrics(t, p) -> dict:
   ref = data.load("buchner-P1")
   window = tuple(w / np.sqrt(data.G / data.H_COLUMN) for w in RMSE_WINDOW)
   out["rmse_buchner_P1_Pa"] = rmse_against(t, p, ref.t, ref.value, window)
+  scale_p = data.RHO_WATER * data.G * data.H_COLUMN
+  out.update(p_star_metrics(data.nondimensional_time(t), p / scale_p,
+                            data.nondimensional_time(ref.t), ref.value / scale_p))
   return out
 
 

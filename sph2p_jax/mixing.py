@@ -25,6 +25,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from sph2p_jax.state import AIR, FLUID, WATER
 
@@ -121,3 +122,36 @@ def mixing_index_of(state, physics, search=None) -> MixingIndex:
     raise ValueError(f"{state.n} particles: pass a neighbour search (make_search)")
   nbrs = search.allocate(state.position)
   return _mixing_listed(state, physics, nbrs.idx, layout=search.format)
+
+
+def entrapped_air_area(position, phase, kind, dp: float, up: int = -1,
+                       min_water: int = 3) -> float:
+  """The area (2-D, m^2; volume in 3-D) of air enclosed by water from above and below.
+
+  An air particle counts when, in its column of width 2 dp along the other axes, at
+  least ``min_water`` water particles lie above it and as many below it: the pocket under
+  a plunging wave. Air above the free surface, between water and the lid, or under a
+  few drops of spray does not count. Host side (NumPy), on a snapshot; each particle
+  stands for dp^d.
+  """
+  x = np.asarray(position, float)
+  fluid = np.asarray(kind) == FLUID
+  phase = np.asarray(phase)
+  water = fluid & (phase == WATER)
+  air = fluid & (phase == AIR)
+  dim = x.shape[1]
+  up = up % dim
+  lateral = [i for i in range(dim) if i != up]
+  col = np.floor(x[:, lateral] / (2.0 * dp)).astype(np.int64)
+  _, column = np.unique(col, axis=0, return_inverse=True)
+  column = column.ravel()
+  count = 0
+  for c in np.unique(column[air]):
+    in_col = column == c
+    y_water = np.sort(x[in_col & water, up])
+    if y_water.size < 2 * min_water:
+      continue
+    y_air = x[in_col & air, up]
+    below = np.searchsorted(y_water, y_air)
+    count += int(np.sum((below >= min_water) & (y_water.size - below >= min_water)))
+  return count * dp ** dim

@@ -21,8 +21,8 @@ do the same for conductivities across an interface):
   Pi_ab = -2 eta_a eta_b / ((eta_a + eta_b) rho_a rho_b) mu_ab,
 so the interface shear is carried by the less viscous air, as it is physically. With
 cbar and rhobar instead (c_air = 12 c_water, rhobar = 500 kg/m^3) an air layer drags the
-water with about a third of g: measured, it delays the Zhou impact by 0.3 s
-(docs/model.md). Within a phase the two forms coincide up to rho_a != rho_b.
+water with about a third of g (measured on the Zhou scene at dp = 0.03, the choice moves
+the impact by under 0.01 s: docs/model.md). Within a phase the two forms coincide up to rho_a != rho_b.
 Every term is symmetric in (a, b), so m_a a_a + m_b a_b = 0 for each pair.
 
 Divisions are what a pair costs most on a CPU, so the terms take 1/rho per particle

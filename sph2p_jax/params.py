@@ -11,7 +11,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from sph2p_jax import eos
+from sph2p_jax import eos, walls
 
 PRESSURE_FORMS = ("interface", "printed")
 DIFFUSION_FORMS = ("fourtakas", "molteni")
@@ -23,8 +23,8 @@ class Physics:
   """Parameters of the right-hand side and the integrator.
 
   Leaves (floats, [] unless noted):
-    gravity [d] m/s^2; rho0_water, rho0_air kg/m^3; gamma_water, gamma_air; B Pa (one
-    stiffness shared by both phases, eq. 10 with the equal-B rule); c0_water, c0_air m/s;
+    gravity [d] m/s^2; rho0_water, rho0_air kg/m^3; gamma_water, gamma_air; B, B_air Pa
+    (eq. 10 per phase: equal under the paper's rule, see make_physics); c0_water, c0_air m/s;
     p_background Pa; delta (delta-SPH, eq. 4); gas_alpha (eq. 6/11, dimensionless);
     visc_alpha, visc_beta (Monaghan viscosity, eq. 7-8); visc_alpha_air (alpha between
     air particles, as DualSPHysics LiquidGas gives each phase its own); cfl (eq. 14).
@@ -32,7 +32,8 @@ class Physics:
     dim; h m; two_phase (False: no gas term is compiled); pressure_form
     ("interface": (p_a + p_b)/(rho_a rho_b), "printed": p_a/rho_a^2 + p_b/rho_b^2);
     verlet_steps (an Euler step every so many steps, eq. 13); diffusion ("molteni": the
-    paper's eq. 4; "fourtakas": eq. 4 without its hydrostatic part, DualSPHysics' default).
+    paper's eq. 4; "fourtakas": eq. 4 without its hydrostatic part, DualSPHysics' default);
+    wall_model ("dbc" or "mirror") and wall_slip ("no_slip" or "free_slip"), see walls.py.
   """
   gravity: jax.Array
   rho0_water: jax.Array
@@ -40,6 +41,7 @@ class Physics:
   gamma_water: jax.Array
   gamma_air: jax.Array
   B: jax.Array
+  B_air: jax.Array
   c0_water: jax.Array
   c0_air: jax.Array
   p_background: jax.Array
@@ -55,6 +57,8 @@ class Physics:
   pressure_form: str = dataclasses.field(metadata=dict(static=True), default="interface")
   verlet_steps: int = dataclasses.field(metadata=dict(static=True), default=40)
   diffusion: str = dataclasses.field(metadata=dict(static=True), default="fourtakas")
+  wall_model: str = dataclasses.field(metadata=dict(static=True), default="dbc")
+  wall_slip: str = dataclasses.field(metadata=dict(static=True), default="no_slip")
 
   def replace(self, **changes) -> "Physics":
     return dataclasses.replace(self, **changes)
@@ -72,21 +76,32 @@ class Physics:
 
 
 def make_physics(*, dim: int, dp: float, gravity, water_depth: float,
-                 two_phase: bool, h_factor: float = 1.25, u_max: float = 0.0,
+                 two_phase: bool, h_factor: float = 1.5, u_max: float = 0.0,
                  c_coef: float = 10.0, rho0_water: float = 1000.0,
                  rho0_air: float = 1.29, gamma_water: float = 7.0,
                  gamma_air: float = 1.4, p_background: float = 0.0,
                  delta: float = 0.1, gas_alpha: float = 0.0,
                  visc_alpha: float = 0.1, visc_beta: float = 0.0,
                  visc_alpha_air: float | None = None,
+                 c_air_ratio: float | None = None,
                  cfl: float = 0.2, pressure_form: str = "interface",
                  verlet_steps: int = 40, diffusion: str = "fourtakas",
+                 wall_model: str = "dbc", wall_slip: str = "no_slip",
                  dtype=jnp.float32) -> Physics:
-  """Resolves the paper's rules (h = h_factor dp, c_l, equal-B c_g) into a Physics."""
+  """Resolves the paper's rules (h = h_factor dp, c_l, equal-B c_g) into a Physics.
+
+  c_air_ratio: None for the paper's equal-B air (c_air = 12.45 c_water at the default
+  constants), or c_air / c_water (DualSPHysics LiquidGas' example uses 8; SPHinXsys and
+  TrixiParticles 1): the air is then softer than the paper's, B_air = rho0_air c_air^2 /
+  gamma_air, and the time step grows in proportion (docs/validation.md measures it)."""
   if pressure_form not in PRESSURE_FORMS:
     raise ValueError(f"pressure_form must be one of {PRESSURE_FORMS}, got {pressure_form!r}")
   if diffusion not in DIFFUSION_FORMS:
     raise ValueError(f"diffusion must be one of {DIFFUSION_FORMS}, got {diffusion!r}")
+  if wall_model not in walls.MODELS:
+    raise ValueError(f"wall_model must be one of {walls.MODELS}, got {wall_model!r}")
+  if wall_slip not in walls.SLIPS:
+    raise ValueError(f"wall_slip must be one of {walls.SLIPS}, got {wall_slip!r}")
   if dp <= 0 or h_factor <= 0:
     raise ValueError("dp and h_factor must be positive")
   gravity = jnp.asarray(gravity, dtype)
@@ -95,15 +110,22 @@ def make_physics(*, dim: int, dp: float, gravity, water_depth: float,
   if c_w <= 0.0:
     raise ValueError("the water sound speed is zero (no gravity and u_max = 0): "
                      "set physics.u_max to the largest expected speed")
-  c_a = eos.air_sound_speed(c_w, gamma_water, rho0_water, gamma_air, rho0_air)
+  if c_air_ratio is None:     # the paper's rule: B_air = B_water (eq. 10-11)
+    c_a = eos.air_sound_speed(c_w, gamma_water, rho0_water, gamma_air, rho0_air)
+  elif c_air_ratio > 0:
+    c_a = c_air_ratio * c_w
+  else:
+    raise ValueError(f"c_air_ratio must be positive, got {c_air_ratio}")
   B = eos.stiffness(rho0_water, c_w, gamma_water)
+  B_air = eos.stiffness(rho0_air, c_a, gamma_air)
   f = lambda x: jnp.asarray(x, dtype)
   return Physics(
       gravity=gravity, rho0_water=f(rho0_water), rho0_air=f(rho0_air),
-      gamma_water=f(gamma_water), gamma_air=f(gamma_air), B=f(B), c0_water=f(c_w),
+      gamma_water=f(gamma_water), gamma_air=f(gamma_air), B=f(B), B_air=f(B_air), c0_water=f(c_w),
       c0_air=f(c_a), p_background=f(p_background), delta=f(delta),
       gas_alpha=f(gas_alpha), visc_alpha=f(visc_alpha),
       visc_alpha_air=f(visc_alpha if visc_alpha_air is None else visc_alpha_air),
       visc_beta=f(visc_beta),
       cfl=f(cfl), dim=dim, h=float(h_factor * dp), two_phase=bool(two_phase),
-      pressure_form=pressure_form, verlet_steps=int(verlet_steps), diffusion=diffusion)
+      pressure_form=pressure_form, verlet_steps=int(verlet_steps), diffusion=diffusion,
+      wall_model=wall_model, wall_slip=wall_slip)

@@ -1,13 +1,18 @@
 """Probes: jittable, differentiable functions of the state (outside the physics).
 
-pressure_probe  Shepard-normalised kernel interpolation of fluid pressure at a point,
-                p(x) = sum_b V_b p_b W(x - x_b) / sum_b V_b W(x - x_b), as DualSPHysics'
-                MeasureTool; two-phase, over the water particles where the point is wet
-                (water fraction >= 1/2), else over the air. A point on a wall is moved ``offset`` (default h) into the
-                tank along the wall's inward normal, where the fluid's kernel support is
-                complete enough to interpolate. Reports gauge pressure: p - p_ambient,
-                with p_ambient = p_background, or (two-phase) the air pressure
-                interpolated at the ambient point (below the lid, see ambient_point).
+pressure_probe  the fluid pressure at a point, by one of two methods:
+                "extrapolated" (default), what a wall sensor reads: the fluid pressure
+                carried hydrostatically to the point and Shepard-averaged,
+                p(x) = sum_b V_b [p_b + rho_b g . (x - x_b)] W(x - x_b) / sum_b V_b W,
+                the wall pressure of Adami et al. (2012, eq. 27) evaluated at the sensor;
+                the point may lie on the wall. "interpolated": DualSPHysics' MeasureTool,
+                p(x) = sum_b V_b p_b W / sum_b V_b W, at a point moved h into the tank
+                along the wall's inward normal (where the kernel support is complete
+                enough to interpolate). Two-phase, either sums over the water particles
+                where the point is wet (water fraction >= 1/2), else over the air.
+                Reports gauge pressure: p - p_ambient, with p_ambient = p_background, or
+                (two-phase) the air pressure interpolated at the ambient point (below the
+                lid, see ambient_point).
 level_probe     the highest y on the vertical line x where the water fraction is at
                 least 1/2: two-phase, phi = sum_water V W / sum_fluid V W; single-phase,
                 phi = sum_water V W (the kernel filling, 1 inside water, 1/2 at a free
@@ -27,6 +32,8 @@ from sph2p_jax import kernel
 from sph2p_jax.params import Physics
 from sph2p_jax.rhs import particle_fields
 from sph2p_jax.state import AIR, FLUID, WATER
+
+PRESSURE_METHODS = ("extrapolated", "interpolated")
 
 
 def _weights(state, point, physics: Physics, mask):
@@ -49,19 +56,29 @@ def wall_offset_point(point, tank, offset: float):
   return p
 
 
-def interpolated_pressure(state, point, physics: Physics, phase=None):
-  """Shepard-normalised fluid pressure at ``point`` [Pa] (absolute, not gauge)."""
+def interpolated_pressure(state, point, physics: Physics, phase=None,
+                          extrapolate: bool = False):
+  """Shepard-normalised fluid pressure at ``point`` [Pa] (absolute, not gauge); with
+  ``extrapolate`` each particle's pressure is carried to the point hydrostatically."""
   mask = state.kind == FLUID
   if phase is not None:
     mask = mask & (state.phase == phase)
   w = _weights(state, point, physics, mask)
   p = particle_fields(state, physics).pressure
+  if extrapolate:   # p_b + rho_b g . (x - x_b)  (Adami et al. 2012, eq. 27)
+    p = p + state.density * ((point - state.position) @ physics.gravity)
   return jnp.sum(w * p) / jnp.maximum(jnp.sum(w), 1e-12)
 
 
-def pressure_probe(point, physics: Physics, ambient_point=None):
-  """fn(state) -> gauge pressure [Pa] at ``point`` (already offset off the wall)."""
+def pressure_probe(point, physics: Physics, ambient_point=None,
+                   method: str = "interpolated"):
+  """fn(state) -> gauge pressure [Pa] at ``point`` (for "interpolated", already offset
+  off the wall; for "extrapolated", the sensor point itself)."""
+  if method not in PRESSURE_METHODS:
+    raise ValueError(f"pressure probe method must be one of {PRESSURE_METHODS}, "
+                     f"got {method!r}")
   point = jnp.asarray(point)
+  extrapolate = method == "extrapolated"
 
   def fn(state):
     pt = point.astype(state.position.dtype)
@@ -70,10 +87,10 @@ def pressure_probe(point, physics: Physics, ambient_point=None):
       # particles are interpolated (a mixture average would dilute the impact pressure
       # with the air's, which SPH does not hold continuous across the interface)
       wet = water_fraction(state, pt[None, :], physics)[0] >= 0.5
-      p = jnp.where(wet, interpolated_pressure(state, pt, physics, phase=WATER),
-                    interpolated_pressure(state, pt, physics, phase=AIR))
+      p = jnp.where(wet, interpolated_pressure(state, pt, physics, WATER, extrapolate),
+                    interpolated_pressure(state, pt, physics, AIR, extrapolate))
     else:
-      p = interpolated_pressure(state, pt, physics)
+      p = interpolated_pressure(state, pt, physics, extrapolate=extrapolate)
     if ambient_point is not None and physics.two_phase:
       ref = interpolated_pressure(state, jnp.asarray(ambient_point, state.position.dtype),
                                   physics, phase=AIR)
@@ -149,8 +166,10 @@ def from_config(cfg: dict, physics: Physics) -> dict:
   out = {}
   amb = ambient_point(tank, physics) if sc["air"] else None
   for p in pr["pressure"]:
-    pt = wall_offset_point(p["point"], tank, physics.h)
-    out[p["name"]] = pressure_probe(pt, physics, amb)
+    method = p["method"]
+    pt = p["point"] if method == "extrapolated" else wall_offset_point(p["point"], tank,
+                                                                      physics.h)
+    out[p["name"]] = pressure_probe(pt, physics, amb, method)
   for p in pr["level"]:
     out[p["name"]] = level_probe(p["x"], tank[-1], sc["dp"], physics)
   for p in pr["front"]:

@@ -18,7 +18,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from sph2p_jax import continuity, eos, kernel, momentum
+from sph2p_jax import continuity, eos, kernel, momentum, walls
 from sph2p_jax.params import Physics
 from sph2p_jax.state import AIR, BOUNDARY, FLUID, ParticleState
 
@@ -36,10 +36,12 @@ class Derivatives:
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class ParticleFields:
-  """Per-particle EOS quantities: rest density, gamma, c0, pressure [Pa], sound speed [m/s]."""
+  """Per-particle EOS quantities: rest density, gamma, c0, B [Pa], pressure [Pa], sound
+  speed [m/s]."""
   rho0: jax.Array
   gamma: jax.Array
   c0: jax.Array
+  B: jax.Array
   pressure: jax.Array
   sound_speed: jax.Array
 
@@ -52,15 +54,17 @@ def particle_fields(state: ParticleState, physics: Physics) -> ParticleFields:
     rho0 = jnp.where(air, physics.rho0_air, physics.rho0_water)
     gamma = jnp.where(air, physics.gamma_air, physics.gamma_water)
     c0 = jnp.where(air, physics.c0_air, physics.c0_water)
+    B = jnp.where(air, physics.B_air, physics.B)
   else:
     rho0, gamma, c0 = physics.rho0_water, physics.gamma_water, physics.c0_water
+    B = physics.B
   density = jnp.where(boundary, jnp.maximum(state.density, physics.rho0_water),
                       state.density)
-  p = eos.tait_pressure(density, rho0, physics.B, gamma, physics.p_background)
-  c = eos.sound_speed(density, rho0, physics.B, gamma)
+  p = eos.tait_pressure(density, rho0, B, gamma, physics.p_background)
+  c = eos.sound_speed(density, rho0, B, gamma)
   shape = state.density.shape
   return ParticleFields(jnp.broadcast_to(rho0, shape), jnp.broadcast_to(gamma, shape),
-                        jnp.broadcast_to(c0, shape), p, c)
+                        jnp.broadcast_to(c0, shape), jnp.broadcast_to(B, shape), p, c)
 
 
 def rhs(state: ParticleState, pairs: jax.Array, physics: Physics,
@@ -78,6 +82,8 @@ def rhs(state: ParticleState, pairs: jax.Array, physics: Physics,
   rates, mu_max = pair_sums(state, fields, pairs, physics, layout)
   drho, acc = rates[:, 0], rates[:, 1:]
   fluid = state.kind == FLUID
+  if physics.wall_model != "dbc":
+    drho = jnp.where(fluid, drho, 0.0)     # only dynamic boundaries evolve a density
   acc = jnp.where(fluid[:, None], acc + physics.gravity, 0.0)
   return Derivatives(drho, acc, time_step_limit(state, fields, acc, mu_max, physics))
 
@@ -94,7 +100,7 @@ def _per_particle(state, fields) -> dict:
   return {"x": comp(state.position), "v": comp(state.velocity), "rho": state.density,
           "inv_rho": inv_rho, "vol": state.mass * inv_rho,
           "m": state.mass, "p": fields.pressure, "c0": fields.c0, "rho0": fields.rho0,
-          "gamma": fields.gamma, "bd": state.kind == BOUNDARY, "air": state.phase == AIR}
+          "gamma": fields.gamma, "B": fields.B, "bd": state.kind == BOUNDARY, "air": state.phase == AIR}
 
 
 def pair_sums(state, fields, pairs, physics: Physics, layout: str):
@@ -167,10 +173,13 @@ def _pair_rates(A: dict, B: dict, valid, physics: Physics, both: bool) -> dict:
   """Per-pair rates from the gathered particle fields of a and b (any leading shape)."""
   h, eta2 = physics.h, physics.eta2
   bd_a, bd_b = A["bd"], B["bd"]
-  live = (valid & ~(bd_a & bd_b)).astype(A["rho"].dtype)
   r = tuple(xa - xb for xa, xb in zip(A["x"], B["x"]))
   r2 = sum(ri * ri for ri in r)
+  # listed pairs reach 2h + skin: the time-step limit must see only those inside 2h
+  live = (valid & ~(bd_a & bd_b) & (r2 < (kernel.SUPPORT * h) ** 2)).astype(r2.dtype)
   F = kernel.gradient_factor(r2, h, physics.dim) * live
+  g_dot_r = sum(physics.gravity[i] * ri for i, ri in enumerate(r))
+  A, B = walls.seen_by_fluid(A, B, g_dot_r, physics)
   u = tuple(va - vb for va, vb in zip(A["v"], B["v"]))
   ur = sum(ui * ri for ui, ri in zip(u, r))
   rho_a, rho_b = A["rho"], B["rho"]
@@ -189,9 +198,8 @@ def _pair_rates(A: dict, B: dict, valid, physics: Physics, both: bool) -> dict:
 
   rho_hydro = rho_hydro_ba = 0.0
   if physics.diffusion == "fourtakas":
-    g_dot_r = sum(physics.gravity[i] * ri for i, ri in enumerate(r))
     rho_hydro = continuity.hydrostatic_density_difference(
-        A["rho0"], physics.B, A["gamma"], g_dot_r)
+        A["rho0"], A["B"], A["gamma"], g_dot_r)
     rho_hydro_ba = -rho_hydro   # same phase (diffusion acts within a phase only)
   drho_a, drho_b = continuity.pair_terms(
       rho_a=rho_a, rho_b=rho_b, vol_a=vol_a, vol_b=vol_b, F=F, ur=ur, r2=r2, inv_d=inv_d,
@@ -211,7 +219,7 @@ def _pair_rates(A: dict, B: dict, valid, physics: Physics, both: bool) -> dict:
     pi, mu = momentum.viscosity_term(ur=ur, inv_d=inv_d, cbar=cbar, rho_a=rho_a,
                                      rho_b=rho_b, visc_alpha=physics.visc_alpha,
                                      visc_beta=physics.visc_beta, h=h)
-  x = x + pi
+  x = x + walls.slip(pi, fluid_pair, physics)
   if physics.two_phase:
     x = x + momentum.cohesion_term(physics.cohesion_pressure, inv_a, inv_b, gas_gas)
   xF = x * F                                     # P_ab grad_a W_ab = xF r, per unit masses

@@ -101,12 +101,12 @@ def build(cfg: dict) -> Scene:
       rho0_water=ph["rho0"], rho0_air=ph["rho0_air"], gamma_water=ph["gamma"],
       gamma_air=ph["gamma_air"], p_background=ph["p_background"], delta=ph["delta"],
       gas_alpha=ph["gas_alpha"], visc_alpha=ph["visc_alpha"], visc_beta=ph["visc_beta"],
-      visc_alpha_air=ph["visc_alpha_air"],
+      visc_alpha_air=ph["visc_alpha_air"], c_air_ratio=ph["c_air_ratio"],
       cfl=cfg["time"]["cfl"], pressure_form=ph["pressure_form"],
-      verlet_steps=cfg["time"]["verlet_steps"], diffusion=ph["diffusion"], dtype=dtype)
+      verlet_steps=cfg["time"]["verlet_steps"], diffusion=ph["diffusion"],
+      wall_model=cfg["walls"]["model"], wall_slip=cfg["walls"]["slip"], dtype=dtype)
 
   rho_w, rho_a = ph["rho0"], ph["rho0_air"]
-  B = float(physics.B)
   height = tank[up]
   density = np.full(position.shape[0], rho_w)
   density[:n_f][fluid_phase == AIR] = rho_a
@@ -120,9 +120,13 @@ def build(cfg: dict) -> Scene:
     p = np.where(is_air, p_air, p_water)
     rho0 = np.where(is_air, rho_a, rho_w)
     gamma = np.where(is_air, ph["gamma_air"], ph["gamma"])
+    B = np.where(is_air, float(physics.B_air), float(physics.B))
     density = np.asarray(eos.density_from_pressure(p + ph["p_background"], rho0, B, gamma,
                                                    ph["p_background"]))
-    density = np.where(kind == BOUNDARY, np.maximum(density, rho_w), density)
+    # dynamic boundaries start at their hydrostatic density; mirror walls keep rho0
+    # (their density is not used, and their volume is mass / rho0)
+    wall_rho = np.maximum(density, rho_w) if physics.wall_model == "dbc" else rho_w
+    density = np.where(kind == BOUNDARY, wall_rho, density)
   mass = np.where((kind == FLUID) & (phase == AIR), rho_a, rho_w) * dp**dim
   state = make_state(position, np.zeros_like(position), density, mass, phase, kind, dtype)
 

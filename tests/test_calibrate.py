@@ -19,6 +19,12 @@ SCENE = {
     "time": {"t_end": 0.06},
     "physics": {"gas_alpha": 0.3},
     "probes": {"pressure": [{"name": "P", "point": [0.48, 0.04]}]},
+    # The calibration machinery is checked on DBC walls, whose tiny-scene loss is smooth
+    # (central differences agree at eps 1e-3, 1e-4, 1e-5). With the default mirror wall
+    # (measured 2026-12-15) the same loss is not: central differences give -6.0e-4 /
+    # -4.3e-4 / -2.5e-4 at those eps, and from 0.45 the twin fit climbs to 0.52 against
+    # the truth 0.3 (gradient -0.22 at 0.45): issue 16's rough landscape at toy size.
+    "walls": {"model": "dbc", "slip": "no_slip"},
     "output": {"every": 0.01, "snapshot_every": 0.01},
 }
 

@@ -14,9 +14,10 @@ def _settle(air: bool, dim: int = 2, t_end: float = 1.0, dp: float = 0.02, **sce
   tank = [0.6, 0.4] if dim == 2 else [0.2, 0.2, 0.2]
   depth = H if dim == 2 else 0.15
   size = [tank[0], depth] if dim == 2 else [0.2, 0.2, depth]
+  walls = scene.pop("walls", {})
   cfg = {"scene": {"dim": dim, "dp": dp, "tank": tank, "air": air,
                    "water": [{"origin": [0.0] * dim, "size": size}], **scene},
-         "time": {"t_end": t_end}}
+         "time": {"t_end": t_end}, "walls": walls}
   sc = api.build(cfg)
   sol = api.simulate(sc, t_end, probes={}, every=t_end / 4)
   return sc, sol, depth
@@ -41,18 +42,28 @@ def _check(sc, sol, depth, dp, tol=0.03):
   return err, speed[water].max() / np.sqrt(9.81 * depth), inside.all()
 
 
-def test_single_phase_tank_at_rest():
-  sc, sol, depth = _settle(air=False)
+# (95th percentile, mean) bounds of |p - rho g (H - y)| / (rho g (H - y)) per wall model.
+# The mirror wall settles the column 3 % over hydrostatic in the bulk at h = 1.5 dp (DBC
+# 1.2-2.3 %: measured, docs/model.md); a wall sensor reads P within 2 % with either.
+REST_BOUNDS = {"dbc": (0.03, 0.02), "mirror": (0.04, 0.035)}
+
+
+@pytest.mark.parametrize("model", ["dbc", "mirror"])
+def test_single_phase_tank_at_rest(model):
+  sc, sol, depth = _settle(air=False, walls={"model": model})
   err, vmax, inside = _check(sc, sol, depth, 0.02)
-  assert np.percentile(err, 95) < 0.03 and err.mean() < 0.02
+  p95, mean = REST_BOUNDS[model]
+  assert np.percentile(err, 95) < p95 and err.mean() < mean
   assert vmax < 0.02
   assert inside
 
 
-def test_two_phase_tank_at_rest():
-  sc, sol, depth = _settle(air=True)
+@pytest.mark.parametrize("model", ["dbc", "mirror"])
+def test_two_phase_tank_at_rest(model):
+  sc, sol, depth = _settle(air=True, walls={"model": model})
   err, vmax, inside = _check(sc, sol, depth, 0.02)
-  assert np.percentile(err, 95) < 0.03 and err.mean() < 0.02
+  p95, mean = REST_BOUNDS[model]
+  assert np.percentile(err, 95) < p95 and err.mean() < mean
   assert vmax < 0.02
   assert inside
 
@@ -67,8 +78,9 @@ def test_three_d_box_at_rest():
 
 def test_paper_h_factor_biases_pressure_by_lattice_normalisation():
   """With h = 1.25 dp (the printed value) the discrete gradient of a square lattice sums
-  to 0.9665 instead of 1 (docs/model.md), so the column settles ~3.5% over hydrostatic."""
-  sc, sol, depth = _settle(air=False, t_end=0.3, h_factor=1.25)
+  to 0.9665 instead of 1 (docs/model.md), so the column settles ~3.5% over hydrostatic
+  (measured with DBC walls, which the departure was established with)."""
+  sc, sol, depth = _settle(air=False, t_end=0.3, h_factor=1.25, walls={"model": "dbc"})
   err, _, _ = _check(sc, sol, depth, 0.02)
   s = sol.state
   p = np.asarray(particle_fields(s, sc.physics).pressure)

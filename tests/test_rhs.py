@@ -17,8 +17,9 @@ def numpy_rhs(st, ph):
   rho, m = np.asarray(st.density), np.asarray(st.mass)
   phase, kind = np.asarray(st.phase), np.asarray(st.kind)
   n, h = len(rho), ph.h
-  B, g = float(ph.B), np.asarray(ph.gravity)
+  g = np.asarray(ph.gravity)
   air = (phase == AIR) & (kind == FLUID) & ph.two_phase
+  B = np.where(air, float(ph.B_air), float(ph.B))
   rho0 = np.where(air, float(ph.rho0_air), float(ph.rho0_water))
   gam = np.where(air, float(ph.gamma_air), float(ph.gamma_water))
   c0 = np.where(air, float(ph.c0_air), float(ph.c0_water))
@@ -28,6 +29,7 @@ def numpy_rhs(st, ph):
   drho, acc = np.zeros(n), np.zeros_like(x)
   eta2 = 0.01 * h * h
   ad = kernel.normalisation(ph.dim, h)
+  mirror = ph.wall_model == "mirror"
   for a in range(n):
     for b in range(n):
       if a == b or (kind[a] == BOUNDARY and kind[b] == BOUNDARY):
@@ -36,12 +38,22 @@ def numpy_rhs(st, ph):
       q = np.linalg.norm(r) / h
       if q >= 2:
         continue
+      if mirror and kind[a] == BOUNDARY:
+        continue                      # a mirror wall's density does not evolve
       gradW = ad * (-5 * q / h) * (1 - q / 2) ** 3 * r / (q * h)
-      u = v[a] - v[b]
-      drho[a] += rho[a] * m[b] / rho[b] * u @ gradW
+      wall = kind[b] == BOUNDARY
+      # what a sees at b: under the mirror model a copy of itself at rest at x_b, with
+      # its pressure carried there hydrostatically (Adami et al. 2012)
+      if mirror and wall:
+        rho_b, m_b, v_b = rho[a], rho[a] * m[b] / rho[b], np.zeros_like(v[b])
+        p_b, c_b, air_b = p[a] + rho[a] * g @ (x[b] - x[a]), c0[a], air[a]
+      else:
+        rho_b, m_b, v_b, p_b, c_b, air_b = rho[b], m[b], v[b], p[b], c0[b], air[b]
+      u = v[a] - v_b
+      drho[a] += rho[a] * m_b / rho_b * u @ gradW
       if kind[a] == FLUID and kind[b] == FLUID and phase[a] == phase[b]:
         if ph.diffusion == "fourtakas":
-          rh = rho0[a] ** 2 * (g @ r) / (gam[a] * B)
+          rh = rho0[a] ** 2 * (g @ r) / (gam[a] * B[a])
         else:
           rh = 0.0
         cb = 0.5 * (c0[a] + c0[b])
@@ -49,21 +61,22 @@ def numpy_rhs(st, ph):
       if kind[a] == BOUNDARY:
         continue
       if ph.pressure_form == "interface":
-        P = (p[a] + p[b]) / (rho[a] * rho[b])
+        P = (p[a] + p_b) / (rho[a] * rho_b)
       else:
-        P = p[a] / rho[a] ** 2 + p[b] / rho[b] ** 2
+        P = p[a] / rho[a] ** 2 + p_b / rho_b ** 2
       ur = u @ r
-      if ur < 0:
+      viscous = not (wall and ph.wall_slip == "free_slip")
+      if ur < 0 and viscous:
         mu = h * ur / (r @ r + eta2)
-        al = lambda i: float(ph.visc_alpha_air) if air[i] else float(ph.visc_alpha)
-        if ph.two_phase and air[a] != air[b]:
-          ea, eb = al(a) * c0[a] * rho[a], al(b) * c0[b] * rho[b]
-          P += -2 * ea * eb / ((ea + eb) * rho[a] * rho[b]) * mu
+        al = lambda air_i: float(ph.visc_alpha_air) if air_i else float(ph.visc_alpha)
+        if ph.two_phase and air[a] != air_b:
+          ea, eb = al(air[a]) * c0[a] * rho[a], al(air_b) * c_b * rho_b
+          P += -2 * ea * eb / ((ea + eb) * rho[a] * rho_b) * mu
         else:
-          P += (-al(a) * 0.5 * (c0[a] + c0[b]) * mu) / (0.5 * (rho[a] + rho[b]))
-      if air[a] and air[b]:
-        P -= 2 * pcoh / (rho[a] * rho[b])
-      acc[a] += -m[b] * P * gradW
+          P += (-al(air[a]) * 0.5 * (c0[a] + c_b) * mu) / (0.5 * (rho[a] + rho_b))
+      if air[a] and air_b and not wall:
+        P -= 2 * pcoh / (rho[a] * rho_b)
+      acc[a] += -m_b * P * gradW
   acc = np.where((kind == FLUID)[:, None], acc + g, 0.0)
   return drho, acc
 
@@ -77,7 +90,9 @@ def _pairs(st, ph, fmt="ordered_sparse"):
 @pytest.mark.parametrize("opts", [
     dict(), dict(pressure_form="printed", diffusion="molteni"), dict(gas_alpha=2.0),
     dict(visc_alpha_air=0.01),
-    dict(two_phase=False)])
+    dict(two_phase=False), dict(wall_model="mirror"),
+    dict(wall_model="mirror", wall_slip="free_slip", c_air_ratio=4.0),
+    dict(wall_model="mirror", two_phase=False, pressure_form="printed")])
 def test_matches_numpy_double_loop(opts):
   st = random_cloud(n=90, seed=5)
   if opts.get("two_phase") is False:
@@ -91,10 +106,11 @@ def test_matches_numpy_double_loop(opts):
   np.testing.assert_allclose(np.asarray(d.accel), acc, atol=1e-9 * np.max(np.abs(acc)), rtol=1e-8)
 
 
+@pytest.mark.parametrize("wall_model", ["dbc", "mirror"])
 @pytest.mark.parametrize("layout", ["sparse", "dense"])
-def test_layouts_agree_with_ordered_sparse(layout):
+def test_layouts_agree_with_ordered_sparse(layout, wall_model):
   st = random_cloud(n=200, seed=6)
-  ph = physics_for(st, gas_alpha=1.0)
+  ph = physics_for(st, gas_alpha=1.0, wall_model=wall_model)
   d1 = rhs(st, _pairs(st, ph, "ordered_sparse")[0], ph, "ordered_sparse")
   d2 = rhs(st, _pairs(st, ph, layout)[0], ph, layout)
   np.testing.assert_allclose(d1.accel, d2.accel, rtol=1e-10, atol=1e-8)

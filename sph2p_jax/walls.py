@@ -1,0 +1,83 @@
+"""Wall models: how a fluid particle meets the wall particles.
+
+Walls are ``scene.boundary_layers`` layers of fixed particles outside the tank. What a
+fluid-wall pair computes depends on ``walls.model``:
+
+dbc     DualSPHysics' dynamic boundary particles (Crespo et al. 2007): a wall particle is
+        a fluid particle that does not move. Its density evolves by eq. 3 from the fluid
+        of both phases, its pressure is the water EOS of that density (floored at rho0),
+        and the pair is evaluated as any other. The wall repels by the pressure it builds
+        up, which opens a gap of about 1.5 h between fluid and wall, and an air particle
+        beside it feels the water-stiff wall pressure divided by its own density.
+mirror  the generalised wall of Adami, Hu & Adams (2012), evaluated per neighbour (as
+        SPHinXsys does): fluid particle a sees each wall particle w as a copy of itself
+        at w's position, at rest, with a's density, phase and sound speed, and with
+        a's pressure carried to w hydrostatically:
+            p_w = p_a + rho_a g . (x_w - x_a)            (Adami et al. 2012, eq. 27)
+        and the wall's volume V_w (its mass / rho0). So each phase meets the wall as
+        itself (air as air, water as water), with no gap: the wall layers complete the
+        kernel support with the pressure the fluid has. A wall particle's own density is
+        not used and does not evolve; its reported pressure is 0.
+
+``walls.slip`` chooses whether the artificial viscosity acts between fluid and wall
+(``slip``). Both models keep the wall's normal velocity zero through eq. 3.
+"""
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+MODELS = ("dbc", "mirror")
+SLIPS = ("no_slip", "free_slip")
+
+
+def slip(viscous_term, fluid_pair, physics):
+  """The viscous term of each pair under ``walls.slip``: "no_slip" keeps it for
+  fluid-wall pairs (the wall at rest drags the fluid, as DualSPHysics does); "free_slip"
+  drops it there (no shear stress at the wall, as the ghost walls of Marrone et al. 2011)."""
+  if physics.wall_slip == "no_slip":
+    return viscous_term
+  return jnp.where(fluid_pair, viscous_term, 0.0)
+
+
+def mirror_pressure(p_fluid, rho_fluid, g_dot_r):
+  """p_w = p_a + rho_a g . (x_w - x_a) [Pa], with g_dot_r = g . (x_a - x_w)."""
+  return p_fluid - rho_fluid * g_dot_r
+
+
+def seen_by_fluid(A: dict, B: dict, g_dot_r, physics) -> tuple[dict, dict]:
+  """The pair's two sides with each wall side replaced by what the fluid side sees.
+
+  A and B map field names to per-particle values of the two sides (``rhs._per_particle``:
+  x, v, rho, inv_rho, vol, m, p, c0, rho0, gamma, bd, air); g_dot_r = g . (x_a - x_b).
+  With the dbc model nothing changes. With the mirror model, where b is a wall and a is
+  fluid, b takes a's density, 1/rho, phase, sound speed and EOS constants, zero velocity,
+  the mass rho_a V_w and the pressure of ``mirror_pressure``; and the same with a and b
+  exchanged. Positions and the boundary flags stay, so eq. 4's diffusion stays off and
+  the wall side receives no rate that is used.
+  """
+  if physics.wall_model == "dbc":
+    return A, B
+  wall_b = B["bd"] & ~A["bd"]
+  wall_a = A["bd"] & ~B["bd"]
+  return (_mirror(A, B, wall_a, -g_dot_r), _mirror(B, A, wall_b, g_dot_r))
+
+
+def _mirror(wall: dict, fluid: dict, where, g_dot_r) -> dict:
+  """``wall``'s fields replaced, where ``where``, by the mirror of ``fluid``.
+
+  g_dot_r = g . (x_fluid - x_wall)."""
+  pick = lambda mirrored, own: jnp.where(where, mirrored, own)
+  vol = wall["vol"]
+  return {
+      **wall,
+      "v": tuple(pick(0.0, vw) for vw in wall["v"]),
+      "rho": pick(fluid["rho"], wall["rho"]),
+      "inv_rho": pick(fluid["inv_rho"], wall["inv_rho"]),
+      "m": pick(fluid["rho"] * vol, wall["m"]),
+      "p": pick(mirror_pressure(fluid["p"], fluid["rho"], g_dot_r), wall["p"]),
+      "c0": pick(fluid["c0"], wall["c0"]),
+      "rho0": pick(fluid["rho0"], wall["rho0"]),
+      "gamma": pick(fluid["gamma"], wall["gamma"]),
+      "B": pick(fluid["B"], wall["B"]),
+      "air": pick(fluid["air"], wall["air"]),
+  }

@@ -1,0 +1,75 @@
+"""metrics.py on synthetic series with known answers."""
+import math
+
+import numpy as np
+import pytest
+
+from sph2p_jax import data, metrics
+
+
+def _synthetic(t):
+  """p*(t*): 0 until 2.5, a triangle peak 0.7 at 2.8, a plateau 0.5 until 5.5, a bump
+  0.9 at 6.0, then 0.5 again."""
+  p = np.zeros_like(t)
+  rise = (t >= 2.5) & (t < 2.8)
+  p[rise] = 0.7 * (t[rise] - 2.5) / 0.3
+  fall = (t >= 2.8) & (t < 3.1)
+  p[fall] = 0.7 - 0.2 * (t[fall] - 2.8) / 0.3
+  p[(t >= 3.1)] = 0.5
+  bump = np.abs(t - 6.0) < 0.2
+  p[bump] = 0.5 + 0.4 * (1.0 - np.abs(t[bump] - 6.0) / 0.2)
+  return p
+
+
+def test_p_star_metrics_of_a_known_series():
+  t = np.arange(0.0, 7.6, 0.001)
+  p = _synthetic(t)
+  ref_t = np.arange(2.0, 7.3, 0.01)
+  m = metrics.p_star_metrics(t, p, ref_t, _synthetic(ref_t))
+  assert m["impact_t_star"] == pytest.approx(2.5 + 0.1 / 0.7 * 0.3, abs=2e-3)
+  assert m["first_peak_p_star"] == pytest.approx(0.7, abs=1e-3)
+  assert m["first_peak_t_star"] == pytest.approx(2.8, abs=2e-3)
+  assert m["plateau_p_star"] == pytest.approx(0.5, abs=1e-9)
+  assert m["second_peak_p_star"] == pytest.approx(0.9, abs=1e-3)
+  assert m["second_peak_t_star"] == pytest.approx(6.0, abs=2e-3)
+  assert m["rmse_p_star_2.2_7"] == pytest.approx(0.0, abs=1e-3)
+  # shifted by a constant 0.1 inside [2.2, 5.5]: the short-window RMSE is that constant
+  m = metrics.p_star_metrics(t, p + 0.1, ref_t, _synthetic(ref_t))
+  assert m["rmse_p_star_2.2_5.5"] == pytest.approx(0.1, abs=1e-6)
+  assert m["rmse_p_star_2.2_7"] == pytest.approx(0.1, abs=1e-6)
+  assert m["plateau_p_star"] == pytest.approx(0.6, abs=1e-9)
+
+
+def test_rmse_of_a_late_run_counts_the_whole_delay():
+  t = np.arange(0.0, 7.6, 0.001)
+  ref_t = np.arange(2.0, 7.3, 0.01)
+  late = metrics.p_star_metrics(t, _synthetic(t - 0.5), ref_t, _synthetic(ref_t))
+  assert late["impact_t_star"] == pytest.approx(3.043, abs=2e-3)
+  # over [2.5, 3.0] the late run reads 0 where the reference rises to 0.7 and more
+  assert late["rmse_p_star_2.2_5.5"] > 0.15
+
+
+def test_windows_the_run_does_not_cover_are_none():
+  t = np.arange(0.0, 5.0, 0.001)
+  ref_t = np.arange(2.0, 7.3, 0.01)
+  m = metrics.p_star_metrics(t, _synthetic(t), ref_t, _synthetic(ref_t))
+  assert m["plateau_p_star"] is None
+  assert m["second_peak_p_star"] is None
+  assert m["rmse_p_star_2.2_7"] is None and m["rmse_p_star_2.2_5.5"] is None
+  flat = metrics.p_star_metrics(t, np.zeros_like(t), ref_t, _synthetic(ref_t))
+  assert flat["impact_t_star"] is None and flat["first_peak_p_star"] is None
+
+
+def test_pressure_metrics_in_si_match_the_nondimensional_ones():
+  scale_t = math.sqrt(data.H_COLUMN / data.G)
+  scale_p = data.RHO_WATER * data.G * data.H_COLUMN
+  ref = data.load("buchner-P1")
+  t = np.arange(0.0, 1.8, 0.005)
+  p = np.interp(t, ref.t, ref.value)      # the experiment itself, sampled by a run
+  m = metrics.pressure_metrics(t, p)
+  assert m["rmse_p_star_2.2_7"] < 0.02
+  assert m["rmse_buchner_P1_Pa"] == pytest.approx(m["rmse_p_star_2.2_7"] * scale_p, rel=1e-6)
+  assert m["impact_t_star"] == pytest.approx(2.49, abs=0.03)
+  assert m["plateau_p_star"] == pytest.approx(0.54, abs=0.02)
+  assert m["second_peak_t_star"] == pytest.approx(5.83, abs=0.05)
+  assert m["impact_time_s"] is not None and m["impact_time_s"] > m["impact_t_star"] * scale_t

@@ -1,0 +1,73 @@
+"""Wall models (walls.py): the still-water reading at a wall sensor, and no gap in a flow."""
+import numpy as np
+import pytest
+
+from sph2p_jax import api, probes
+from sph2p_jax.state import AIR, FLUID, WATER
+
+DEPTH, P_HEIGHT = 0.6, 0.16
+P_REF = 1000.0 * 9.81 * (DEPTH - P_HEIGHT)       # 4,316 Pa
+
+
+def _still_tank(air: bool, model: str, method: str, dp=0.03):
+  return {"scene": {"dp": dp, "tank": [0.6, 0.8], "air": air,
+                    "water": [{"origin": [0.0, 0.0], "size": [0.6, DEPTH]}]},
+          "walls": {"model": model},
+          "physics": {"c_air_ratio": 4.0} if air else {},
+          "time": {"t_end": 0.5},
+          "probes": {"pressure": [{"name": "P", "point": [0.6, P_HEIGHT],
+                                   "method": method}]}}
+
+
+@pytest.mark.parametrize("model", ["dbc", "mirror"])
+@pytest.mark.parametrize("air", [False, True])
+def test_still_water_wall_sensor_reads_hydrostatic_pressure(model, air):
+  """At rest the sensor on the wall reads rho g (H - y_P) within 2 %, with either
+  reading, for every wall model, single- and two-phase."""
+  sc = api.build(_still_tank(air, model, "extrapolated"))
+  fns = probes.from_config(sc.config, sc.physics)
+  pt = probes.wall_offset_point([0.6, P_HEIGHT], [0.6, 0.8], sc.physics.h)
+  amb = probes.ambient_point([0.6, 0.8], sc.physics) if air else None
+  fns["P_interpolated"] = probes.pressure_probe(pt, sc.physics, amb, "interpolated")
+  sol = api.simulate(sc, probes=fns, every=0.05)
+  assert int(sol.health.cause) == 0 and sol.times[-1] == pytest.approx(0.5)
+  for name in ("P", "P_interpolated"):
+    p = np.asarray(sol.probes[name])[-4:].mean()
+    assert p == pytest.approx(P_REF, rel=0.02), name
+  # on a vertical wall the two readings are at the same height: equal at rest
+  assert np.asarray(sol.probes["P"])[-1] == pytest.approx(
+      np.asarray(sol.probes["P_interpolated"])[-1], rel=0.02)
+
+
+def _dam_break(model: str, air: bool, dp=0.02, t_end=0.35):
+  return {"scene": {"dp": dp, "tank": [0.8, 0.5], "air": air,
+                    "water": [{"origin": [0.0, 0.0], "size": [0.3, 0.3]}]},
+          "walls": {"model": model, "slip": "free_slip"},
+          "physics": {"c_air_ratio": 4.0} if air else {},
+          "time": {"t_end": t_end}}
+
+
+@pytest.mark.parametrize("air", [False, True])
+def test_mirror_wall_keeps_fluid_inside_without_a_gap(air):
+  """A dam-break segment that reaches the far wall: every fluid particle stays inside the
+  tank (within 0.25 dp of its walls), and the water on the floor and at the impact wall stays within 0.8 dp of them
+  (at rest the lattice sits at 0.5 dp; DBC walls hold water about 1.5 h = 2.25 dp off)."""
+  dp = 0.02
+  sc = api.build(_dam_break("mirror", air, dp))
+  sol = api.simulate(sc, probes={}, every=0.05)
+  assert int(sol.health.cause) == 0 and sol.times[-1] == pytest.approx(0.35)
+  s = sol.state
+  x = np.asarray(s.position)
+  kind, phase = np.asarray(s.kind), np.asarray(s.phase)
+  fluid = kind == FLUID
+  water = fluid & (phase == WATER)
+  # none reaches the first wall layer (0.5 dp outside the tank): at most 0.25 dp past
+  # the wall surface, which an impact may press a particle onto
+  assert np.all(x[fluid] > -0.25 * dp)
+  assert np.all(x[fluid, 0] < 0.8 + 0.25 * dp) and np.all(x[fluid, 1] < 0.5 + 0.25 * dp)
+  floor_gap = x[water, 1].min()
+  wall_gap = 0.8 - x[water, 0].max()
+  assert floor_gap < 0.8 * dp
+  assert wall_gap < 0.8 * dp              # the front has reached the right wall
+  if air:
+    assert np.any(fluid & (phase == AIR))
