@@ -65,6 +65,8 @@ def zhou_run(overrides, label: str) -> dict:
          "wall_s_per_sim_s": s["run_s"] / s["t_end_s"],
          "particle_steps_per_s": s["particle_steps_per_s"],
          "rmse_buchner_P1_Pa": p.get("rmse_buchner_P1_Pa"),
+         **{k: p.get(k) for k in ("rmse_p_star_2.2_7", "rmse_p_star_2.2_5.5", "impact_t_star",
+                                  "plateau_p_star")},
          "impact_time_s": p.get("impact_time_s"),
          "first_peak_Pa": p.get("first_peak_Pa"),
          "first_peak_error_Pa": None if p.get("first_peak_Pa") is None else p["first_peak_Pa"] - peak_ref,

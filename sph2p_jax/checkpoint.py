@@ -33,7 +33,7 @@ import os
 import h5py
 import numpy as np
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2   # 2: scenes have [walls] (mirror by default); a version-1 run was DBC
 STATE_FIELDS = ("position", "velocity", "density", "velocity_prev", "density_prev",
                 "mass", "phase", "kind", "time", "step", "dt_prev")
 HEALTH_FIELDS = ("t_target", "dt_first", "dt_min", "cause", "bad_step", "bad_time")
@@ -117,7 +117,8 @@ def load(path: str) -> dict:
       version = int(f.attrs["format_version"])
       if version != FORMAT_VERSION:
         raise CheckpointError(f"{path}: checkpoint format {version}, this version reads "
-                              f"{FORMAT_VERSION}")
+                              f"{FORMAT_VERSION} (format 1 runs had DBC walls, which the "
+                              f"defaults no longer are): start the run again")
       state = {n: f["state"][n][()] for n in STATE_FIELDS}
       g = f["neighbours"]
       cap = int(g.attrs["cell_list_capacity"])

@@ -1,4 +1,5 @@
-"""Command line: `python -m sph2p_jax run SCENE.toml`, `run --resume DIR`, `plot DIR`.
+"""Command line: `python -m sph2p_jax run SCENE.toml`, `run --resume DIR`, `plot DIR`,
+`metrics DIR...` (the Zhou validation table).
 
 Exit codes: 0 done; 2 bad input (one line, no traceback); 3 the simulation became
 unstable (diagnostic printed, outputs kept); 130 interrupted by Ctrl-C or SIGTERM
@@ -36,6 +37,9 @@ def _parser() -> argparse.ArgumentParser:
   pl = sub.add_parser("plot", help="draw the figures of a run into DIR/figures")
   pl.add_argument("dir")
   pl.add_argument("--compare", help="a second run directory drawn beside the first")
+  m = sub.add_parser("metrics", help="the Zhou validation metrics of run directories, "
+                                     "one markdown table row each (docs/validation.md)")
+  m.add_argument("dirs", nargs="+", metavar="DIR")
   return p
 
 
@@ -53,6 +57,8 @@ def main(argv=None) -> int:
   args = _parser().parse_args(argv)
   if args.command == "run":
     return _run(args)
+  if args.command == "metrics":
+    return _metrics(args)
   return _plot(args)
 
 
@@ -141,6 +147,22 @@ def _plot(args) -> int:
       return _error(str(err))
   files = plots.plot_run(args.dir, compare=args.compare)
   print("wrote " + ", ".join(files))
+  return 0
+
+
+def _metrics(args) -> int:
+  from sph2p_jax import config, metrics, output
+  rows = []
+  for d in args.dirs:
+    try:
+      output.require_run_dir(d)
+      rows.append(metrics.run_table_row(d))
+    except (FileNotFoundError, config.ConfigError) as err:
+      return _error(f"{d}: {err}")
+  print("| " + " | ".join(metrics.TABLE_COLUMNS) + " |")
+  print("|" + "---|" * len(metrics.TABLE_COLUMNS))
+  for row in rows:
+    print("| " + " | ".join(row) + " |")
   return 0
 
 

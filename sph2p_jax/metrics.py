@@ -30,6 +30,8 @@ def rmse_against(t_sim, v_sim, t_ref, v_ref, window=None):
   """RMSE of the simulation linearly interpolated at the reference instants."""
   t_sim, v_sim = np.asarray(t_sim), np.asarray(v_sim)
   t_ref, v_ref = np.asarray(t_ref), np.asarray(v_ref)
+  if t_sim.size < 2:
+    return None
   keep = (t_ref >= t_sim.min()) & (t_ref <= t_sim.max())
   if window is not None:
     keep &= (t_ref >= window[0]) & (t_ref <= window[1])
@@ -95,6 +97,27 @@ def pressure_metrics(t, p) -> dict:
   return out
 
 
+ZHOU_TANK_LENGTH = 3.22      # [m]
+ZHOU_P_HEIGHT = 0.16         # [m] above the floor, on the impact wall
+
+
+def zhou_gauges(cfg: dict) -> tuple[str | None, dict]:
+  """Which probes compare with which Zhou data set (by position), for a Zhou-like tank:
+  (the pressure probe at P or None, level probe name -> data set)."""
+  tank = cfg["scene"]["tank"]
+  if abs(tank[0] - ZHOU_TANK_LENGTH) > 1e-6:
+    return None, {}
+  pressure = next((p["name"] for p in cfg["probes"]["pressure"]
+                   if abs(p["point"][0] - tank[0]) < 1e-6
+                   and abs(p["point"][-1] - ZHOU_P_HEIGHT) < 1e-3), None)
+  gauges = {}
+  for p in cfg["probes"]["level"]:
+    for ds, dist in data.GAUGE_POSITION.items():
+      if abs(tank[0] - p["x"] - dist) < 1e-3:
+        gauges[p["name"]] = ds
+  return pressure, gauges
+
+
 def zhou_metrics(times, series: dict, pressure_probe: str | None,
                  gauges: dict) -> dict:
   """Metrics for the probes present; gauges maps probe name -> data set (zhou-H1/H2)."""
@@ -106,3 +129,62 @@ def zhou_metrics(times, series: dict, pressure_probe: str | None,
       ref = data.load(ds)
       out[f"rmse_level_{name}_m"] = rmse_against(times, series[name], ref.t, ref.value)
   return out
+
+
+TABLE_COLUMNS = ("run", "impact t*", "1st peak p* (t*)", "plateau p*", "2nd peak p* (t*)",
+                 "RMSE [2.2, 7]", "RMSE [2.2, 5.5]", "RMSE H1 [m]", "RMSE S1 [m]",
+                 "max entrapped air [m^2] (t)", "wall s / sim s")
+
+
+def run_metrics(run_dir: str) -> dict:
+  """The metrics of one run directory, from its probes.csv (Zhou metrics, as
+  ``zhou_metrics``), its snapshots (the largest entrapped-air area and its time) and its
+  summary.json (status, wall seconds per simulated second, dp, whether air is modelled)."""
+  import json
+  import os
+  from sph2p_jax import config, mixing, output
+  cfg = config.validate(config.read_toml(os.path.join(run_dir, output.CONFIG)))
+  probes = output.read_probes(run_dir)
+  pname, gauges = zhou_gauges(cfg)
+  series = {k: v for k, v in probes.items() if k != "t"}
+  out = {"run": os.path.basename(os.path.normpath(run_dir)), "dp": cfg["scene"]["dp"],
+         "air": cfg["scene"]["air"], "gauges": gauges,
+         **zhou_metrics(probes["t"], series, pname, gauges)}
+  area = (None, None)
+  if cfg["scene"]["air"]:
+    for _, path in output.snapshot_files(run_dir):
+      snap = output.read_snapshot(path)
+      a = mixing.entrapped_air_area(snap["position"], snap["phase"], snap["kind"],
+                                    cfg["scene"]["dp"])
+      if area[0] is None or a > area[0]:
+        area = (a, snap["time"])
+  out["entrapped_air_max_m2"], out["entrapped_air_max_t_s"] = area
+  out["status"], out["wall_s_per_sim_s"] = None, None
+  summary = os.path.join(run_dir, "summary.json")
+  if os.path.exists(summary):
+    with open(summary) as f:
+      s = json.load(f)
+    out["status"] = s.get("status")
+    if s.get("wall_s") and s.get("t_end_s"):
+      out["wall_s_per_sim_s"] = s["wall_s"] / s["t_end_s"]
+  return out
+
+
+def run_table_row(run_dir: str) -> list[str]:
+  """One row of docs/validation.md's table (TABLE_COLUMNS) for a run directory."""
+  m = run_metrics(run_dir)
+  p = m.get("pressure", {})
+  fmt = lambda v, f=".3f": "-" if v is None else format(v, f)
+  pair = lambda a, b: "-" if p.get(a) is None else f"{p[a]:.2f} ({p[b]:.2f})"
+  level = {ds: m.get(f"rmse_level_{name}_m") for name, ds in m["gauges"].items()}
+  area = m["entrapped_air_max_m2"]
+  cost = "-"
+  if m["wall_s_per_sim_s"] is not None:
+    cost = f"{m['wall_s_per_sim_s']:.0f}" + ("" if m["status"] == "completed"
+                                             else f" ({m['status']})")
+  return [m["run"], fmt(p.get("impact_t_star"), ".2f"),
+          pair("first_peak_p_star", "first_peak_t_star"), fmt(p.get("plateau_p_star"), ".2f"),
+          pair("second_peak_p_star", "second_peak_t_star"), fmt(p.get("rmse_p_star_2.2_7")),
+          fmt(p.get("rmse_p_star_2.2_5.5")), fmt(level.get("zhou-H1")),
+          fmt(level.get("zhou-H2")),
+          "-" if area is None else f"{area:.4f} ({m['entrapped_air_max_t_s']:.2f} s)", cost]

@@ -57,8 +57,8 @@ class Physics:
   pressure_form: str = dataclasses.field(metadata=dict(static=True), default="interface")
   verlet_steps: int = dataclasses.field(metadata=dict(static=True), default=40)
   diffusion: str = dataclasses.field(metadata=dict(static=True), default="fourtakas")
-  wall_model: str = dataclasses.field(metadata=dict(static=True), default="dbc")
-  wall_slip: str = dataclasses.field(metadata=dict(static=True), default="no_slip")
+  wall_model: str = dataclasses.field(metadata=dict(static=True), default="mirror")
+  wall_slip: str = dataclasses.field(metadata=dict(static=True), default="free_slip")
 
   def replace(self, **changes) -> "Physics":
     return dataclasses.replace(self, **changes)
@@ -86,7 +86,7 @@ def make_physics(*, dim: int, dp: float, gravity, water_depth: float,
                  c_air_ratio: float | None = None,
                  cfl: float = 0.2, pressure_form: str = "interface",
                  verlet_steps: int = 40, diffusion: str = "fourtakas",
-                 wall_model: str = "dbc", wall_slip: str = "no_slip",
+                 wall_model: str = "mirror", wall_slip: str = "free_slip",
                  dtype=jnp.float32) -> Physics:
   """Resolves the paper's rules (h = h_factor dp, c_l, equal-B c_g) into a Physics.
 

@@ -19,7 +19,7 @@ import numpy as np  # noqa: E402
 
 from sph2p_jax import data  # noqa: E402
 from sph2p_jax.output import read_run  # noqa: E402
-from sph2p_jax.run import zhou_gauges  # noqa: E402
+from sph2p_jax.metrics import zhou_gauges  # noqa: E402
 
 PROFILE_TIMES = (0.3, 0.6, 0.9, 1.2, 1.5)
 

@@ -71,7 +71,7 @@ def interpolated_pressure(state, point, physics: Physics, phase=None,
 
 
 def pressure_probe(point, physics: Physics, ambient_point=None,
-                   method: str = "interpolated"):
+                   method: str = "extrapolated"):
   """fn(state) -> gauge pressure [Pa] at ``point`` (for "interpolated", already offset
   off the wall; for "extrapolated", the sensor point itself)."""
   if method not in PRESSURE_METHODS:

@@ -7,9 +7,10 @@ applied to both particles (scatter-adds). "sparse" ([2, P]): both orders, the fi
 receives. "dense" ([N, K]): row a lists a's neighbours and rates are row sums, so no
 scatter is needed, at the price of evaluating each pair twice.
 
-Walls are dynamic boundary particles: they receive density rates (eq. 3, volume form)
-from fluid of both phases, take their pressure from the water EOS with the density
-floored at rho0_water, and receive no acceleration.
+Walls are fixed particles; what a fluid-wall pair computes is the wall model's
+(walls.py: "mirror", the generalised wall of Adami et al. 2012, or "dbc", dynamic
+boundary particles whose density evolves by eq. 3 and whose pressure is the water EOS).
+Walls receive no acceleration.
 """
 from __future__ import annotations
 
@@ -191,7 +192,8 @@ def _pair_rates(A: dict, B: dict, valid, physics: Physics, both: bool) -> dict:
   fluid_pair = ~bd_a & ~bd_b
   if physics.two_phase:
     same_phase = A["air"] == B["air"]
-    gas_gas = (fluid_pair & A["air"] & B["air"]).astype(r2.dtype)
+    # gas with gas, the mirror copy of a gas particle included (dbc walls are water)
+    gas_gas = (A["air"] & B["air"] & ~(bd_a & bd_b)).astype(r2.dtype)
     diffuse = (fluid_pair & same_phase).astype(r2.dtype)
   else:
     diffuse = fluid_pair.astype(r2.dtype)

@@ -36,22 +36,6 @@ class RunDirExists(FileExistsError):
 ResumeError = checkpoint.CheckpointError
 
 
-def zhou_gauges(cfg: dict) -> tuple[str | None, dict]:
-  """Which probes compare with which Zhou data set (by position), for a Zhou-like tank."""
-  tank = cfg["scene"]["tank"]
-  if abs(tank[0] - 3.22) > 1e-6:
-    return None, {}
-  pressure = next((p["name"] for p in cfg["probes"]["pressure"]
-                   if abs(p["point"][0] - tank[0]) < 1e-6 and abs(p["point"][-1] - 0.16) < 1e-3),
-                  None)
-  gauges = {}
-  for p in cfg["probes"]["level"]:
-    for ds, dist in (("zhou-H1", 0.495), ("zhou-H2", 0.992)):
-      if abs(tank[0] - p["x"] - dist) < 1e-3:
-        gauges[p["name"]] = ds
-  return pressure, gauges
-
-
 def prepare_dir(out_dir: str, force: bool) -> None:
   if os.path.exists(out_dir) and os.listdir(out_dir) and not force:
     raise RunDirExists(f"{out_dir} already holds a run; choose another --out or add --force")
@@ -255,7 +239,7 @@ def _execute(cfg: dict, out_dir: str, progress: bool, ck: dict | None) -> dict:
       summary["checkpoint"] = {"file": checkpoint.NAME, "next_output": saved_k["k"]}
     if prior["resumes"]:
       summary["resumed_from_t"] = prior["resumes"]
-    pname, gauges = zhou_gauges(cfg)
+    pname, gauges = metrics.zhou_gauges(cfg)
     series = output.read_probes(out_dir)
     times = series.pop("t")
     if len(times) >= 2 and (pname or gauges):

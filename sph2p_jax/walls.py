@@ -14,10 +14,11 @@ mirror  the generalised wall of Adami, Hu & Adams (2012), evaluated per neighbou
         at w's position, at rest, with a's density, phase and sound speed, and with
         a's pressure carried to w hydrostatically:
             p_w = p_a + rho_a g . (x_w - x_a)            (Adami et al. 2012, eq. 27)
-        and the wall's volume V_w (its mass / rho0). So each phase meets the wall as
+        and the wall's volume V_w = m_w / rho_w (= dp^d: a mirror wall's density stays
+        at the water's rho0). So each phase meets the wall as
         itself (air as air, water as water), with no gap: the wall layers complete the
         kernel support with the pressure the fluid has. A wall particle's own density is
-        not used and does not evolve; its reported pressure is 0.
+        not used and does not evolve; its reported pressure is p_background.
 
 ``walls.slip`` chooses whether the artificial viscosity acts between fluid and wall
 (``slip``). Both models keep the wall's normal velocity zero through eq. 3.

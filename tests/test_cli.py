@@ -246,3 +246,27 @@ def test_paraview_reads_the_finished_run(run_dir, summary):
     assert step["points"] == step["cells"] == summary["particles"]["total"]
     assert step["arrays"] == ["density", "kind", "phase", "pressure", "velocity"]
     assert step["density"] == [snap["density"].min(), snap["density"].max()]
+
+
+def test_metrics_row_of_a_run_that_reads_the_experiment(tmp_path, capsys):
+  """`metrics DIR` on a run directory whose probes are the measurements themselves: the
+  RMSEs are ~0 and the features are the experiment's (shared definitions, metrics.py)."""
+  from sph2p_jax import data
+  cfg = config.load_scene(os.path.join(ROOT, "configs", "zhou1999_two_phase.toml"))
+  (tmp_path / "config.toml").write_text(config.to_toml(cfg))
+  t = np.arange(0.0, 1.8, 0.005)
+  cols = {"P": data.load("buchner-P1"), "H1": data.load("zhou-H1"), "S1": data.load("zhou-H2")}
+  vals = {k: np.interp(t, s.t, s.value) for k, s in cols.items()}
+  lines = ["t,P,H1,S1,front"] + [",".join(repr(float(v)) for v in (
+      a, vals["P"][i], vals["H1"][i], vals["S1"][i], 0.0)) for i, a in enumerate(t)]
+  (tmp_path / "probes.csv").write_text("\n".join(lines) + "\n")
+  assert cli.main(["metrics", str(tmp_path)]) == 0
+  out = capsys.readouterr().out.splitlines()
+  assert out[0].startswith("| run | impact t* |") and len(out) == 3
+  cells = [c.strip() for c in out[2].strip("|").split("|")]
+  assert float(cells[1]) == pytest.approx(2.49, abs=0.03)        # impact t*
+  assert float(cells[3]) == pytest.approx(0.54, abs=0.02)        # plateau p*
+  assert float(cells[5]) < 0.02 and float(cells[6]) < 0.02       # RMSE p*
+  assert float(cells[7]) < 0.02 and float(cells[8]) < 0.02       # level RMSE [m]
+  assert cells[9] == "-" and cells[10] == "-"                    # no snapshots, no summary
+  assert cli.main(["metrics", str(tmp_path / "missing")]) == 2

@@ -44,3 +44,18 @@ def test_cohesion_zero_at_zero_alpha():
 def test_water_sound_speed_rule_uses_u_max():
   assert eos.water_sound_speed(9.81, 0.6, u_max=10.0) == pytest.approx(100.0)
   assert eos.water_sound_speed(9.81, 0.6) == pytest.approx(10 * np.sqrt(9.81 * 0.6))
+
+
+def test_air_sound_speed_ratio_sets_its_own_stiffness():
+  ph = make_physics(dim=2, dp=0.02, gravity=[0, -9.81], water_depth=0.6, two_phase=True,
+                    c_air_ratio=4.0, dtype=jnp.float64)
+  c_l = 10 * np.sqrt(9.81 * 0.6)
+  assert float(ph.c0_air) == pytest.approx(4.0 * c_l, rel=1e-12)
+  assert float(ph.B_air) == pytest.approx(1.29 * (4.0 * c_l) ** 2 / 1.4, rel=1e-12)
+  assert float(ph.B) == pytest.approx(1000.0 * c_l**2 / 7.0, rel=1e-12)
+  equal = make_physics(dim=2, dp=0.02, gravity=[0, -9.81], water_depth=0.6, two_phase=True,
+                       dtype=jnp.float64)
+  assert float(equal.B_air) == pytest.approx(float(equal.B), rel=1e-12)
+  with pytest.raises(ValueError, match="c_air_ratio"):
+    make_physics(dim=2, dp=0.02, gravity=[0, -9.81], water_depth=0.6, two_phase=True,
+                 c_air_ratio=0.0)

@@ -74,7 +74,7 @@ def numpy_rhs(st, ph):
           P += -2 * ea * eb / ((ea + eb) * rho[a] * rho_b) * mu
         else:
           P += (-al(air[a]) * 0.5 * (c0[a] + c_b) * mu) / (0.5 * (rho[a] + rho_b))
-      if air[a] and air_b and not wall:
+      if air[a] and air_b:          # gas with gas, a mirror copy of gas included
         P -= 2 * pcoh / (rho[a] * rho_b)
       acc[a] += -m_b * P * gradW
   acc = np.where((kind == FLUID)[:, None], acc + g, 0.0)
@@ -92,6 +92,7 @@ def _pairs(st, ph, fmt="ordered_sparse"):
     dict(visc_alpha_air=0.01),
     dict(two_phase=False), dict(wall_model="mirror"),
     dict(wall_model="mirror", wall_slip="free_slip", c_air_ratio=4.0),
+    dict(wall_model="mirror", gas_alpha=2.0),
     dict(wall_model="mirror", two_phase=False, pressure_form="printed")])
 def test_matches_numpy_double_loop(opts):
   st = random_cloud(n=90, seed=5)

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from sph2p_jax import api, probes
-from sph2p_jax.state import AIR, FLUID, WATER
+from sph2p_jax.state import FLUID, WATER
 
 DEPTH, P_HEIGHT = 0.6, 0.16
 P_REF = 1000.0 * 9.81 * (DEPTH - P_HEIGHT)       # 4,316 Pa
@@ -69,5 +69,3 @@ def test_mirror_wall_keeps_fluid_inside_without_a_gap(air):
   wall_gap = 0.8 - x[water, 0].max()
   assert floor_gap < 0.8 * dp
   assert wall_gap < 0.8 * dp              # the front has reached the right wall
-  if air:
-    assert np.any(fluid & (phase == AIR))

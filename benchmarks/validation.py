@@ -1,0 +1,90 @@
+"""The Zhou resolution study: RMSE of p* at P against dp, single- and two-phase.
+
+    python -m benchmarks.validation --run         # runs the study into runs/validation/
+    python -m benchmarks.validation DIR [DIR ...]  # reads run directories made before
+
+Every run is the shipped scene (configs/zhou1999_{single,two}_phase.toml) at one dp with
+nothing else changed, so the figure shows the defaults. Writes
+benchmarks/results/validation-<machine>-<date>.json (sph2p_jax.metrics.run_metrics of
+each run) and docs/figures/rmse_vs_dp.png. The two-phase dp = 0.01 run takes about an
+hour on a 2-core CPU.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+sys.path.insert(0, ROOT)
+
+from benchmarks.common import machine, write_result  # noqa: E402
+from sph2p_jax import metrics  # noqa: E402
+
+DPS = (0.04, 0.03, 0.02, 0.01)
+SCENES = {False: "configs/zhou1999_single_phase.toml", True: "configs/zhou1999_two_phase.toml"}
+
+
+def run_study(out_root: str, dps=DPS) -> list[str]:
+  """Runs each scene at each dp (the cheapest first) and returns the run directories."""
+  dirs = []
+  for dp in sorted(dps, reverse=True):
+    for air in (False, True):
+      d = os.path.join(out_root, f"{'two' if air else 'single'}_dp{dp}")
+      rc = subprocess.run([sys.executable, "-m", "sph2p_jax", "run", SCENES[air], "--out",
+                           d, "--force", "--no-progress", "--set", f"scene.dp={dp}"],
+                          cwd=ROOT).returncode
+      if rc not in (0, 3):      # 3: unstable, a result too (its summary says so)
+        raise RuntimeError(f"the run of {d} ended with exit code {rc}")
+      dirs.append(d)
+  return dirs
+
+
+def figure(records: list, path: str) -> None:
+  import matplotlib
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+  fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+  for air, marker in ((False, "s-"), (True, "o-")):
+    rs = sorted((r for r in records if r["air"] == air), key=lambda r: r["dp"])
+    for ax, key in zip(axes, ("rmse_p_star_2.2_7", "rmse_p_star_2.2_5.5")):
+      pts = [(r["dp"], r["pressure"][key]) for r in rs
+             if r.get("pressure", {}).get(key) is not None]
+      if pts:
+        ax.plot(*zip(*pts), marker, label="two-phase" if air else "single-phase")
+  for ax, window in zip(axes, ("[2.2, 7]", "[2.2, 5.5]")):
+    ax.axhline(0.107 if window == "[2.2, 7]" else 0.046, color="k", lw=0.8, ls="--",
+               label="Marrone et al. 2011, delta-SPH (best)")
+    ax.set_xscale("log")
+    ax.invert_xaxis()
+    ax.set_xlabel("dp [m]")
+    ax.set_ylabel(f"RMSE of p* at P over t* in {window}")
+    ax.grid(True, which="both", lw=0.3)
+    ax.legend(fontsize=7)
+  fig.suptitle("Zhou dam break against Buchner P1, shipped defaults")
+  fig.tight_layout()
+  fig.savefig(path, dpi=110)
+  plt.close(fig)
+
+
+def main(argv=None) -> int:
+  ap = argparse.ArgumentParser()
+  ap.add_argument("dirs", nargs="*", help="run directories of the study")
+  ap.add_argument("--run", action="store_true", help="run the study into runs/validation")
+  args = ap.parse_args(argv)
+  dirs = list(args.dirs)
+  if args.run:
+    dirs += run_study(os.path.join(ROOT, "runs", "validation"))
+  if not dirs:
+    ap.error("give run directories or --run")
+  records = [metrics.run_metrics(d) for d in dirs]
+  path = write_result("validation", {"machine": machine(), "records": records})
+  figure(records, os.path.join(ROOT, "docs", "figures", "rmse_vs_dp.png"))
+  print(f"wrote {path} and docs/figures/rmse_vs_dp.png")
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())
