@@ -58,7 +58,8 @@ def test_single_phase_tank_at_rest(model):
   assert inside
 
 
-@pytest.mark.parametrize("model", ["dbc", "mirror"])
+# two-phase DBC at rest: tests/test_walls.py (the sensor reading), to keep the suite short
+@pytest.mark.parametrize("model", ["mirror"])
 def test_two_phase_tank_at_rest(model):
   sc, sol, depth = _settle(air=True, walls={"model": model})
   err, vmax, inside = _check(sc, sol, depth, 0.02)
