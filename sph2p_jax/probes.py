@@ -13,8 +13,8 @@ pressure_probe  the fluid pressure at a point, by one of two methods:
                 Reports gauge pressure: p - p_ambient, with p_ambient = p_background, or
                 (two-phase) the air pressure interpolated at the ambient point (below the
                 lid, see ambient_point).
-level_probe     the highest y on the vertical line x where the water fraction is at
-                least 1/2: two-phase, phi = sum_water V W / sum_fluid V W; single-phase,
+level_probe     the wetted length of the vertical line x (where the water fraction is
+                at least 1/2), as a wire wave gauge reads it: two-phase, phi = sum_water V W / sum_fluid V W; single-phase,
                 phi = sum_water V W (the kernel filling, 1 inside water, 1/2 at a free
                 surface), sampled every dp/4 (DualSPHysics' gauges use the same 1/2 rule).
 front_probe     the leading edge x of the water body: water particles are counted in
@@ -122,8 +122,14 @@ def water_fraction(state, points, physics: Physics):
 
 
 def level_probe(x: float, height: float, dp: float, physics: Physics, lateral=None):
-  """fn(state) -> water level [m] at horizontal position x (2-D) or (x, lateral) (3-D)."""
-  ys = np.arange(0.0, height + 1e-12, dp / 4.0)
+  """fn(state) -> water level [m] at horizontal position x (2-D) or (x, lateral) (3-D):
+  the wetted length of the vertical line, as a wire wave gauge reads it (samples every
+  dp/4, each wet one counting dp/4). Under a plain column it is the surface height; a
+  jet or spray passing above the gauge adds only its own thickness, not the air gap below
+  it (the highest wet point read 0.74 m where Zhou's H1 gauge read 0.27 m as the
+  returning jet crossed it, dp = 0.01, t = 1.4 s)."""
+  step = dp / 4.0
+  ys = np.arange(0.5 * step, height, step)
   cols = [np.full_like(ys, x)]
   if physics.dim == 3:
     cols.append(np.full_like(ys, 0.0 if lateral is None else lateral))
@@ -131,9 +137,7 @@ def level_probe(x: float, height: float, dp: float, physics: Physics, lateral=No
 
   def fn(state):
     phi = water_fraction(state, jnp.asarray(pts, state.position.dtype), physics)
-    wet = phi >= 0.5
-    y = jnp.asarray(ys, state.position.dtype)
-    return jnp.max(jnp.where(wet, y, 0.0))
+    return jnp.sum(phi >= 0.5) * jnp.asarray(step, state.position.dtype)
 
   return fn
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import os
 
+import jax
 import numpy as np
 import pytest
 
@@ -137,6 +138,21 @@ def test_level_two_phase_flat_surface(two):
   state, phys = two
   level = float(probes.level_probe(0.3, TOP, DP, phys)(state))
   assert abs(level - H) <= DP / 2
+
+
+@pytest.mark.parametrize("two_phase", [False, True])
+def test_level_is_the_wetted_length_not_the_top_of_a_jet_above(two_phase):
+  """A slab of water 3 dp thick hanging above the column (a jet crossing the gauge) adds
+  its thickness to the level, not the air gap under it."""
+  slab = _lattice(0.2, 0.4, TOP - 4 * DP, TOP - DP)
+  state, phys = _hydrostatic(two_phase, extra=slab)
+  if two_phase:   # the slab replaces the air it overlaps
+    x = np.asarray(state.position)
+    keep = ~((np.asarray(state.phase) == AIR)
+             & np.any(np.all(np.isclose(x[:, None, :], slab[None]), -1), axis=1))
+    state = jax.tree.map(lambda a: a[keep] if np.ndim(a) else a, state)
+  level = float(probes.level_probe(0.3, TOP, DP, phys)(state))
+  assert abs(level - (H + 3 * DP)) <= DP
 
 
 def test_level_is_zero_where_there_is_no_water(single):
