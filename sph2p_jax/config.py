@@ -124,7 +124,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "method": Key("str", "extrapolated", choices=("extrapolated", "interpolated"),
                       doc="extrapolated: the fluid pressure carried hydrostatically to "
                           "the point, as a wall sensor reads it (Adami et al. 2012); "
-                          "interpolated: kernel interpolation h inside the tank")}),
+                          "interpolated: kernel interpolation h inside the tank"),
+        "clip_negative": Key("bool", False,
+                             doc="read each particle's gauge pressure as at least 0 "
+                                 "(a wall sensor does not feel the fluid's tension)")}),
     "level": Key("table_list", [], item={
         "name": Key("str", required=True), "x": Key("float", required=True)}),
     "front": Key("table_list", [], item={

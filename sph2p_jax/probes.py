@@ -57,9 +57,11 @@ def wall_offset_point(point, tank, offset: float):
 
 
 def interpolated_pressure(state, point, physics: Physics, phase=None,
-                          extrapolate: bool = False):
+                          extrapolate: bool = False, floor=None):
   """Shepard-normalised fluid pressure at ``point`` [Pa] (absolute, not gauge); with
-  ``extrapolate`` each particle's pressure is carried to the point hydrostatically."""
+  ``extrapolate`` each particle's pressure is carried to the point hydrostatically; with
+  ``floor`` [Pa] each particle's contribution is at least that (a wall sensor does not
+  feel the fluid's tension)."""
   mask = state.kind == FLUID
   if phase is not None:
     mask = mask & (state.phase == phase)
@@ -67,11 +69,13 @@ def interpolated_pressure(state, point, physics: Physics, phase=None,
   p = particle_fields(state, physics).pressure
   if extrapolate:   # p_b + rho_b g . (x - x_b)  (Adami et al. 2012, eq. 27)
     p = p + state.density * ((point - state.position) @ physics.gravity)
+  if floor is not None:
+    p = jnp.maximum(p, floor)
   return jnp.sum(w * p) / jnp.maximum(jnp.sum(w), 1e-12)
 
 
 def pressure_probe(point, physics: Physics, ambient_point=None,
-                   method: str = "extrapolated"):
+                   method: str = "extrapolated", clip_negative: bool = False):
   """fn(state) -> gauge pressure [Pa] at ``point`` (for "interpolated", already offset
   off the wall; for "extrapolated", the sensor point itself)."""
   if method not in PRESSURE_METHODS:
@@ -82,20 +86,22 @@ def pressure_probe(point, physics: Physics, ambient_point=None,
 
   def fn(state):
     pt = point.astype(state.position.dtype)
-    if physics.two_phase:
-      # the wetted side reads water: where the water fraction is at least 1/2, only water
-      # particles are interpolated (a mixture average would dilute the impact pressure
-      # with the air's, which SPH does not hold continuous across the interface)
-      wet = water_fraction(state, pt[None, :], physics)[0] >= 0.5
-      p = jnp.where(wet, interpolated_pressure(state, pt, physics, WATER, extrapolate),
-                    interpolated_pressure(state, pt, physics, AIR, extrapolate))
-    else:
-      p = interpolated_pressure(state, pt, physics, extrapolate=extrapolate)
     if ambient_point is not None and physics.two_phase:
       ref = interpolated_pressure(state, jnp.asarray(ambient_point, state.position.dtype),
                                   physics, phase=AIR)
     else:
       ref = physics.p_background
+    floor = ref if clip_negative else None      # gauge pressure of each particle >= 0
+    if physics.two_phase:
+      # the wetted side reads water: where the water fraction is at least 1/2, only water
+      # particles are interpolated (a mixture average would dilute the impact pressure
+      # with the air's, which SPH does not hold continuous across the interface)
+      wet = water_fraction(state, pt[None, :], physics)[0] >= 0.5
+      p = jnp.where(wet,
+                    interpolated_pressure(state, pt, physics, WATER, extrapolate, floor),
+                    interpolated_pressure(state, pt, physics, AIR, extrapolate, floor))
+    else:
+      p = interpolated_pressure(state, pt, physics, extrapolate=extrapolate, floor=floor)
     return p - ref
 
   return fn
@@ -173,7 +179,7 @@ def from_config(cfg: dict, physics: Physics) -> dict:
     method = p["method"]
     pt = p["point"] if method == "extrapolated" else wall_offset_point(p["point"], tank,
                                                                       physics.h)
-    out[p["name"]] = pressure_probe(pt, physics, amb, method)
+    out[p["name"]] = pressure_probe(pt, physics, amb, method, p["clip_negative"])
   for p in pr["level"]:
     out[p["name"]] = level_probe(p["x"], tank[-1], sc["dp"], physics)
   for p in pr["front"]:

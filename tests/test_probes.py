@@ -197,3 +197,17 @@ def test_front_ignores_air(two):
   state, _ = two
   front = float(probes.front_probe(W + 0.6, DP)(state))
   assert abs(front - W) <= DP
+
+
+def test_clip_negative_reads_tension_as_zero(single):
+  """Water in tension (density 1 % below rho0) reads about -B (1 - 0.99^7) without the
+  clip and 0 with it; the clip leaves a compressed reading alone."""
+  state, phys = single
+  stretched = state.replace(density=state.density * 0.0 + 0.99 * RHO_W)
+  raw = float(probes.pressure_probe([0.3, 0.1], phys, method="interpolated")(stretched))
+  clipped = float(probes.pressure_probe([0.3, 0.1], phys, method="interpolated",
+                                        clip_negative=True)(stretched))
+  assert raw == pytest.approx(float(phys.B) * (0.99**7 - 1.0), rel=1e-3)
+  assert clipped == 0.0
+  at_rest = float(probes.pressure_probe([0.3, 0.1], phys, clip_negative=True)(state))
+  assert at_rest == pytest.approx(float(probes.pressure_probe([0.3, 0.1], phys)(state)))
