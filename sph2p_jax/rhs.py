@@ -101,7 +101,8 @@ def _per_particle(state, fields) -> dict:
   return {"x": comp(state.position), "v": comp(state.velocity), "rho": state.density,
           "inv_rho": inv_rho, "vol": state.mass * inv_rho,
           "m": state.mass, "p": fields.pressure, "c0": fields.c0, "rho0": fields.rho0,
-          "gamma": fields.gamma, "B": fields.B, "bd": state.kind == BOUNDARY, "air": state.phase == AIR}
+          "gamma": fields.gamma, "B": fields.B, "bd": state.kind == BOUNDARY,
+          "air": state.phase == AIR}
 
 
 def pair_sums(state, fields, pairs, physics: Physics, layout: str):
