@@ -55,7 +55,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "air": Key("bool", False, doc="true: air fills the rest of the tank (two-phase)"),
     "lid": Key("bool", True, doc="close the tank with a lid of wall particles"),
     "boundary_layers": Key("int", 3, lo=1, hi=10,
-                           doc="layers of dynamic boundary particles per wall"),
+                           doc="layers of wall particles per wall"),
     "h_factor": Key("float", 1.5, lo=0.5, hi=3.0,
                      doc="h = h_factor * dp (1.5: see docs/model.md, the paper prints 1.25)"),
     "hydrostatic": Key("bool", True,
