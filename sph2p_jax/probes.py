@@ -14,9 +14,10 @@ pressure_probe  the fluid pressure at a point, by one of two methods:
                 (two-phase) the air pressure interpolated at the ambient point (below the
                 lid, see ambient_point).
 level_probe     the wetted length of the vertical line x (where the water fraction is
-                at least 1/2), as a wire wave gauge reads it: two-phase, phi = sum_water V W / sum_fluid V W; single-phase,
-                phi = sum_water V W (the kernel filling, 1 inside water, 1/2 at a free
-                surface), sampled every dp/4 (DualSPHysics' gauges use the same 1/2 rule).
+                at least 1/2), as a wire wave gauge reads it; two-phase,
+                phi = sum_water V W / sum_fluid V W; single-phase, phi = sum_water V W
+                (the kernel filling, 1 inside water, 1/2 at a free surface), sampled
+                every dp/4 (DualSPHysics' gauges use the same 1/2 rule).
 front_probe     the leading edge x of the water body: water particles are counted in
                 columns 2 dp wide; from the leftmost column holding at least
                 ``min_particles`` the front runs over the contiguous such columns; spray
