@@ -3,11 +3,12 @@ them and the modules that implement each choice check their arguments against th
 tuples. Free of jax (config imports it before jax is loaded). The first entry of each
 is its default in configs.
 """
-WALL_MODELS = ("mirror", "dbc")                  # walls.py
+WALL_MODELS = ("mirror", "dbc", "adami")         # walls.py
 WALL_SLIPS = ("free_slip", "no_slip")            # walls.py
 PRESSURE_FORMS = ("interface", "printed")        # momentum.py, eq. 5
-DIFFUSION_FORMS = ("fourtakas", "molteni")       # continuity.py, eq. 4
+DIFFUSION_FORMS = ("fourtakas", "molteni", "antuono")   # continuity.py, eq. 4
 VISCOSITY_FORMS = ("all_pairs", "monaghan")     # momentum.py, eq. 7
 SHIFTING = ("none", "air", "all")                # shifting.py
+TIME_SCHEMES = ("verlet", "symplectic")          # integrator.py, eq. 12-13 or DualSPHysics' Symplectic
 PRESSURE_METHODS = ("extrapolated", "interpolated")   # probes.py
 NEIGHBOUR_FORMATS = ("ordered_sparse", "sparse", "dense")   # neighbours.py, rhs.py

@@ -68,9 +68,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
   },
   "walls": {
     "model": Key("str", "mirror", choices=choices.WALL_MODELS,
-                 doc="how fluid meets the wall particles: dynamic boundaries (DualSPHysics "
-                     "DBC) or the per-neighbour generalised wall (Adami et al. 2012), "
-                     "see docs/model.md"),
+                 doc="how fluid meets the wall particles: the generalised wall of Adami "
+                     "et al. 2012 per neighbour (mirror) or as a Shepard sum per wall "
+                     "particle and phase (adami), or dynamic boundaries (DualSPHysics "
+                     "DBC); see docs/model.md"),
     "slip": Key("str", "free_slip", choices=choices.WALL_SLIPS,
                 doc="no_slip: the artificial viscosity acts between fluid and wall; "
                     "free_slip: it does not"),
@@ -79,7 +80,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "t_end": Key("float", required=True, lo=0.0, lo_open=True, hi=1e4,
                  doc="simulated duration [s]"),
     "cfl": Key("float", 0.2, lo=0.0, lo_open=True, hi=10.0, doc="CFL coefficient (eq. 14)"),
-    "verlet_steps": Key("int", 40, lo=1, hi=100000, doc="an Euler step every so many steps"),
+    "scheme": Key("str", "verlet", choices=choices.TIME_SCHEMES,
+                  doc="time integrator: the paper's Verlet with a periodic Euler step "
+                      "(eq. 12-13), or DualSPHysics' Symplectic (two rate evaluations a "
+                      "step, docs/model.md)"),
+    "verlet_steps": Key("int", 40, lo=1, hi=100000,
+                        doc="an Euler step every so many steps (scheme verlet)"),
     "chunk": Key("int", 64, lo=1, hi=100000, doc="steps per compiled lax.scan chunk"),
   },
   "physics": {
@@ -110,7 +116,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                           doc="artificial viscosity (eq. 7) on approaching pairs only, "
                               "or on all pairs (the viscous term of delta-SPH)"),
     "diffusion": Key("str", "fourtakas", choices=choices.DIFFUSION_FORMS,
-                     doc="density diffusion: eq. 4 less its hydrostatic part, or eq. 4"),
+                     doc="density diffusion: eq. 4 less its hydrostatic part (Fourtakas), "
+                         "eq. 4 (Molteni), or eq. 4 less its linear part (Antuono's "
+                         "renormalised delta-SPH); see docs/model.md"),
     "shifting": Key("str", "none", choices=choices.SHIFTING,
                     doc="particle shifting (Lind et al. 2012): which fluid particles "
                         "shift down their concentration gradient"),

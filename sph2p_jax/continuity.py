@@ -11,11 +11,23 @@ across the interface the 775:1 density jump is physical, not noise to smooth.
 With ``diffusion = "fourtakas"`` (DualSPHysics' default density diffusion, Fourtakas et
 al. 2019) the hydrostatic part of the density difference is not diffused, which removes the
 spurious flow that eq. 4 drives in a column at rest; "molteni" is the paper's eq. 4.
+With ``diffusion = "antuono"`` (the delta-SPH of Antuono et al. 2010 and Marrone et al.
+2011) the linear part of the density field is not diffused: rho_a - rho_b is replaced by
+    rho_a - rho_b - (grad rho^L_a + grad rho^L_b) . r_ab / 2,
+with grad rho^L the renormalised gradient of ``density_gradient``, exact for a linear
+field also where the kernel support is cut by a wall or a free surface. Eq. 4 and the
+Fourtakas form diffuse a non-hydrostatic gradient there: beside a wall (where no wall
+particle takes part in eq. 4) a pressure gradient dp/dn loses density at a rate of
+about delta c0 dp/dn / c0^2, whatever h, which in an impact is hundreds of kPa/s.
 
 The volume form of eq. 3 is used for every pair, boundaries included, so a wall particle
 feels an approaching air particle as much as a water particle of the same volume.
 """
 from __future__ import annotations
+
+import jax.numpy as jnp
+
+from sph2p_jax import kernel, neighbours
 
 
 def hydrostatic_density_difference(rho0, B, gamma, g_dot_r):
@@ -46,3 +58,52 @@ def pair_terms(*, rho_a, rho_b, vol_a, vol_b, F, ur, r2, inv_d, cbar, diffuse, d
   k = 2.0 * delta * h * cbar * F * r2 * inv_d * diffuse          # eq. 4
   return (to_a + vol_b * k * (rho_a - rho_b - rho_hydro),
           to_b + vol_a * k * (rho_b - rho_a - rho_hydro_ba))
+
+
+def density_gradient(per: dict, pairs, layout: str, n: int, physics) -> tuple:
+  """grad rho^L [d components, each [N]] for the "antuono" diffusion: the renormalised
+  gradient L_a sum_b V_b (rho_b - rho_a) grad_a W_ab, L_a = [sum_b V_b (x_b - x_a)
+  (x) grad_a W_ab]^-1, over the fluid neighbours of a's own phase within 2 h (walls take
+  no part, so L completes a support that a wall or a free surface cuts). Where that
+  matrix is nearly singular (det < DET_MIN: a particle with few neighbours) the
+  gradient is 0 and the pair diffuses as in eq. 4."""
+  d = physics.dim
+  ij = [(i, j) for i in range(d) for j in range(i, d)]
+
+  def sums(A, B, valid):
+    r = tuple(xa - xb for xa, xb in zip(A["x"], B["x"]))
+    r2 = sum(ri * ri for ri in r)
+    same = valid & ~A["bd"] & ~B["bd"] & (A["air"] == B["air"])
+    F = kernel.gradient_factor(r2, physics.h, physics.dim) * (
+        same & (r2 < (kernel.SUPPORT * physics.h) ** 2))
+    VF = B["vol"] * F
+    g = [VF * (B["rho"] - A["rho"]) * ri for ri in r]
+    M = [-VF * r[i] * r[j] for i, j in ij]
+    return g + M
+
+  tot = neighbours.reduce_pairs(per, pairs, layout, n, sums)
+  g, m = tot[:d], dict(zip(ij, tot[d:]))
+  M = lambda i, j: m[(min(i, j), max(i, j))]
+  if d == 1:
+    det = M(0, 0)
+    inv = [[jnp.ones_like(det)]]
+  elif d == 2:
+    det = M(0, 0) * M(1, 1) - M(0, 1) ** 2
+    inv = [[M(1, 1), -M(0, 1)], [-M(0, 1), M(0, 0)]]
+  else:
+    cof = lambda i, j: (M((i + 1) % 3, (j + 1) % 3) * M((i + 2) % 3, (j + 2) % 3)
+                        - M((i + 1) % 3, (j + 2) % 3) * M((i + 2) % 3, (j + 1) % 3))
+    inv = [[cof(j, i) for j in range(3)] for i in range(3)]
+    det = sum(M(0, j) * cof(0, j) for j in range(3))
+  ok = det > DET_MIN
+  scale = jnp.where(ok, 1.0 / jnp.where(ok, det, 1.0), 0.0)
+  return tuple(scale * sum(inv[i][j] * g[j] for j in range(d)) for i in range(d))
+
+
+DET_MIN = 0.05   # det of the renormalisation matrix (1 with a full kernel support)
+
+
+def linear_density_difference(grad_a: tuple, grad_b: tuple, r: tuple):
+  """(grad rho^L_a + grad rho^L_b) . r_ab / 2: the part of rho_a - rho_b that the
+  "antuono" diffusion leaves alone (antisymmetric in a, b)."""
+  return 0.5 * sum((ga + gb) * ri for ga, gb, ri in zip(grad_a, grad_b, r))

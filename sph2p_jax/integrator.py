@@ -1,4 +1,4 @@
-"""Verlet time integration with a periodic Euler step (paper eq. 12-14), as lax.scan chunks.
+"""Time integration (paper eq. 12-14, or the Symplectic scheme), as lax.scan chunks.
 
 Verlet (eq. 12):  v^{n+1} = v^{n-1} + 2 dt a^n,  rho^{n+1} = rho^{n-1} + 2 dt D^n
                   (with a variable step the leap spans dt_{n-1} + dt_n instead of 2 dt,
@@ -7,6 +7,16 @@ Euler (eq. 13), every ``verlet_steps`` steps (and at step 0):
                   v^{n+1} = v^n + dt a^n,        rho^{n+1} = rho^n + dt D^n
 Both:             r^{n+1} = r^n + dt v^n + dt^2 a^n / 2 (+ the particle shift of
                   shifting.py where physics.shifting is on, from the step's rates)
+Symplectic (``time.scheme = "symplectic"``; DualSPHysics' Symplectic, the kick-drift-kick
+predictor-corrector of Monaghan 2005 / Gomez-Gesteira et al. 2012), two rate evaluations
+a step, with rates a^n, D^n at the start and a^{n+1/2}, D^{n+1/2} at the half step:
+  predictor       r^{n+1/2} = r^n + dt v^n / 2,  v^{n+1/2} = v^n + dt a^n / 2,
+                  rho^{n+1/2} = rho^n + dt D^n / 2
+  corrector       v^{n+1} = v^n + dt a^{n+1/2},  rho^{n+1} = rho^n + dt D^{n+1/2},
+                  r^{n+1} = r^n + dt (v^n + v^{n+1}) / 2
+It has no leapfrog parasitic mode, so a damping term (viscosity, density diffusion) damps
+instead of feeding that mode (eq. 12 amplifies it; the Euler step of eq. 13 resets it),
+and its stability reaches omega dt < 2 where the leap over 2 dt reaches omega dt < 1.
 dt = cfl * min(dt_f, dt_cv, dt_v) (eq. 14), recomputed every step from the current rates;
 it is a traced value, so a changing dt never recompiles. dt is clipped so that a chunk
 lands exactly on its target time (the output instants), and it carries no gradient
@@ -17,7 +27,6 @@ the remaining steps are skipped (``lax.cond``), so the state of the first failur
 """
 from __future__ import annotations
 
-import dataclasses
 from typing import Callable
 
 import jax
@@ -36,29 +45,65 @@ def is_euler_step(step, verlet_steps: int):
   return step % verlet_steps == 0
 
 
+def _shift(state, position, d, velocity, dt, physics):
+  """position plus the particle shift of shifting.py (where physics.shifting is on)."""
+  if physics.shifting == "none" or d.grad_c is None:
+    return position
+  shifted = state.kind == FLUID
+  if physics.shifting == "air":
+    shifted = shifted & (state.phase == AIR)
+  return position + shifting.displacement(d.grad_c, d.div_r, d.grad_wall, velocity, dt,
+                                          shifted, physics)
+
+
+def _fix_boundary(state, position, velocity, density, physics):
+  """Wall particles keep their position and zero velocity; their density (evolved only
+  under dbc) stays at least rho0."""
+  boundary = state.kind == BOUNDARY
+  return (jnp.where(boundary[:, None], state.position, position),
+          jnp.where(boundary[:, None], 0.0, velocity),
+          jnp.where(boundary, jnp.maximum(density, physics.rho0_water), density))
+
+
+def _stepped(state, position, velocity, density, dt, physics) -> ParticleState:
+  """state at t^n + dt with the new fields (walls fixed), the n level kept as n-1."""
+  position, velocity, density = _fix_boundary(state, position, velocity, density, physics)
+  return state.replace(position=position, velocity=velocity, density=density,
+                       velocity_prev=state.velocity, density_prev=state.density,
+                       time=state.time + dt, step=state.step + 1,
+                       dt_prev=jnp.asarray(dt, state.dt_prev.dtype))
+
+
 def advance(state: ParticleState, d: Derivatives, dt, physics: Physics) -> ParticleState:
   """One Verlet or Euler update of eq. 12-13 with time step dt [s]."""
   euler = is_euler_step(state.step, physics.verlet_steps)
-  boundary = state.kind == BOUNDARY
   v_base = jnp.where(euler, state.velocity, state.velocity_prev)
   rho_base = jnp.where(euler, state.density, state.density_prev)
   factor = jnp.where(euler, dt, state.dt_prev + dt)
   velocity = v_base + factor * d.accel
   density = rho_base + factor * d.drho_dt
   position = state.position + dt * state.velocity + 0.5 * dt**2 * d.accel
-  if physics.shifting != "none" and d.grad_c is not None:   # rates from rhs carry it
-    shifted = state.kind == FLUID
-    if physics.shifting == "air":
-      shifted = shifted & (state.phase == AIR)
-    position = position + shifting.displacement(d.grad_c, d.div_r, d.grad_wall,
-                                                state.velocity, dt, shifted, physics)
-  velocity = jnp.where(boundary[:, None], 0.0, velocity)
-  position = jnp.where(boundary[:, None], state.position, position)
-  density = jnp.where(boundary, jnp.maximum(density, physics.rho0_water), density)
+  position = _shift(state, position, d, state.velocity, dt, physics)
+  return _stepped(state, position, velocity, density, dt, physics)
+
+
+def symplectic_half(state: ParticleState, d: Derivatives, dt, physics: Physics):
+  """The predictor: the state at t^n + dt/2 from the rates at t^n."""
+  position, velocity, density = _fix_boundary(
+      state, state.position + 0.5 * dt * state.velocity,
+      state.velocity + 0.5 * dt * d.accel, state.density + 0.5 * dt * d.drho_dt, physics)
   return state.replace(position=position, velocity=velocity, density=density,
-                       velocity_prev=state.velocity, density_prev=state.density,
-                       time=state.time + dt, step=state.step + 1,
-                       dt_prev=jnp.asarray(dt, state.dt_prev.dtype))
+                       time=state.time + 0.5 * dt)
+
+
+def symplectic_advance(state: ParticleState, half: ParticleState, d_half: Derivatives,
+                       dt, physics: Physics) -> ParticleState:
+  """The corrector: t^n -> t^n + dt from the rates at the half step."""
+  velocity = state.velocity + dt * d_half.accel
+  density = state.density + dt * d_half.drho_dt
+  position = state.position + 0.5 * dt * (state.velocity + velocity)
+  position = _shift(state, position, d_half, half.velocity, dt, physics)
+  return _stepped(state, position, velocity, density, dt, physics)
 
 
 def step(state: ParticleState, nbrs, hl, physics: Physics, search,
@@ -73,7 +118,14 @@ def step(state: ParticleState, nbrs, hl, physics: Physics, search,
   d = rhs(state, nbrs.idx, physics, search.format)
   dt_cfl = lax.stop_gradient(physics.cfl * d.dt_max)
   dt = jnp.minimum(dt_cfl, lax.stop_gradient(hl.t_target - state.time))
-  new = advance(state, d, dt, physics)
+  if physics.scheme == "symplectic":
+    # the half step uses the lists of t^n: it moves particles by dt v / 2, well inside
+    # the skin that the next step's update checks
+    half = symplectic_half(state, d, dt, physics)
+    new = symplectic_advance(state, half, rhs(half, nbrs.idx, physics, search.format),
+                             dt, physics)
+  else:
+    new = advance(state, d, dt, physics)
   hl = health_mod.check(hl, new, dt_cfl, limits, physics, t_prev=state.time)
   return new, nbrs, hl
 

@@ -171,3 +171,32 @@ def pair_set(nbrs, position=None, cutoff: float | None = None) -> set:
     close = np.sum((x[a] - x[b]) ** 2, axis=-1) < cutoff**2
     a, b = a[close], b[close]
   return set(zip(np.minimum(a, b).tolist(), np.maximum(a, b).tolist()))
+
+
+def reduce_pairs(per: dict, pairs, layout: str, n: int, fn: Callable) -> list:
+  """Per-particle sums over the listed pairs, in any of the three layouts.
+
+  per: per-particle fields (arrays [N] or tuples of [N] components); fn(A, B, valid)
+  -> a list of arrays, what side B adds to side A, where A and B hold the gathered
+  fields of the two sides (any leading shape) and valid masks padding. Returns the list
+  of [N] sums: for "dense" over each row, for "sparse" onto the first index, for
+  "ordered_sparse" onto both (fn evaluated once in each direction).
+  """
+  def take(idx):
+    return {k: (tuple(c[idx] for c in v) if isinstance(v, tuple) else v[idx])
+            for k, v in per.items()}
+
+  if layout == "dense":
+    valid = pairs < n
+    A = {k: (tuple(c[:, None] for c in v) if isinstance(v, tuple) else v[:, None])
+         for k, v in per.items()}
+    return [jnp.sum(c, axis=1) for c in fn(A, take(jnp.where(valid, pairs, 0)), valid)]
+  a, b = pairs[0], pairs[1]
+  valid = (a < n) & (b < n)
+  a, b = jnp.where(valid, a, 0), jnp.where(valid, b, 0)
+  A, B = take(a), take(b)
+  out = [jax.ops.segment_sum(c, a, num_segments=n) for c in fn(A, B, valid)]
+  if layout == "ordered_sparse":
+    out = [o + jax.ops.segment_sum(c, b, num_segments=n)
+           for o, c in zip(out, fn(B, A, valid))]
+  return out

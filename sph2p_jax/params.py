@@ -33,11 +33,13 @@ class Physics:
     dim; h m; two_phase (False: no gas term is compiled); pressure_form
     ("interface": (p_a + p_b)/(rho_a rho_b), "printed": p_a/rho_a^2 + p_b/rho_b^2);
     verlet_steps (an Euler step every so many steps, eq. 13); diffusion ("molteni": the
-    paper's eq. 4; "fourtakas": eq. 4 without its hydrostatic part, DualSPHysics' default);
-    wall_model ("dbc" or "mirror") and wall_slip ("no_slip" or "free_slip"), see walls.py;
+    paper's eq. 4; "fourtakas": eq. 4 without its hydrostatic part, DualSPHysics' default;
+    "antuono": without its linear part, continuity.py);
+    wall_model ("mirror", "adami" or "dbc") and wall_slip ("no_slip" or "free_slip"), see walls.py;
     shifting ("none", "air" or "all": which fluid particles shift, shifting.py);
     viscosity_form ("monaghan": approaching pairs only; "all_pairs": every pair, the
-    viscous term of delta-SPH; momentum.py).
+    viscous term of delta-SPH; momentum.py); scheme ("verlet": eq. 12-13; "symplectic":
+    DualSPHysics' Symplectic predictor-corrector; integrator.py).
   """
   gravity: jax.Array
   rho0_water: jax.Array
@@ -66,6 +68,7 @@ class Physics:
   wall_slip: str = dataclasses.field(metadata=dict(static=True), default="free_slip")
   shifting: str = dataclasses.field(metadata=dict(static=True), default="none")
   viscosity_form: str = dataclasses.field(metadata=dict(static=True), default="all_pairs")
+  scheme: str = dataclasses.field(metadata=dict(static=True), default="verlet")
 
   def replace(self, **changes) -> "Physics":
     return dataclasses.replace(self, **changes)
@@ -95,7 +98,8 @@ def make_physics(*, dim: int, dp: float, gravity, water_depth: float,
                  verlet_steps: int = 40, diffusion: str = "fourtakas",
                  wall_model: str = "mirror", wall_slip: str = "free_slip",
                  shifting: str = "none", shifting_coef: float = 2.0,
-                 viscosity_form: str = "all_pairs", dtype=jnp.float32) -> Physics:
+                 viscosity_form: str = "all_pairs", scheme: str = "verlet",
+                 dtype=jnp.float32) -> Physics:
   """Resolves the paper's rules (h = h_factor dp, c_l, equal-B c_g) into a Physics.
 
   c_air_ratio: None for the paper's equal-B air (c_air = 12.45 c_water at the default
@@ -109,6 +113,8 @@ def make_physics(*, dim: int, dp: float, gravity, water_depth: float,
   if viscosity_form not in choices.VISCOSITY_FORMS:
     raise ValueError(f"viscosity_form must be one of {choices.VISCOSITY_FORMS}, "
                      f"got {viscosity_form!r}")
+  if scheme not in choices.TIME_SCHEMES:
+    raise ValueError(f"scheme must be one of {choices.TIME_SCHEMES}, got {scheme!r}")
   if wall_model not in walls.MODELS:
     raise ValueError(f"wall_model must be one of {walls.MODELS}, got {wall_model!r}")
   if wall_slip not in walls.SLIPS:
@@ -147,4 +153,4 @@ def make_physics(*, dim: int, dp: float, gravity, water_depth: float,
       h=float(h_factor * dp), two_phase=bool(two_phase),
       pressure_form=pressure_form, verlet_steps=int(verlet_steps), diffusion=diffusion,
       wall_model=wall_model, wall_slip=wall_slip, shifting=shifting,
-      viscosity_form=viscosity_form)
+      viscosity_form=viscosity_form, scheme=scheme)

@@ -8,9 +8,11 @@ receives. "dense" ([N, K]): row a lists a's neighbours and rates are row sums, s
 scatter is needed, at the price of evaluating each pair twice.
 
 Walls are fixed particles; what a fluid-wall pair computes is the wall model's
-(walls.py: "mirror", the generalised wall of Adami et al. 2012, or "dbc", dynamic
-boundary particles whose density evolves by eq. 3 and whose pressure is the water EOS).
-Walls receive no acceleration.
+(walls.py: "mirror" and "adami", the generalised wall of Adami et al. 2012 per neighbour
+or per wall particle, or "dbc", dynamic boundary particles whose density evolves by eq. 3
+and whose pressure is the water EOS). Walls receive no acceleration. The adami wall
+pressure and the "antuono" density gradient (continuity.py) are sums over the pairs,
+taken in a pass before the rates.
 """
 from __future__ import annotations
 
@@ -122,6 +124,10 @@ def pair_sums(state, fields, pairs, physics: Physics, layout: str):
   on, then grad C [d], div r and grad C_wall [d], [N, 2 + 3 d]) and max |mu|."""
   n = state.n
   per = _per_particle(state, fields)
+  if physics.wall_model == "adami":      # the wall pressure from the fluid (walls.py)
+    per.update(walls.adami_pressure(per, pairs, physics, layout, n))
+  if physics.diffusion == "antuono":     # the renormalised density gradient
+    per["grad_rho"] = continuity.density_gradient(per, pairs, layout, n, physics)
   take = lambda idx: jax.tree.map(lambda v: v[idx], per)
   if layout == "dense":
     b = pairs
@@ -221,6 +227,9 @@ def _pair_rates(A: dict, B: dict, valid, physics: Physics, both: bool) -> dict:
     rho_hydro = continuity.hydrostatic_density_difference(
         A["rho0"], A["B"], A["gamma"], g_dot_r)
     rho_hydro_ba = -rho_hydro   # same phase (diffusion acts within a phase only)
+  elif physics.diffusion == "antuono":
+    rho_hydro = continuity.linear_density_difference(A["grad_rho"], B["grad_rho"], r)
+    rho_hydro_ba = -rho_hydro
   drho_a, drho_b = continuity.pair_terms(
       rho_a=rho_a, rho_b=rho_b, vol_a=vol_a, vol_b=vol_b, F=F, ur=ur, r2=r2, inv_d=inv_d,
       cbar=cbar, diffuse=diffuse, delta=physics.delta, h=h,

@@ -106,7 +106,7 @@ def build(cfg: dict) -> Scene:
       verlet_steps=cfg["time"]["verlet_steps"], diffusion=ph["diffusion"],
       wall_model=cfg["walls"]["model"], wall_slip=cfg["walls"]["slip"],
       shifting=ph["shifting"], shifting_coef=ph["shifting_coef"],
-      viscosity_form=ph["viscosity_form"], dtype=dtype)
+      viscosity_form=ph["viscosity_form"], scheme=cfg["time"]["scheme"], dtype=dtype)
 
   rho_w, rho_a = ph["rho0"], ph["rho0_air"]
   height = tank[up]

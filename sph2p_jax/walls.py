@@ -19,6 +19,16 @@ mirror  the generalised wall of Adami, Hu & Adams (2012), evaluated per neighbou
         itself (air as air, water as water), with no gap: the wall layers complete the
         kernel support with the pressure the fluid has. A wall particle's own density is
         not used and does not evolve; its reported pressure is p_background.
+adami   the generalised wall of Adami, Hu & Adams (2012) as they wrote it (and as
+        TrixiParticles' AdamiPressureExtrapolation evaluates it): each wall particle w
+        takes one pressure per phase, the Shepard average of the fluid of that phase
+        around it carried to w hydrostatically,
+            p_w = sum_f [p_f + rho_f g . (x_w - x_f)] W_wf / sum_f W_wf   (eq. 27)
+        and a fluid particle meets w with the p_w of its own phase (with the mirror
+        pressure above where w has no fluid of that phase within 2 h), and otherwise as
+        under mirror (a's density, sound speed, EOS, zero velocity, volume V_w). The
+        wall pressure is then a smooth field along the wall, shared by the fluid
+        particles beside it, where mirror lets each particle see its own.
 
 ``walls.slip`` chooses whether the artificial viscosity acts between fluid and wall
 (``slip``). Both models keep the wall's normal velocity zero through eq. 3.
@@ -27,7 +37,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from sph2p_jax import choices
+from sph2p_jax import choices, kernel, neighbours
 
 MODELS = choices.WALL_MODELS
 SLIPS = choices.WALL_SLIPS
@@ -40,6 +50,37 @@ def slip(viscous_term, fluid_pair, physics):
   if physics.wall_slip == "no_slip":
     return viscous_term
   return jnp.where(fluid_pair, viscous_term, 0.0)
+
+
+def adami_pressure(per: dict, pairs, physics, layout: str, n: int) -> dict:
+  """Each particle's Adami wall pressure per phase (used on wall particles only):
+  {"p_wall": [N] Pa, "has_wall": [N] bool} from the water and, two-phase, also
+  "p_wall_air", "has_wall_air" from the air (eq. 27 above, W-weighted Shepard sums over
+  the fluid neighbours within 2 h).
+
+  per: the per-particle fields of rhs._per_particle; pairs and layout as rhs.rhs.
+  """
+  def sums(W: dict, F: dict, valid):
+    """(num, den) that fluid side F adds to wall side W, per phase."""
+    r2 = sum((xw - xf) ** 2 for xw, xf in zip(W["x"], F["x"]))
+    w = kernel.value(kernel.safe_sqrt(r2), physics.h, physics.dim)
+    w = w * (valid & W["bd"] & ~F["bd"] & (r2 < (kernel.SUPPORT * physics.h) ** 2))
+    g_dot = sum(physics.gravity[i] * (xw - xf)
+                for i, (xw, xf) in enumerate(zip(W["x"], F["x"])))
+    pw = F["p"] + F["rho"] * g_dot
+    phases = [~F["air"], F["air"]] if physics.two_phase else [True]
+    out = []
+    for ph in phases:
+      wp = jnp.where(ph, w, 0.0)
+      out += [wp * pw, wp]
+    return out
+
+  tot = neighbours.reduce_pairs(per, pairs, layout, n, sums)
+  tiny = jnp.finfo(tot[1].dtype).tiny
+  out = {"p_wall": tot[0] / jnp.maximum(tot[1], tiny), "has_wall": tot[1] > 0}
+  if physics.two_phase:
+    out.update(p_wall_air=tot[2] / jnp.maximum(tot[3], tiny), has_wall_air=tot[3] > 0)
+  return out
 
 
 def mirror_pressure(p_fluid, rho_fluid, g_dot_r):
@@ -65,6 +106,20 @@ def seen_by_fluid(A: dict, B: dict, g_dot_r, physics) -> tuple[dict, dict]:
   return (_mirror(A, B, wall_a, -g_dot_r), _mirror(B, A, wall_b, g_dot_r))
 
 
+def _wall_pressure(wall: dict, fluid: dict, g_dot_r):
+  """The pressure the fluid side meets at the wall side: the mirror pressure, or under
+  adami (where ``wall`` carries "p_wall") the wall's pressure for the fluid's phase."""
+  p = mirror_pressure(fluid["p"], fluid["rho"], g_dot_r)
+  if "p_wall" not in wall:
+    return p
+  if "p_wall_air" in wall:
+    p_w = jnp.where(fluid["air"], wall["p_wall_air"], wall["p_wall"])
+    has = jnp.where(fluid["air"], wall["has_wall_air"], wall["has_wall"])
+  else:
+    p_w, has = wall["p_wall"], wall["has_wall"]
+  return jnp.where(has, p_w, p)
+
+
 def _mirror(wall: dict, fluid: dict, where, g_dot_r) -> dict:
   """``wall``'s fields replaced, where ``where``, by the mirror of ``fluid``.
 
@@ -77,7 +132,7 @@ def _mirror(wall: dict, fluid: dict, where, g_dot_r) -> dict:
       "rho": pick(fluid["rho"], wall["rho"]),
       "inv_rho": pick(fluid["inv_rho"], wall["inv_rho"]),
       "m": pick(fluid["rho"] * vol, wall["m"]),
-      "p": pick(mirror_pressure(fluid["p"], fluid["rho"], g_dot_r), wall["p"]),
+      "p": pick(_wall_pressure(wall, fluid, g_dot_r), wall["p"]),
       "c0": pick(fluid["c0"], wall["c0"]),
       "rho0": pick(fluid["rho0"], wall["rho0"]),
       "gamma": pick(fluid["gamma"], wall["gamma"]),

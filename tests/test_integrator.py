@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from sph2p_jax import driver, health, neighbours
-from sph2p_jax.integrator import advance, is_euler_step
+from sph2p_jax.integrator import (advance, is_euler_step, symplectic_advance,
+                                  symplectic_half)
 from sph2p_jax.rhs import Derivatives
 from sph2p_jax.state import FLUID, WATER, make_state
 
@@ -14,10 +15,11 @@ def _single_particle(dtype=jnp.float64):
   return make_state([[0.5, 0.5]], [[1.0, 2.0]], [1000.0], [0.4], [WATER], [FLUID], dtype)
 
 
-def test_free_particle_follows_parabola():
+@pytest.mark.parametrize("scheme", ["verlet", "symplectic"])
+def test_free_particle_follows_parabola(scheme):
   """A lone particle under gravity: r(t) = r0 + v0 t + g t^2 / 2 to round-off."""
   st = _single_particle()
-  ph = physics_for(st, two_phase=False)
+  ph = physics_for(st, two_phase=False, scheme=scheme)
   s = neighbours.make_search(st.kind, [0.0, 0.0], [1.0, 1.0], ph.h, 0.1 * ph.h)
   lim = health.Limits(lo=(-10.0, -10.0), hi=(10.0, 10.0))
   sol = driver.simulate(st, ph, 0.3, search=s, limits=lim, every=0.1, chunk=32,
@@ -63,3 +65,26 @@ def test_chunks_land_on_output_times():
                   on_output=lambda t, state, v: seen.append((t, float(state.time))))
   assert [round(t, 10) for t, _ in seen] == [0.0125, 0.025, 0.0375, 0.05]
   assert all(abs(a - b) < 1e-12 for a, b in seen)
+
+
+def test_symplectic_predictor_and_corrector():
+  """The predictor moves to t + dt/2 with the rates of t; the corrector kicks the
+  velocity and density by dt times the half-step rates and drifts by the mean velocity."""
+  st = _single_particle()
+  ph = physics_for(st, two_phase=False, scheme="symplectic")
+  dt = 0.01
+  d0 = Derivatives(jnp.asarray([10.0]), jnp.asarray([[1.0, -1.0]]), jnp.asarray(1.0))
+  half = symplectic_half(st, d0, dt, ph)
+  np.testing.assert_allclose(half.position[0], [0.5 + 0.5 * dt * 1.0, 0.5 + 0.5 * dt * 2.0])
+  np.testing.assert_allclose(half.velocity[0], [1.0 + 0.5 * dt, 2.0 - 0.5 * dt])
+  assert float(half.density[0]) == pytest.approx(1000.0 + 0.5 * dt * 10.0)
+  assert float(half.time) == pytest.approx(0.5 * dt) and int(half.step) == 0
+  d1 = Derivatives(jnp.asarray([-4.0]), jnp.asarray([[3.0, 0.0]]), jnp.asarray(1.0))
+  new = symplectic_advance(st, half, d1, dt, ph)
+  v1 = np.array([1.0 + 3.0 * dt, 2.0])
+  np.testing.assert_allclose(new.velocity[0], v1)
+  np.testing.assert_allclose(new.position[0], np.array([0.5, 0.5]) + 0.5 * dt * (
+      np.array([1.0, 2.0]) + v1))
+  assert float(new.density[0]) == pytest.approx(1000.0 - 4.0 * dt)
+  assert float(new.time) == pytest.approx(dt) and int(new.step) == 1
+  np.testing.assert_allclose(new.velocity_prev, st.velocity)

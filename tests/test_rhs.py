@@ -4,7 +4,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sph2p_jax import kernel, neighbours
+from sph2p_jax import continuity, kernel, neighbours
+from sph2p_jax import rhs as rhs_mod
 from sph2p_jax.rhs import rhs
 from sph2p_jax.state import AIR, BOUNDARY, FLUID
 
@@ -29,7 +30,35 @@ def numpy_rhs(st, ph):
   drho, acc = np.zeros(n), np.zeros_like(x)
   eta2 = 0.01 * h * h
   ad = kernel.normalisation(ph.dim, h)
-  mirror = ph.wall_model == "mirror"
+  mirror = ph.wall_model in ("mirror", "adami")
+  W = lambda r: ad * (1 - 0.5 * np.linalg.norm(r) / h) ** 4 * (2 * np.linalg.norm(r) / h + 1) \
+      if np.linalg.norm(r) < 2 * h else 0.0
+  # adami: each wall particle's pressure per phase, the W-weighted Shepard sum over the
+  # fluid of that phase carried to it hydrostatically (Adami et al. 2012, eq. 27)
+  p_wall = {}
+  if ph.wall_model == "adami":
+    for w in np.flatnonzero(kind == BOUNDARY):
+      for ph_air in (False, True):
+        f = [b for b in range(n) if kind[b] == FLUID and air[b] == ph_air]
+        ws = np.array([W(x[w] - x[b]) for b in f])
+        if ws.sum() > 0:
+          p_wall[w, ph_air] = sum(wi * (p[b] + rho[b] * g @ (x[w] - x[b]))
+                                  for wi, b in zip(ws, f)) / ws.sum()
+  # antuono: the renormalised density gradient of each fluid particle over its own phase
+  grad = np.zeros_like(x)
+  if ph.diffusion == "antuono":
+    for a in np.flatnonzero(kind == FLUID):
+      M, gr = np.zeros((ph.dim, ph.dim)), np.zeros(ph.dim)
+      for b in range(n):
+        r = x[a] - x[b]
+        q = np.linalg.norm(r) / h
+        if b == a or kind[b] != FLUID or phase[b] != phase[a] or q >= 2:
+          continue
+        gW = ad * (-5 * q / h) * (1 - q / 2) ** 3 * r / (q * h)
+        M += np.outer(x[b] - x[a], gW) * m[b] / rho[b]
+        gr += (rho[b] - rho[a]) * gW * m[b] / rho[b]
+      if np.linalg.det(M) > 0.05:
+        grad[a] = np.linalg.solve(M, gr)
   for a in range(n):
     for b in range(n):
       if a == b or (kind[a] == BOUNDARY and kind[b] == BOUNDARY):
@@ -47,6 +76,7 @@ def numpy_rhs(st, ph):
       if mirror and wall:
         rho_b, m_b, v_b = rho[a], rho[a] * m[b] / rho[b], np.zeros_like(v[b])
         p_b, c_b, air_b = p[a] + rho[a] * g @ (x[b] - x[a]), c0[a], air[a]
+        p_b = p_wall.get((b, bool(air[a])), p_b)
       else:
         rho_b, m_b, v_b, p_b, c_b, air_b = rho[b], m[b], v[b], p[b], c0[b], air[b]
       u = v[a] - v_b
@@ -54,6 +84,8 @@ def numpy_rhs(st, ph):
       if kind[a] == FLUID and kind[b] == FLUID and phase[a] == phase[b]:
         if ph.diffusion == "fourtakas":
           rh = rho0[a] ** 2 * (g @ r) / (gam[a] * B[a])
+        elif ph.diffusion == "antuono":
+          rh = 0.5 * (grad[a] + grad[b]) @ r
         else:
           rh = 0.0
         cb = 0.5 * (c0[a] + c0[b])
@@ -96,7 +128,10 @@ def _pairs(st, ph, fmt="ordered_sparse"):
     dict(wall_model="mirror", two_phase=False, pressure_form="printed"),
     dict(viscosity_form="all_pairs"),
     dict(wall_model="mirror", wall_slip="free_slip", viscosity_form="all_pairs",
-         visc_alpha_air=0.01)])
+         visc_alpha_air=0.01),
+    dict(wall_model="adami"), dict(wall_model="adami", two_phase=False),
+    dict(diffusion="antuono"), dict(diffusion="antuono", wall_model="adami",
+                                    two_phase=False)])
 def test_matches_numpy_double_loop(opts):
   st = random_cloud(n=90, seed=5)
   if opts.get("two_phase") is False:
@@ -110,11 +145,12 @@ def test_matches_numpy_double_loop(opts):
   np.testing.assert_allclose(np.asarray(d.accel), acc, atol=1e-9 * np.max(np.abs(acc)), rtol=1e-8)
 
 
-@pytest.mark.parametrize("wall_model", ["dbc", "mirror"])
+@pytest.mark.parametrize("wall_model", ["dbc", "mirror", "adami"])
 @pytest.mark.parametrize("layout", ["sparse", "dense"])
 def test_layouts_agree_with_ordered_sparse(layout, wall_model):
   st = random_cloud(n=200, seed=6)
-  ph = physics_for(st, gas_alpha=1.0, wall_model=wall_model)
+  ph = physics_for(st, gas_alpha=1.0, wall_model=wall_model,
+                   diffusion="antuono" if wall_model == "adami" else "fourtakas")
   d1 = rhs(st, _pairs(st, ph, "ordered_sparse")[0], ph, "ordered_sparse")
   d2 = rhs(st, _pairs(st, ph, layout)[0], ph, layout)
   np.testing.assert_allclose(d1.accel, d2.accel, rtol=1e-10, atol=1e-8)
@@ -219,3 +255,31 @@ def test_viscosity_forms_dissipate_and_all_pairs_damps_receding_pairs(two_phase)
       assert p < 0
     else:
       assert p == 0.0
+
+
+def test_antuono_diffusion_leaves_a_linear_density_field_alone_at_a_cut_support():
+  """A block of water at rest with a linear, non-hydrostatic density field: the
+  renormalised gradient is the field's gradient at every particle, edges and corners
+  included, so the "antuono" diffusion adds nothing; the Fourtakas and Molteni forms
+  diffuse it where the support is cut (the block's edges), as beside a wall."""
+  st = random_cloud(n=144, seed=2, two_phase=False, boundary=False, speed=0.0)
+  grid = (np.stack(np.meshgrid(np.arange(12), np.arange(12), indexing="ij"), -1)
+          .reshape(-1, 2) + 0.5) * 0.02
+  G = np.array([3.0, -2.0])                     # kg/m^4, not hydrostatic
+  st = st.replace(position=jnp.asarray(grid), velocity=jnp.zeros_like(st.velocity),
+                  density=jnp.asarray(1000.0 + grid @ G))
+  pairs, _ = _pairs(st, physics_for(st), "dense")
+  rates = {}
+  for form in ("antuono", "fourtakas", "molteni"):
+    ph = physics_for(st, diffusion=form, gravity=[0.0, 0.0], u_max=2.0)
+    if form == "antuono":
+      per = rhs_mod._per_particle(st, rhs_mod.particle_fields(st, ph))
+      grad = np.stack(continuity.density_gradient(per, pairs, "dense", st.n, ph), -1)
+      np.testing.assert_allclose(grad, np.broadcast_to(G, grad.shape), rtol=1e-9)
+    on = rhs(st, pairs, ph, "dense").drho_dt
+    off = rhs(st, pairs, ph.replace(delta=jnp.asarray(0.0)), "dense").drho_dt
+    rates[form] = np.asarray(on - off)
+  scale = np.abs(rates["molteni"]).max()
+  assert scale > 1.0                             # kg/m^3/s at the block's edges
+  assert np.abs(rates["antuono"]).max() < 1e-9 * scale
+  np.testing.assert_allclose(rates["fourtakas"], rates["molteni"], rtol=1e-12)

@@ -183,10 +183,10 @@ def test_stable_rollout_has_finite_gradients():
 
 # --- density diffusion against the Euler interval --------------------------------------
 
-def _delta_run(delta, verlet_steps):
+def _delta_run(delta, verlet_steps, scheme="verlet"):
   raw = {"scene": {"dp": 0.02, "tank": [0.48, 0.32], "air": True,
                    "water": [{"origin": [0.0, 0.0], "size": [0.16, 0.2]}]},
-         "time": {"t_end": 0.03, "verlet_steps": verlet_steps},
+         "time": {"t_end": 0.03, "verlet_steps": verlet_steps, "scheme": scheme},
          "physics": {"delta": delta},
          "output": {"every": 0.01, "snapshot_every": 0.01}}
   return api.simulate(api.build(config.validate(raw)), 0.03, every=0.01)
@@ -201,3 +201,12 @@ def test_delta_above_its_limit_fails_with_verlet_40_and_runs_with_10():
   assert err.value.diagnostic["time"] < 0.01 and "density" in err.value.diagnostic["cause"]
   ok = _delta_run(0.15, 10)
   assert len(ok.times) == 3
+
+
+def test_symplectic_scheme_runs_delta_where_verlet_fails():
+  """The Symplectic scheme has no leapfrog parasitic mode for the diffusion term to feed:
+  the two-phase start that fails at delta = 0.15 with Verlet every 40 steps runs, at
+  delta = 0.3 too (docs/stability.md)."""
+  for delta in (0.15, 0.3):
+    ok = _delta_run(delta, 40, scheme="symplectic")
+    assert len(ok.times) == 3 and int(ok.health.cause) == 0

@@ -1,9 +1,13 @@
-"""Wall models (walls.py): the still-water reading at a wall sensor, and no gap in a flow."""
+"""Wall models (walls.py): the still-water reading at a wall sensor, no gap in a flow, and
+the adami wall pressure against its definition."""
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sph2p_jax import api, probes
+from sph2p_jax import api, kernel, neighbours, probes, rhs, walls
 from sph2p_jax.state import FLUID, WATER
+
+from helpers import physics_for, random_cloud
 
 DEPTH, P_HEIGHT = 0.6, 0.16
 P_REF = 1000.0 * 9.81 * (DEPTH - P_HEIGHT)       # 4,316 Pa
@@ -19,7 +23,7 @@ def _still_tank(air: bool, model: str, method: str, dp=0.03):
                                    "method": method}]}}
 
 
-@pytest.mark.parametrize("model", ["dbc", "mirror"])
+@pytest.mark.parametrize("model", ["dbc", "mirror", "adami"])
 @pytest.mark.parametrize("air", [False, True])
 def test_still_water_wall_sensor_reads_hydrostatic_pressure(model, air):
   """At rest the sensor on the wall reads rho g (H - y_P) within 2 %, with either
@@ -47,13 +51,14 @@ def _dam_break(model: str, air: bool, dp=0.02, t_end=0.35):
           "time": {"t_end": t_end}}
 
 
-@pytest.mark.parametrize("air", [False, True])
-def test_mirror_wall_keeps_fluid_inside_without_a_gap(air):
+@pytest.mark.parametrize("model,air", [("mirror", False), ("mirror", True),
+                                       ("adami", True)])
+def test_wall_keeps_fluid_inside_without_a_gap(model, air):
   """A dam-break segment that reaches the far wall: every fluid particle stays inside the
   tank (within 0.25 dp of its walls), and the water on the floor and at the impact wall stays within 0.8 dp of them
   (at rest the lattice sits at 0.5 dp; DBC walls hold water about 1.5 h = 2.25 dp off)."""
   dp = 0.02
-  sc = api.build(_dam_break("mirror", air, dp))
+  sc = api.build(_dam_break(model, air, dp))
   sol = api.simulate(sc, probes={}, every=0.05)
   assert int(sol.health.cause) == 0 and sol.times[-1] == pytest.approx(0.35)
   s = sol.state
@@ -69,3 +74,33 @@ def test_mirror_wall_keeps_fluid_inside_without_a_gap(air):
   wall_gap = 0.8 - x[water, 0].max()
   assert floor_gap < 0.8 * dp
   assert wall_gap < 0.8 * dp              # the front has reached the right wall
+
+
+def test_adami_wall_pressure_is_the_shepard_sum_of_each_phase():
+  """walls.adami_pressure per wall particle against eq. 27 written out: a wall beside a
+  water and an air block at rest gets the water's pressure carried to it from the water
+  and the air's from the air, and none where no fluid of that phase is within 2 h."""
+  st = random_cloud(n=150, seed=3)
+  ph = physics_for(st, wall_model="adami")
+  fields = rhs.particle_fields(st, ph)
+  per = rhs._per_particle(st, fields)
+  s = neighbours.make_search(
+      st.kind, np.asarray(st.position).min(0), np.asarray(st.position).max(0), ph.h,
+      0.1 * ph.h, fmt="dense")
+  out = walls.adami_pressure(per, s.allocate(st.position).idx, ph, "dense", st.n)
+  x, p, rho = np.asarray(st.position), np.asarray(fields.pressure), np.asarray(st.density)
+  kind, air = np.asarray(st.kind), np.asarray(st.phase) == 1
+  g = np.asarray(ph.gravity)
+  checked = 0
+  for w in np.flatnonzero(kind == 1):
+    for phase_air, key, has in ((False, "p_wall", "has_wall"),
+                                (True, "p_wall_air", "has_wall_air")):
+      f = np.flatnonzero((kind == 0) & (air == phase_air))
+      r = np.linalg.norm(x[f] - x[w], axis=1)
+      wt = np.asarray(kernel.value(jnp.asarray(r), ph.h, 2)) * (r < 2 * ph.h)
+      assert bool(out[has][w]) == (wt.sum() > 0)
+      if wt.sum() > 0:
+        ref = np.sum(wt * (p[f] + rho[f] * ((x[w] - x[f]) @ g))) / wt.sum()
+        assert float(out[key][w]) == pytest.approx(ref, rel=1e-9, abs=1e-9)
+        checked += 1
+  assert checked > 10
