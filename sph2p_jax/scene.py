@@ -2,12 +2,8 @@
 
 Fluid particles sit on the lattice (k + 1/2) dp inside the tank [0, tank]; water fills
 the water blocks, air (when ``scene.air``) the rest. Walls are ``boundary_layers`` layers
-of wall particles outside the tank on every side (the top too when ``scene.lid``),
-spaced dp from the tank's own surfaces: where a tank side is not a whole number of dp
-(Zhou at dp = 0.03: 3.22 m = 107.3 dp) the fluid lattice holds the whole spacings that
-fit (107) and the far wall still stands at 3.22 m, so the geometry and a sensor on the
-wall are where the scene says (a lattice rounded to 3.21 m had put P inside the wall).
-Masses are rho0 dp^dim of the particle's phase (walls: water's rho0).
+of dynamic boundary particles outside the tank on every side (the top too when
+``scene.lid``). Masses are rho0 dp^dim of the particle's phase (walls: water's rho0).
 With ``scene.hydrostatic`` densities start in hydrostatic balance via the inverse EOS:
 water p = rho_w |g| (S(x) - y) + rho_a |g| (H - S(x)) with S(x) the top of the water
 column at x, air p = rho_a |g| (H - y) (H the tank height); walls take the water formula
@@ -67,7 +63,7 @@ def build(cfg: dict) -> Scene:
   dim, dp, layers = sc["dim"], sc["dp"], sc["boundary_layers"]
   tank = np.asarray(sc["tank"], float)
   up = dim - 1
-  n_in = np.maximum(np.floor(tank / dp + 1e-6).astype(int), 1)   # whole spacings that fit
+  n_in = np.maximum(np.round(tank / dp).astype(int), 1)
   pos_in = (_lattice(n_in) + 0.5) * dp
 
   in_water = np.zeros(pos_in.shape[0], bool)
@@ -81,8 +77,6 @@ def build(cfg: dict) -> Scene:
   n_out = n_in + 2 * layers
   k = _lattice(n_out) - layers
   wall_pos = (k + 0.5) * dp
-  # the far walls start at the tank's surface, not at the end of the fluid lattice
-  wall_pos = np.where(k >= n_in, wall_pos + (tank - n_in * dp), wall_pos)
   outside = np.any((k < 0) | (k >= n_in), axis=1)
   if not sc["lid"]:
     outside &= k[:, up] < n_in[up]

@@ -80,22 +80,3 @@ def test_default_float32_as_users_run_it_matches_float64():
   # and falling as the release wave passes (measured 0.86 rho g 0.16 m at 2.5 ms with
   # c_coef 20; the wave runs at c0, so a softer water reads more of the rest pressure)
   assert 0.75 * 1000.0 * 9.81 * 0.16 < p[0] < 1000.0 * 9.81 * 0.16 and np.all(np.diff(p) < 0)
-
-
-def test_far_walls_stand_at_the_tank_size_when_it_is_not_whole_spacings():
-  """Zhou at dp = 0.03: 3.22 m is 107.3 spacings. The fluid holds 107 columns and the
-  right wall's first layer sits 0.5 dp outside 3.22 m (not 3.21 m), so the tank and a
-  sensor on its wall are where the scene says; the left wall is unchanged."""
-  sc = api.build({"scene": {"dp": 0.03, "tank": [3.22, 1.0], "air": True,
-                                   "water": [{"origin": [0.0, 0.0], "size": [1.2, 0.6]}]},
-                  "time": {"t_end": 0.1}})
-  x = np.asarray(sc.state.position)
-  wall = np.asarray(sc.state.kind) == BOUNDARY
-  fluid = ~wall
-  band = wall & (x[:, 1] > 0.0) & (x[:, 1] < 1.0)
-  assert x[band & (x[:, 0] > 3.0), 0].min() == pytest.approx(3.22 + 0.015, abs=1e-5)
-  assert x[band & (x[:, 0] < 0.5), 0].max() == pytest.approx(-0.015, abs=1e-5)
-  lid = wall & (x[:, 0] > 0.0) & (x[:, 0] < 3.22) & (x[:, 1] > 0.5)
-  assert x[lid, 1].min() == pytest.approx(1.0 + 0.015, abs=1e-5)
-  assert x[fluid, 0].max() == pytest.approx(3.195, abs=1e-5)     # 107 columns
-  assert np.all((x[fluid] > 0.0) & (x[fluid] < [3.22, 1.0]))
