@@ -32,6 +32,7 @@ import numpy as np
 from sph2p_jax import choices, kernel
 from sph2p_jax.params import Physics
 from sph2p_jax.rhs import particle_fields
+from sph2p_jax.scene import built_tank
 from sph2p_jax.state import AIR, FLUID, WATER
 
 PRESSURE_METHODS = choices.PRESSURE_METHODS
@@ -170,19 +171,34 @@ def front_probe(length: float, dp: float, min_particles: int = 3):
   return fn
 
 
+def on_built_wall(point, tank, built):
+  """A point that lies on a face of the tank as the scene gives it, moved onto that face
+  as the lattice builds it (scene.built_tank): a sensor on the wall stays on the wall
+  (Zhou at dp = 0.03: P at x = 3.22 m reads at 3.21 m, where the wall is built, not
+  1 cm inside it). Other coordinates are kept."""
+  p = np.asarray(point, float).copy()
+  tank, built = np.asarray(tank, float), np.asarray(built, float)
+  tol = 1e-9 * max(tank.max(), 1.0)
+  on_face = np.abs(p - tank) <= tol
+  p[on_face] = built[on_face]
+  return p
+
+
 def from_config(cfg: dict, physics: Physics) -> dict:
-  """The probes of a scene config: name -> fn(state)."""
+  """The probes of a scene config: name -> fn(state), on the tank as it is built."""
   sc, pr = cfg["scene"], cfg["probes"]
   tank = np.asarray(sc["tank"], float)
+  built = built_tank(tank, sc["dp"])
   out = {}
-  amb = ambient_point(tank, physics) if sc["air"] else None
+  amb = ambient_point(built, physics) if sc["air"] else None
   for p in pr["pressure"]:
     method = p["method"]
-    pt = p["point"] if method == "extrapolated" else wall_offset_point(p["point"], tank,
-                                                                      physics.h)
+    pt = on_built_wall(p["point"], tank, built)
+    if method != "extrapolated":
+      pt = wall_offset_point(pt, built, physics.h)
     out[p["name"]] = pressure_probe(pt, physics, amb, method, p["clip_negative"])
   for p in pr["level"]:
-    out[p["name"]] = level_probe(p["x"], tank[-1], sc["dp"], physics)
+    out[p["name"]] = level_probe(p["x"], built[-1], sc["dp"], physics)
   for p in pr["front"]:
-    out[p["name"]] = front_probe(tank[0], sc["dp"], p["min_particles"])
+    out[p["name"]] = front_probe(built[0], sc["dp"], p["min_particles"])
   return out

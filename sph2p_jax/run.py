@@ -19,6 +19,7 @@ import numpy as np
 
 from sph2p_jax import api, checkpoint, config as config_mod, health, metrics, output, probes
 from sph2p_jax import driver as simulate_mod
+from sph2p_jax import scene as scene_mod
 from sph2p_jax.state import counts
 
 # What may differ between a checkpoint's config and the resumed run's (DIR/config.toml
@@ -204,7 +205,9 @@ def _execute(cfg: dict, out_dir: str, progress: bool, ck: dict | None) -> dict:
       bar.refresh()
 
   summary = {"status": "running", "particles": counts(scene.state),
-             "neighbour_method": search.method}
+             "neighbour_method": search.method,
+             "tank_built_m": [round(float(v), 12) for v in
+                              scene_mod.built_tank(cfg["scene"]["tank"], cfg["scene"]["dp"])]}
   if ck is None and out["snapshots"]:
     writer.snapshot(0.0, 0, output.snapshot_arrays(scene.state, scene.physics))
   try:

@@ -1,7 +1,10 @@
 """Scene building: a validated config -> particles, parameters and domain (host side).
 
 Fluid particles sit on the lattice (k + 1/2) dp inside the tank [0, tank]; water fills
-the water blocks, air (when ``scene.air``) the rest. Walls are ``boundary_layers`` layers
+the water blocks, air (when ``scene.air``) the rest. The tank is built on whole spacings
+(``built_tank``: each side rounded to a multiple of dp, as DualSPHysics' and
+TrixiParticles' lattices do; Zhou at dp = 0.03 is 3.21 x 0.99 m), and the probes put a
+sensor that the scene sets on a tank wall on the wall that is built (probes.py). Walls are ``boundary_layers`` layers
 of dynamic boundary particles outside the tank on every side (the top too when
 ``scene.lid``). Masses are rho0 dp^dim of the particle's phase (walls: water's rho0).
 With ``scene.hydrostatic`` densities start in hydrostatic balance via the inverse EOS:
@@ -57,13 +60,23 @@ def _water_top(x, blocks, up: int):
   return top
 
 
+def _spacings(tank, dp) -> np.ndarray:
+  return np.maximum(np.round(np.asarray(tank, float) / dp).astype(int), 1)
+
+
+def built_tank(tank, dp: float) -> np.ndarray:
+  """The inner tank size [m] that the lattice builds: each side the nearest whole
+  number of spacings dp (at least one)."""
+  return _spacings(tank, dp) * dp
+
+
 def build(cfg: dict) -> Scene:
   """Particles, Physics and Limits for a validated config (see config.validate)."""
   sc, ph = cfg["scene"], cfg["physics"]
   dim, dp, layers = sc["dim"], sc["dp"], sc["boundary_layers"]
   tank = np.asarray(sc["tank"], float)
   up = dim - 1
-  n_in = np.maximum(np.round(tank / dp).astype(int), 1)
+  n_in = _spacings(tank, dp)
   pos_in = (_lattice(n_in) + 0.5) * dp
 
   in_water = np.zeros(pos_in.shape[0], bool)

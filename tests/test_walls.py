@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from sph2p_jax import api, kernel, neighbours, probes, rhs, walls
+from sph2p_jax.scene import built_tank
 from sph2p_jax.state import FLUID, WATER
 
 from helpers import physics_for, random_cloud
@@ -104,3 +105,22 @@ def test_adami_wall_pressure_is_the_shepard_sum_of_each_phase():
         assert float(out[key][w]) == pytest.approx(ref, rel=1e-9, abs=1e-9)
         checked += 1
   assert checked > 10
+
+
+def test_sensor_on_a_tank_wall_follows_the_wall_that_is_built():
+  """A tank side that is not whole spacings is built rounded (0.61 m at dp 0.03 is
+  0.60 m); a sensor the scene puts on that wall reads there, and at rest it reads
+  rho g (H - y_P) within 2 %."""
+  assert list(built_tank([3.22, 1.0], 0.03)) == pytest.approx([3.21, 0.99])
+  assert list(probes.on_built_wall([3.22, 0.16], [3.22, 1.0], [3.21, 0.99])) == \
+      pytest.approx([3.21, 0.16])
+  assert list(probes.on_built_wall([2.0, 1.0], [3.22, 1.0], [3.21, 0.99])) == \
+      pytest.approx([2.0, 0.99])
+  cfg = _still_tank(False, "mirror", "extrapolated")
+  cfg["scene"]["tank"] = [0.61, 0.8]
+  cfg["probes"]["pressure"][0]["point"] = [0.61, P_HEIGHT]
+  cfg["time"]["t_end"] = 0.3
+  sc = api.build(cfg)
+  sol = api.simulate(sc, every=0.05)
+  assert int(sol.health.cause) == 0
+  assert np.asarray(sol.probes["P"])[-3:].mean() == pytest.approx(P_REF, rel=0.02)
