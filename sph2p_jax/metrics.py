@@ -99,6 +99,30 @@ def pressure_metrics(t, p) -> dict:
 
 ZHOU_TANK_LENGTH = 3.22      # [m]
 ZHOU_P_HEIGHT = 0.16         # [m] above the floor, on the impact wall
+BUCHNER_P2_HEIGHT = 0.584    # [m] Buchner's P2, on the impact wall (0.16 + 0.424)
+
+
+def p2_metrics(t, p) -> dict:
+  """RMSE of p* at Buchner's P2 against his data over t* in RMSE_WINDOW (the data start
+  at t* 3.07: the water reaches 0.584 m later)."""
+  ref = data.load("buchner-P2")
+  scale = data.RHO_WATER * data.G * data.H_COLUMN
+  ts, rs = data.nondimensional_time(np.asarray(t)), data.nondimensional_time(ref.t)
+  out = {"rmse_p_star_2.2_7": None}
+  if ts.size and ts.min() <= RMSE_WINDOW[0] and ts.max() >= RMSE_WINDOW[1] - 1e-3:
+    out["rmse_p_star_2.2_7"] = rmse_against(ts, np.asarray(p) / scale, rs,
+                                            ref.value / scale, RMSE_WINDOW)
+  return out
+
+
+def zhou_p2_probe(cfg: dict) -> str | None:
+  """The pressure probe at Buchner's P2 (on the impact wall, 0.584 m up), if any."""
+  tank = cfg["scene"]["tank"]
+  if abs(tank[0] - ZHOU_TANK_LENGTH) > 1e-6:
+    return None
+  return next((p["name"] for p in cfg["probes"]["pressure"]
+               if abs(p["point"][0] - tank[0]) < 1e-6
+               and abs(p["point"][-1] - BUCHNER_P2_HEIGHT) < 1e-3), None)
 
 
 def zhou_gauges(cfg: dict) -> tuple[str | None, dict]:
@@ -119,11 +143,14 @@ def zhou_gauges(cfg: dict) -> tuple[str | None, dict]:
 
 
 def zhou_metrics(times, series: dict, pressure_probe: str | None,
-                 gauges: dict) -> dict:
-  """Metrics for the probes present; gauges maps probe name -> data set (zhou-H1/H2)."""
+                 gauges: dict, p2_probe: str | None = None) -> dict:
+  """Metrics for the probes present; gauges maps probe name -> data set (zhou-H1/H2);
+  p2_probe, the probe at Buchner's P2 (``zhou_p2_probe``)."""
   out = {}
   if pressure_probe and pressure_probe in series:
     out["pressure"] = pressure_metrics(times, series[pressure_probe])
+  if p2_probe and p2_probe in series:
+    out["pressure_P2"] = p2_metrics(times, series[p2_probe])
   for name, ds in gauges.items():
     if name in series:
       ref = data.load(ds)
@@ -132,7 +159,8 @@ def zhou_metrics(times, series: dict, pressure_probe: str | None,
 
 
 TABLE_COLUMNS = ("run", "impact t*", "1st peak p* (t*)", "plateau p*", "2nd peak p* (t*)",
-                 "RMSE [2.2, 7]", "RMSE [2.2, 5.5]", "RMSE H1 [m]", "RMSE S1 [m]",
+                 "RMSE [2.2, 7]", "RMSE [2.2, 5.5]", "RMSE P2 [2.2, 7]", "RMSE H1 [m]",
+                 "RMSE S1 [m]",
                  "max entrapped air [m^2] (t)", "wall s / sim s")
 
 
@@ -149,7 +177,7 @@ def run_metrics(run_dir: str) -> dict:
   series = {k: v for k, v in probes.items() if k != "t"}
   out = {"run": os.path.basename(os.path.normpath(run_dir)), "dp": cfg["scene"]["dp"],
          "air": cfg["scene"]["air"], "gauges": gauges,
-         **zhou_metrics(probes["t"], series, pname, gauges)}
+         **zhou_metrics(probes["t"], series, pname, gauges, zhou_p2_probe(cfg))}
   area = (None, None)
   if cfg["scene"]["air"]:
     for _, path in output.snapshot_files(run_dir):
@@ -185,6 +213,7 @@ def run_table_row(run_dir: str) -> list[str]:
   return [m["run"], fmt(p.get("impact_t_star"), ".2f"),
           pair("first_peak_p_star", "first_peak_t_star"), fmt(p.get("plateau_p_star"), ".2f"),
           pair("second_peak_p_star", "second_peak_t_star"), fmt(p.get("rmse_p_star_2.2_7")),
-          fmt(p.get("rmse_p_star_2.2_5.5")), fmt(level.get("zhou-H1")),
+          fmt(p.get("rmse_p_star_2.2_5.5")),
+          fmt(m.get("pressure_P2", {}).get("rmse_p_star_2.2_7")), fmt(level.get("zhou-H1")),
           fmt(level.get("zhou-H2")),
           "-" if area is None else f"{area:.4f} ({m['entrapped_air_max_t_s']:.2f} s)", cost]

@@ -246,7 +246,8 @@ def _execute(cfg: dict, out_dir: str, progress: bool, ck: dict | None) -> dict:
     series = output.read_probes(out_dir)
     times = series.pop("t")
     if len(times) >= 2 and (pname or gauges):
-      summary["zhou"] = metrics.zhou_metrics(times, series, pname, gauges)
+      summary["zhou"] = metrics.zhou_metrics(times, series, pname, gauges,
+                                             metrics.zhou_p2_probe(cfg))
     output.write_summary(out_dir, summary)
   return summary
 

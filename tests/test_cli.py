@@ -78,18 +78,18 @@ def test_every_output_file_exists(run_dir):
 
 
 def test_probes_csv(probe_rows):
-  assert probe_rows[0] == ["t", "P", "H1", "S1", "front"]
+  assert probe_rows[0] == ["t", "P", "P2", "H1", "S1", "front"]
   body = np.array([[float(x) for x in r] for r in probe_rows[1:]])
-  assert body.shape == (N_ROWS, 5)
+  assert body.shape == (N_ROWS, 6)
   np.testing.assert_allclose(body[:, 0], EVERY * np.arange(1, N_ROWS + 1), rtol=0, atol=1e-9)
   assert np.all(np.isfinite(body))
   # in 0.05 s the front has barely left x = 1.2 m: the gauges at 2.2 m and 2.7 m are dry,
   # and the impact wall feels only the air (|p| << rho g H = 5.9 kPa)
-  front = body[:, 4]
+  front = body[:, 5]
   assert np.all(np.abs(front - 1.2) < 0.06), front
   assert np.all(np.diff(front) >= -1e-6), "the front must not recede while it collapses"
-  np.testing.assert_array_equal(body[:, 2:4], 0.0)
-  assert np.all(np.abs(body[:, 1]) < 500.0), body[:, 1]
+  np.testing.assert_array_equal(body[:, 3:5], 0.0)
+  assert np.all(np.abs(body[:, 1:3]) < 500.0), body[:, 1:3]
 
 
 def test_summary(summary):
@@ -256,10 +256,12 @@ def test_metrics_row_of_a_run_that_reads_the_experiment(tmp_path, capsys):
   cfg = config.load_scene(os.path.join(ROOT, "configs", "zhou1999_two_phase.toml"))
   (tmp_path / "config.toml").write_text(config.to_toml(cfg))
   t = np.arange(0.0, 1.8, 0.005)
-  cols = {"P": data.load("buchner-P1"), "H1": data.load("zhou-H1"), "S1": data.load("zhou-H2")}
+  cols = {"P": data.load("buchner-P1"), "P2": data.load("buchner-P2"),
+          "H1": data.load("zhou-H1"), "S1": data.load("zhou-H2")}
   vals = {k: np.interp(t, s.t, s.value) for k, s in cols.items()}
-  lines = ["t,P,H1,S1,front"] + [",".join(repr(float(v)) for v in (
-      a, vals["P"][i], vals["H1"][i], vals["S1"][i], 0.0)) for i, a in enumerate(t)]
+  lines = ["t,P,P2,H1,S1,front"] + [",".join(repr(float(v)) for v in (
+      a, vals["P"][i], vals["P2"][i], vals["H1"][i], vals["S1"][i], 0.0))
+      for i, a in enumerate(t)]
   (tmp_path / "probes.csv").write_text("\n".join(lines) + "\n")
   assert cli.main(["metrics", str(tmp_path)]) == 0
   out = capsys.readouterr().out.splitlines()
@@ -268,8 +270,9 @@ def test_metrics_row_of_a_run_that_reads_the_experiment(tmp_path, capsys):
   assert float(cells[1]) == pytest.approx(2.49, abs=0.03)        # impact t*
   assert float(cells[3]) == pytest.approx(0.54, abs=0.02)        # plateau p*
   assert float(cells[5]) < 0.02 and float(cells[6]) < 0.02       # RMSE p*
-  assert float(cells[7]) < 0.02 and float(cells[8]) < 0.02       # level RMSE [m]
-  assert cells[9] == "-" and cells[10] == "-"                    # no snapshots, no summary
+  assert float(cells[7]) < 0.02                                  # RMSE p* at P2
+  assert float(cells[8]) < 0.02 and float(cells[9]) < 0.02       # level RMSE [m]
+  assert cells[10] == "-" and cells[11] == "-"                   # no snapshots, no summary
   assert cli.main(["metrics", str(tmp_path / "missing")]) == 2
 
 

@@ -1,10 +1,13 @@
 """metrics.py on synthetic series with known answers."""
 import math
+import os
 
 import numpy as np
 import pytest
 
-from sph2p_jax import data, metrics
+from sph2p_jax import config, data, metrics
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _synthetic(t):
@@ -73,3 +76,19 @@ def test_pressure_metrics_in_si_match_the_nondimensional_ones():
   assert m["plateau_p_star"] == pytest.approx(0.54, abs=0.02)
   assert m["second_peak_t_star"] == pytest.approx(5.83, abs=0.05)
   assert m["impact_time_s"] is not None and m["impact_time_s"] > m["impact_t_star"] * scale_t
+
+
+def test_p2_rmse_against_buchner_p2_and_the_probe_in_the_shipped_scenes():
+  """The P2 metric: zero for Buchner's own series, 0.05 for it offset by p* 0.05; the
+  shipped Zhou scenes carry a probe at P2 that zhou_p2_probe finds."""
+  ref = data.load("buchner-P2")
+  scale = data.RHO_WATER * data.G * data.H_COLUMN
+  t = np.union1d(np.linspace(0.0, 1.8, 361), ref.t)      # the data's samples included
+  p = np.interp(t, ref.t, ref.value, left=0.0, right=ref.value[-1])
+  assert metrics.p2_metrics(t, p)["rmse_p_star_2.2_7"] == pytest.approx(0.0, abs=1e-6)
+  assert metrics.p2_metrics(t, p + 0.05 * scale)["rmse_p_star_2.2_7"] == \
+      pytest.approx(0.05, rel=1e-6)
+  assert metrics.p2_metrics(t[t < 1.0], p[t < 1.0])["rmse_p_star_2.2_7"] is None
+  for name in ("zhou1999_single_phase.toml", "zhou1999_two_phase.toml"):
+    cfg = config.load_scene(os.path.join(ROOT, "configs", name))
+    assert metrics.zhou_p2_probe(cfg) == "P2"
