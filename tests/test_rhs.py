@@ -151,8 +151,9 @@ def test_layouts_agree_with_ordered_sparse(layout, wall_model):
   st = random_cloud(n=200, seed=6)
   ph = physics_for(st, gas_alpha=1.0, wall_model=wall_model,
                    diffusion="antuono" if wall_model == "adami" else "fourtakas")
-  d1 = rhs(st, _pairs(st, ph, "ordered_sparse")[0], ph, "ordered_sparse")
-  d2 = rhs(st, _pairs(st, ph, layout)[0], ph, layout)
+  f = jax.jit(rhs, static_argnums=3)             # eager: 9 s a case, jitted 3 s
+  d1 = f(st, _pairs(st, ph, "ordered_sparse")[0], ph, "ordered_sparse")
+  d2 = f(st, _pairs(st, ph, layout)[0], ph, layout)
   np.testing.assert_allclose(d1.accel, d2.accel, rtol=1e-10, atol=1e-8)
   np.testing.assert_allclose(d1.drho_dt, d2.drho_dt, rtol=1e-10, atol=1e-6)
   np.testing.assert_allclose(d1.dt_max, d2.dt_max, rtol=1e-12)
@@ -276,8 +277,9 @@ def test_antuono_diffusion_leaves_a_linear_density_field_alone_at_a_cut_support(
       per = rhs_mod._per_particle(st, rhs_mod.particle_fields(st, ph))
       grad = np.stack(continuity.density_gradient(per, pairs, "dense", st.n, ph), -1)
       np.testing.assert_allclose(grad, np.broadcast_to(G, grad.shape), rtol=1e-9)
-    on = rhs(st, pairs, ph, "dense").drho_dt
-    off = rhs(st, pairs, ph.replace(delta=jnp.asarray(0.0)), "dense").drho_dt
+    f = jax.jit(rhs, static_argnums=3)
+    on = f(st, pairs, ph, "dense").drho_dt
+    off = f(st, pairs, ph.replace(delta=jnp.asarray(0.0)), "dense").drho_dt
     rates[form] = np.asarray(on - off)
   scale = np.abs(rates["molteni"]).max()
   assert scale > 1.0                             # kg/m^3/s at the block's edges

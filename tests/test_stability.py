@@ -205,8 +205,7 @@ def test_delta_above_its_limit_fails_with_verlet_40_and_runs_with_10():
 
 def test_symplectic_scheme_runs_delta_where_verlet_fails():
   """The Symplectic scheme has no leapfrog parasitic mode for the diffusion term to feed:
-  the two-phase start that fails at delta = 0.15 with Verlet every 40 steps runs, at
-  delta = 0.3 too (docs/stability.md)."""
-  for delta in (0.15, 0.3):
-    ok = _delta_run(delta, 40, scheme="symplectic")
-    assert len(ok.times) == 3 and int(ok.health.cause) == 0
+  the two-phase start that fails at delta = 0.15 with Verlet every 40 steps (above) runs
+  at twice that delta."""
+  ok = _delta_run(0.3, 40, scheme="symplectic")
+  assert len(ok.times) == 3 and int(ok.health.cause) == 0

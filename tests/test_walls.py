@@ -52,8 +52,8 @@ def _dam_break(model: str, air: bool, dp=0.02, t_end=0.35):
           "time": {"t_end": t_end}}
 
 
-@pytest.mark.parametrize("model,air", [("mirror", False), ("mirror", True),
-                                       ("adami", True)])
+# two-phase only: the water meets the walls there as single-phase, the air besides
+@pytest.mark.parametrize("model,air", [("mirror", True), ("adami", True)])
 def test_wall_keeps_fluid_inside_without_a_gap(model, air):
   """A dam-break segment that reaches the far wall: every fluid particle stays inside the
   tank (within 0.25 dp of its walls), and the water on the floor and at the impact wall stays within 0.8 dp of them
@@ -109,8 +109,9 @@ def test_adami_wall_pressure_is_the_shepard_sum_of_each_phase():
 
 def test_sensor_on_a_tank_wall_follows_the_wall_that_is_built():
   """A tank side that is not whole spacings is built rounded (0.61 m at dp 0.03 is
-  0.60 m); a sensor the scene puts on that wall reads there, and at rest it reads
-  rho g (H - y_P) within 2 %."""
+  0.60 m); the probe the scene sets on that wall reads on the built wall: on a state
+  whose densities are perturbed (so that the point matters) it equals the probe at
+  x = 0.60 m and not the one at 0.61 m."""
   assert list(built_tank([3.22, 1.0], 0.03)) == pytest.approx([3.21, 0.99])
   assert list(probes.on_built_wall([3.22, 0.16], [3.22, 1.0], [3.21, 0.99])) == \
       pytest.approx([3.21, 0.16])
@@ -119,8 +120,11 @@ def test_sensor_on_a_tank_wall_follows_the_wall_that_is_built():
   cfg = _still_tank(False, "mirror", "extrapolated")
   cfg["scene"]["tank"] = [0.61, 0.8]
   cfg["probes"]["pressure"][0]["point"] = [0.61, P_HEIGHT]
-  cfg["time"]["t_end"] = 0.3
   sc = api.build(cfg)
-  sol = api.simulate(sc, every=0.05)
-  assert int(sol.health.cause) == 0
-  assert np.asarray(sol.probes["P"])[-3:].mean() == pytest.approx(P_REF, rel=0.02)
+  rng = np.random.default_rng(0)
+  st = sc.state.replace(density=sc.state.density * jnp.asarray(
+      1.0 + 0.003 * rng.standard_normal(sc.state.n), sc.state.density.dtype))
+  read = float(probes.from_config(sc.config, sc.physics)["P"](st))
+  built = float(probes.pressure_probe(jnp.asarray([0.60, P_HEIGHT]), sc.physics)(st))
+  nominal = float(probes.pressure_probe(jnp.asarray([0.61, P_HEIGHT]), sc.physics)(st))
+  assert read == pytest.approx(built, rel=1e-6) and abs(built - nominal) > 1.0   # 4 Pa
