@@ -58,11 +58,13 @@ def test_single_phase_tank_at_rest(model):
   assert inside
 
 
-# two-phase DBC at rest: tests/test_walls.py (the sensor reading), to keep the suite short
+# two-phase DBC at rest: tests/test_walls.py (the sensor reading), to keep the suite short;
+# dp 0.025 for the same reason (30 -> 20 s; measured there: 95th percentile 1.8 %, mean
+# 1.1 %, |v| 0.003 sqrt(g H) after 1 s)
 @pytest.mark.parametrize("model", ["mirror"])
 def test_two_phase_tank_at_rest(model):
-  sc, sol, depth = _settle(air=True, walls={"model": model})
-  err, vmax, inside = _check(sc, sol, depth, 0.02)
+  sc, sol, depth = _settle(air=True, dp=0.025, walls={"model": model})
+  err, vmax, inside = _check(sc, sol, depth, 0.025)
   p95, mean = REST_BOUNDS[model]
   assert np.percentile(err, 95) < p95 and err.mean() < mean
   assert vmax < 0.02

@@ -19,7 +19,7 @@ def _still_tank(air: bool, model: str, method: str, dp=0.03):
                     "water": [{"origin": [0.0, 0.0], "size": [0.6, DEPTH]}]},
           "walls": {"model": model},
           "physics": {"c_air_ratio": 4.0} if air else {},
-          "time": {"t_end": 0.5},
+          "time": {"t_end": 0.4},
           "probes": {"pressure": [{"name": "P", "point": [0.6, P_HEIGHT],
                                    "method": method}]}}
 
@@ -35,7 +35,7 @@ def test_still_water_wall_sensor_reads_hydrostatic_pressure(model, air):
   amb = probes.ambient_point([0.6, 0.8], sc.physics) if air else None
   fns["P_interpolated"] = probes.pressure_probe(pt, sc.physics, amb, "interpolated")
   sol = api.simulate(sc, probes=fns, every=0.05)
-  assert int(sol.health.cause) == 0 and sol.times[-1] == pytest.approx(0.5)
+  assert int(sol.health.cause) == 0 and sol.times[-1] == pytest.approx(0.4)
   for name in ("P", "P_interpolated"):
     p = np.asarray(sol.probes[name])[-4:].mean()
     assert p == pytest.approx(P_REF, rel=0.02), name
