@@ -4,9 +4,9 @@ Fluid particles sit on the lattice (k + 1/2) dp inside the tank [0, tank]; water
 the water blocks, air (when ``scene.air``) the rest. The tank is built on whole spacings
 (``built_tank``: each side rounded to a multiple of dp, as DualSPHysics' and
 TrixiParticles' lattices do; Zhou at dp = 0.03 is 3.21 x 0.99 m), and the probes put a
-sensor that the scene sets on a tank wall on the wall that is built (probes.py). Walls are ``boundary_layers`` layers
-of dynamic boundary particles outside the tank on every side (the top too when
-``scene.lid``). Masses are rho0 dp^dim of the particle's phase (walls: water's rho0).
+sensor that the scene sets on a tank wall on the wall that is built (probes.py). Walls
+are ``boundary_layers`` layers of wall particles outside the tank on every side (the top
+too when ``scene.lid``). Masses are rho0 dp^dim of the particle's phase (walls: water's rho0).
 With ``scene.hydrostatic`` densities start in hydrostatic balance via the inverse EOS:
 water p = rho_w |g| (S(x) - y) + rho_a |g| (H - S(x)) with S(x) the top of the water
 column at x, air p = rho_a |g| (H - y) (H the tank height); walls take the water formula

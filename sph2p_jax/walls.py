@@ -31,7 +31,7 @@ adami   the generalised wall of Adami, Hu & Adams (2012) as they wrote it (and a
         particles beside it, where mirror lets each particle see its own.
 
 ``walls.slip`` chooses whether the artificial viscosity acts between fluid and wall
-(``slip``). Both models keep the wall's normal velocity zero through eq. 3.
+(``slip``). Every model keeps the wall's normal velocity zero through eq. 3.
 """
 from __future__ import annotations
 
