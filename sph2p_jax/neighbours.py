@@ -182,14 +182,10 @@ def reduce_pairs(per: dict, pairs, layout: str, n: int, fn: Callable) -> list:
   of [N] sums: for "dense" over each row, for "sparse" onto the first index, for
   "ordered_sparse" onto both (fn evaluated once in each direction).
   """
-  def take(idx):
-    return {k: (tuple(c[idx] for c in v) if isinstance(v, tuple) else v[idx])
-            for k, v in per.items()}
-
+  take = lambda idx: jax.tree.map(lambda v: v[idx], per)     # as rhs.pair_sums gathers
   if layout == "dense":
     valid = pairs < n
-    A = {k: (tuple(c[:, None] for c in v) if isinstance(v, tuple) else v[:, None])
-         for k, v in per.items()}
+    A = jax.tree.map(lambda v: v[:, None], per)
     return [jnp.sum(c, axis=1) for c in fn(A, take(jnp.where(valid, pairs, 0)), valid)]
   a, b = pairs[0], pairs[1]
   valid = (a < n) & (b < n)
