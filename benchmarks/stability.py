@@ -33,13 +33,11 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
   sys.path.insert(0, ROOT)
 
-import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from benchmarks import common  # noqa: E402
 from sph2p_jax import api, config, driver, health, mixing, probes  # noqa: E402
-from sph2p_jax.integrator import run_steps  # noqa: E402
 from sph2p_jax.state import AIR, FLUID, WATER, counts  # noqa: E402
 
 CFLS = (0.1, 0.2, 0.4, 0.7, 1.0)
@@ -117,49 +115,20 @@ def pressure_noise(p, every: float, window: float = NOISE_WINDOW):
   return float(np.sqrt(np.mean(hp**2)))
 
 
-class SharedRunner(driver.Runner):
-  """driver.Runner whose compiled chunk takes the physics as an argument.
+_RUNNERS: dict = {}
 
-  driver.Runner compiles the physics into its chunk, so every run of the grid would
-  compile again; here the chunk is compiled once per (search, limits, neighbour-list
-  pytree structure, physics pytree structure: its static fields) and reused by the runs
-  that differ only in coefficients (cfl, delta, gas_alpha, visc_alpha). The first
-  allocation of each search is shared too: a jax-md NeighborList carries per-allocation
-  cell-list closures in its pytree metadata, so a fresh allocation would not match a
-  compiled chunk (driver.Runner.allocate reuses the first list's closures for the same reason).
-  The arithmetic is that of driver.Runner's chunk.
-  """
-  _jitted: dict = {}
-  _compiled: dict = {}
-  _first_list: dict = {}
 
-  def __init__(self, *args, **kw):
-    super().__init__(*args, **kw)
-    self.stats.compile_s = 0.0
-
-  def allocate(self, state, extra: float = 1.0):
-    if extra > 1.0 or int(state.step) != 0:
-      return super().allocate(state, extra)
-    key = id(self.search)
-    if key not in SharedRunner._first_list:
-      SharedRunner._first_list[key] = super().allocate(state)
-    return SharedRunner._first_list[key]
-
-  def _get(self, state, nbrs, hl):
-    search, limits, length = self.search, self.limits, self.length
-    jkey = (id(search), limits, length)
-    if jkey not in SharedRunner._jitted:
-      SharedRunner._jitted[jkey] = jax.jit(
-          lambda st, nb, h, ph: run_steps(st, nb, h, ph, search, limits, length))
-    key = jkey + (jax.tree_util.tree_structure(nbrs),
-                  jax.tree_util.tree_structure(self.physics), state.density.dtype)
-    if key not in SharedRunner._compiled:
-      t0 = time.perf_counter()
-      SharedRunner._compiled[key] = SharedRunner._jitted[jkey].lower(
-          state, nbrs, hl, self.physics).compile()
-      self.stats.compile_s += time.perf_counter() - t0
-    fn, physics = SharedRunner._compiled[key], self.physics
-    return lambda st, nb, h: fn(st, nb, h, physics)
+def runner_for(search, limits, chunk: int, physics) -> driver.Runner:
+  """One driver.Runner per search: its compiled chunk takes the physics as an argument,
+  so the runs of the grid that differ only in coefficients (cfl, delta, gas_alpha,
+  visc_alpha) share it, and a fresh allocation of the same capacity matches it
+  (driver.Runner.allocate). Its counters are reset for each run."""
+  key = (id(search), limits, chunk)
+  if key not in _RUNNERS:
+    _RUNNERS[key] = driver.Runner(physics, search, limits, chunk)
+  runner = _RUNNERS[key]
+  runner.stats = driver.Stats(neighbour_method=search.method)
+  return runner
 
 
 _SEARCHES: dict = {}
@@ -216,7 +185,7 @@ def run_one(run: dict, dp: float, t_end: float, every: float) -> dict:
     rows.append((t, values))
     last["t"], last["state"] = t, state
 
-  runner = SharedRunner(ph, search, sc.limits, cfg["time"]["chunk"])
+  runner = runner_for(search, sc.limits, cfg["time"]["chunk"], ph)
   diag = None
   try:
     api.simulate(sc, t_end, probes=fns, on_output=on_output, runner=runner, search=search)

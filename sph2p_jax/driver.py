@@ -59,7 +59,12 @@ class Solution:
 
 
 class Runner:
-  """Compiled chunks for one scene, cached by neighbour capacity (host-side helper)."""
+  """Compiled chunks for one scene, cached by neighbour capacity (host-side helper).
+
+  ``physics`` is the default of ``run_chunk`` and ``advance_to``; the compiled chunk takes
+  the physics as an argument, so one runner serves runs of the same scene with other
+  coefficients (the static fields of Physics are part of the cache key).
+  """
 
   def __init__(self, physics: Physics, search: neighbours.NeighbourSearch,
                limits: health_mod.Limits, chunk: int = 64):
@@ -70,18 +75,22 @@ class Runner:
     self.nbrs = None      # the list and health record at the last output instant
     self.health = None
 
-  def compiled(self, state, nbrs, hl):
-    """The compiled chunk for arguments of this structure, compiled on first use (the
-    compile time is added to stats.compile_s)."""
+  def compiled(self, state, nbrs, hl, physics: Physics | None = None):
+    """chunk(state, nbrs, hl) with ``physics`` (default: the runner's), compiled on first
+    use for arguments of this structure, shapes and dtypes (the compile time is added to
+    stats.compile_s)."""
+    physics = self.physics if physics is None else physics
     # the list's static fields (its cell-list function) are part of the compiled
     # signature: a reallocated list of the same capacity still needs its own executable
-    key = jax.tree_util.tree_structure((state, nbrs, hl))
+    leaves, tree = jax.tree_util.tree_flatten((state, nbrs, hl, physics))
+    key = (tree, tuple((jnp.shape(x), jnp.result_type(x)) for x in leaves))
     if key not in self._compiled:
       t0 = _time.perf_counter()
-      fn = make_chunk(self.physics, self.search, self.length, self.limits)
-      self._compiled[key] = fn.lower(state, nbrs, hl).compile()
+      fn = make_chunk(self.search, self.length, self.limits)
+      self._compiled[key] = fn.lower(state, nbrs, hl, physics).compile()
       self.stats.compile_s += _time.perf_counter() - t0
-    return self._compiled[key]
+    executable = self._compiled[key]
+    return lambda st, nb, h: executable(st, nb, h, physics)
 
   def allocate(self, state, extra: float = 1.0):
     nbrs = self.search.allocate(state.position)
@@ -101,8 +110,8 @@ class Runner:
       nbrs = dataclasses.replace(nbrs, cell_list_fn=fns)
     return nbrs
 
-  def run_chunk(self, state, nbrs, hl):
-    """One chunk of steps, redone from the same state on a list reallocated 1.5x,
+  def run_chunk(self, state, nbrs, hl, physics: Physics | None = None):
+    """One chunk of steps (with ``physics``, default the runner's), redone from the same state on a list reallocated 1.5x,
     2.25x, ... larger while its list overflows (at most MAX_REALLOCATIONS times): the one
     retry loop of the package (the driver and the benchmarks use it).
 
@@ -111,7 +120,7 @@ class Runner:
     stats.compile_s); stats.reallocations counts them."""
     lost = 0.0
     for attempt in range(MAX_REALLOCATIONS + 1):
-      fn = self.compiled(state, nbrs, hl)
+      fn = self.compiled(state, nbrs, hl, physics)
       t0 = _time.perf_counter()
       new_state, new_nbrs, new_hl = fn(state, nbrs, hl)
       jax.block_until_ready(new_state.time)
@@ -125,13 +134,14 @@ class Runner:
     raise neighbours.NeighbourOverflow(
         f"neighbour list still overflows after {MAX_REALLOCATIONS} reallocations")
 
-  def advance_to(self, state, nbrs, hl, t_target):
-    """Runs chunks until state.time reaches t_target; returns (state, nbrs, hl)."""
+  def advance_to(self, state, nbrs, hl, t_target, physics: Physics | None = None):
+    """Runs chunks (with ``physics``, default the runner's) until state.time reaches
+    t_target; returns (state, nbrs, hl)."""
     hl = hl.replace(t_target=jnp.asarray(t_target, hl.t_target.dtype))
     target = float(hl.t_target)
     while float(state.time) < target and int(hl.cause) == 0:
       step0 = int(state.step)
-      state, nbrs, hl, elapsed, _ = self.run_chunk(state, nbrs, hl)
+      state, nbrs, hl, elapsed, _ = self.run_chunk(state, nbrs, hl, physics)
       self.stats.run_s += elapsed
       self.stats.steps += int(state.step) - step0
       self.stats.chunks += 1
@@ -167,7 +177,9 @@ def simulate(state: ParticleState, physics: Physics, t_end: float, *,
   """Advances ``state`` to ``t_end`` [s], recording ``probes`` every ``every`` seconds.
 
   nbrs, health: the neighbour list and health record to start from (a resumed run:
-  see checkpoint.py); by default a fresh list and record.
+  see checkpoint.py); by default a fresh list and record. runner: a Runner of the same
+  search and limits, whose compiled chunks are reused; the run uses ``physics``, not
+  the runner's own (a chunk compiles again only if its static fields differ).
   Raises health.SimulationUnstable on the first failed check; ``on_output`` has already
   been called for every instant completed before it.
   """
@@ -181,7 +193,7 @@ def simulate(state: ParticleState, physics: Physics, t_end: float, *,
   runner.nbrs, runner.health = nbrs, hl
   times, series = [], {k: [] for k in probes}
   for t in output_times(float(state.time), t_end, every):
-    state, nbrs, hl = runner.advance_to(state, nbrs, hl, t)
+    state, nbrs, hl = runner.advance_to(state, nbrs, hl, t, physics)
     runner.nbrs, runner.health = nbrs, hl
     if int(hl.cause):
       raise health_mod.SimulationUnstable(diagnostic(state, hl, limits, physics))

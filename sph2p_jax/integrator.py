@@ -157,12 +157,16 @@ def run_steps(state: ParticleState, nbrs, hl, physics: Physics, search,
   return state, nbrs, hl
 
 
-def make_chunk(physics: Physics, search, length: int,
-               limits: health_mod.Limits) -> Callable:
-  """chunk(state, nbrs, hl) -> (state, nbrs, hl): ``length`` steps, jitted."""
+def make_chunk(search, length: int, limits: health_mod.Limits) -> Callable:
+  """chunk(state, nbrs, hl, physics) -> (state, nbrs, hl): ``length`` steps, jitted.
+
+  The physics is an argument, not a constant of the compiled code: one executable serves
+  every set of coefficients (gas_alpha, delta, visc_alpha, cfl, ...) with the same static
+  fields (dim, h, wall model, ...), which are part of its pytree structure.
+  """
 
   @jax.jit
-  def chunk(state, nbrs, hl):
+  def chunk(state, nbrs, hl, physics):
     return run_steps(state, nbrs, hl, physics, search, limits, length)
 
   return chunk

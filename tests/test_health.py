@@ -200,3 +200,28 @@ def test_runner_reuse_across_simulate_calls(healthy):
   for name in ("position", "velocity", "density", "time"):
     np.testing.assert_array_equal(np.asarray(getattr(again.state, name)),
                                   np.asarray(getattr(fresh.state, name)), err_msg=name)
+
+
+def test_runner_runs_other_coefficients_with_its_compiled_chunk(healthy):
+  """The compiled chunk takes the physics as an argument: a runner given other
+  coefficients (delta, visc_alpha) runs them without compiling again, and gives what a
+  fresh runner of those coefficients gives, bit for bit; other static fields compile."""
+  runner = driver.Runner(healthy.physics, api.make_search(healthy), healthy.limits, 16)
+  api.simulate(healthy, 0.001, runner=runner)
+  compile_s = runner.stats.compile_s
+  dt = healthy.dtype
+  other = healthy.physics.replace(delta=jnp.asarray(0.05, dt),
+                                  visc_alpha=jnp.asarray(0.3, dt))
+  shared = api.simulate(healthy, 0.001, physics=other, runner=runner)
+  assert runner.stats.compile_s == compile_s, "other coefficients compiled the chunk again"
+  alone = api.simulate(healthy, 0.001, physics=other)
+  default = api.simulate(healthy, 0.001)
+  for name in ("position", "velocity", "density"):
+    np.testing.assert_array_equal(np.asarray(getattr(shared.state, name)),
+                                  np.asarray(getattr(alone.state, name)), err_msg=name)
+  # the coefficients were used: the densities differ from the default run's
+  assert np.max(np.abs(np.asarray(shared.state.density)
+                       - np.asarray(default.state.density))) > 1e-3
+  api.simulate(healthy, 0.001, physics=healthy.physics.replace(verlet_steps=7),
+               runner=runner)
+  assert runner.stats.compile_s > compile_s, "a static field must compile its own chunk"

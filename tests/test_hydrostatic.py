@@ -1,4 +1,4 @@
-"""Tanks at rest: after 1 s of settling the water holds rho g (H - y) and stays still."""
+"""Tanks at rest: after 0.3-1 s of settling the water holds rho g (H - y) and stays still."""
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -10,8 +10,9 @@ from sph2p_jax.state import AIR, FLUID, WATER
 H = 0.3
 
 
-def _settle(air: bool, dim: int = 2, t_end: float = 1.0, dp: float = 0.02, **scene):
-  tank = [0.6, 0.4] if dim == 2 else [0.2, 0.2, 0.2]
+def _settle(air: bool, dim: int = 2, t_end: float = 1.0, dp: float = 0.02,
+            width: float = 0.6, **scene):
+  tank = [width, 0.4] if dim == 2 else [0.2, 0.2, 0.2]
   depth = H if dim == 2 else 0.15
   size = [tank[0], depth] if dim == 2 else [0.2, 0.2, depth]
   walls = scene.pop("walls", {})
@@ -61,12 +62,15 @@ def test_single_phase_tank_at_rest(model):
 
 
 # two-phase DBC and mirror at rest: tests/test_walls.py (the sensor reading), to keep the
-# suite short; dp 0.025 for the same reason (the tank is whole spacings; at 0.5 s the
-# 95th percentile is still 4.4 %, so the column settles the full 1 s). Mirror walls with
-# h = 2 dp and alpha 0.02 do not settle here (95th percentile 39 % after 1 s).
+# suite short; dp 0.025 and a tank 0.3 m wide for the same reason (whole spacings).
+# Measured (adami, 95th percentile / mean): 0.6 m wide after 1 s 2.9 % / 1.1 %, after
+# 0.7 s 2.4 % / 0.9 %; 0.3 m wide after 1 s 2.5 % / 0.8 %, after 0.7 s 2.5 % / 0.6 %
+# (0.5 s: still 4.4 %). Mirror walls with h = 2 dp and alpha 0.02 do not settle here
+# (95th percentile 39 % after 1 s).
 @pytest.mark.parametrize("model", ["adami"])
 def test_two_phase_tank_at_rest(model):
-  sc, sol, depth = _settle(air=True, dp=0.025, walls={"model": model})
+  sc, sol, depth = _settle(air=True, dp=0.025, width=0.3, t_end=0.7,
+                           walls={"model": model})
   err, vmax, inside = _check(sc, sol, depth, 0.025)
   p95, mean = REST_BOUNDS[model]
   assert np.percentile(err, 95) < p95 and err.mean() < mean

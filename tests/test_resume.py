@@ -332,8 +332,8 @@ def test_a_failed_run_leaves_a_checkpoint_of_its_last_healthy_instant(tmp_path, 
   from sph2p_jax import driver, health
   real = driver.Runner.advance_to
 
-  def advance_to(self, state, nbrs, hl, t):
-    state, nbrs, hl = real(self, state, nbrs, hl, t)
+  def advance_to(self, state, nbrs, hl, t, physics=None):
+    state, nbrs, hl = real(self, state, nbrs, hl, t, physics)
     if t > 0.0149:
       hl = hl.replace(cause=jnp.asarray(health.DENSITY, jnp.int32), bad_step=state.step,
                       bad_time=state.time)

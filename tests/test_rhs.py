@@ -184,8 +184,8 @@ def test_momentum_conserved_over_100_steps(two_phase, dtype):
   s = neighbours.make_search(st.kind, x.min(0) - 1, x.max(0) + 1, ph.h, 0.3 * ph.h,
                              fmt="dense")
   lim = health.Limits(lo=(-5.0, -5.0), hi=(5.0, 5.0))       # the default density bands
-  chunk = integrator.make_chunk(ph, s, 100, lim)
-  out, nbrs, hl = chunk(st, s.allocate(st.position), health.initial(1.0, dtype))
+  chunk = integrator.make_chunk(s, 100, lim)
+  out, nbrs, hl = chunk(st, s.allocate(st.position), health.initial(1.0, dtype), ph)
   assert int(hl.cause) == 0, health.describe(int(hl.cause))
   assert int(out.step) == 100 and not neighbours.overflowed(nbrs)
   assert 0.0 < float(out.time) < 1.0                         # the target did not cut it short

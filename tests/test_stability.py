@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sph2p_jax import api, calibrate, config, health, mixing, neighbours
+from sph2p_jax import api, calibrate, config, driver, health, mixing, neighbours
 from sph2p_jax.state import AIR, BOUNDARY, FLUID, WATER, make_state
 
 from helpers import physics_for
@@ -35,9 +35,12 @@ ZHOU = os.path.join(ROOT, "configs", "zhou1999_two_phase.toml")
 FALLING_BLOCK = {
     "scene": {"dp": 0.025, "tank": [0.4, 0.4], "air": True,
               "water": [{"origin": [0.0, 0.2], "size": [0.2, 0.2]}]},
-    "time": {"t_end": 0.4},
+    "time": {"t_end": 0.2},
     "output": {"every": 0.02, "snapshot_every": 0.02},
 }
+# Measured (2026-12-17, the defaults): mean mixing index over the 10 instants to 0.2 s
+# 0.062 plain against 0.027 with gas_alpha 0.5 (air 0.031 against 0.009); to 0.4 s
+# 0.065 against 0.043 (air 0.032 against 0.016), at twice the cost.
 
 
 def _lattice(nx, ny, dp):
@@ -130,33 +133,35 @@ def test_all_pairs_refuses_large_scenes():
 
 # --- the gas correction mixes less -------------------------------------------------
 
-def _falling_block(gas_alpha: float):
-  raw = {k: dict(v) for k, v in FALLING_BLOCK.items()}
-  raw["physics"] = {"gas_alpha": gas_alpha}
-  sc = api.build(config.validate(raw))
-  ph = sc.physics
-  probe = {"combined": lambda s: mixing.mixing_index(s, ph).combined,
-           "air": lambda s: mixing.mixing_index(s, ph).air}
-  sol = api.simulate(sc, probes=probe)        # raises SimulationUnstable if unhealthy
-  return sol
-
-
 @pytest.fixture(scope="module")
 def falling_block_runs():
-  return {ga: _falling_block(ga) for ga in (0.0, 0.5)}
+  """The falling block with gas_alpha 0 and 0.5: one scene, one runner (its compiled
+  chunk takes the physics as an argument, so the second run does not compile)."""
+  sc = api.build(config.validate(FALLING_BLOCK))
+  runner = driver.Runner(sc.physics, api.make_search(sc), sc.limits,
+                         sc.config["time"]["chunk"])
+  runs = {}
+  for ga in (0.0, 0.5):
+    ph = sc.physics.replace(gas_alpha=jnp.asarray(ga, sc.dtype))
+    probe = {"combined": lambda s, ph=ph: mixing.mixing_index(s, ph).combined,
+             "air": lambda s, ph=ph: mixing.mixing_index(s, ph).air}
+    # raises SimulationUnstable if unhealthy
+    runs[ga] = api.simulate(sc, physics=ph, probes=probe, runner=runner)
+  return runs
 
 
 def test_gas_correction_reduces_mixing(falling_block_runs):
   plain, corrected = falling_block_runs[0.0], falling_block_runs[0.5]
   assert int(plain.health.cause) == 0 and int(corrected.health.cause) == 0
   np.testing.assert_allclose(plain.times, corrected.times)
-  assert len(plain.times) == 20
+  assert len(plain.times) == 10
   # the same duration in about the same steps (the CFL step is the acoustic one)
-  assert abs(plain.stats.steps - corrected.stats.steps) < 0.02 * plain.stats.steps
+  steps0, steps1 = int(plain.state.step), int(corrected.state.step)
+  assert abs(steps0 - steps1) < 0.02 * steps0
   mix0, mix1 = (float(np.mean(s.probes["combined"])) for s in (plain, corrected))
   air0, air1 = (float(np.mean(s.probes["air"])) for s in (plain, corrected))
-  assert mix1 < mix0, (mix0, mix1)
-  assert air1 < air0, (air0, air1)
+  assert mix1 < 0.75 * mix0, (mix0, mix1)
+  assert air1 < 0.6 * air0, (air0, air1)
   # the splash does mix: well above the clean start (0.012 of the fluid)
   assert mix0 > 0.025 and float(plain.probes["combined"][0]) < 0.02
 
