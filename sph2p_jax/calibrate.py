@@ -231,21 +231,16 @@ class Problem:
     probe_fns = lambda ph: probes.from_config(self.cfg, ph)[self.probe_name]
     probe = jax.vmap(lambda st, ph: probe_fns(ph)(st))
     bcast = lambda tree: jax.tree.map(lambda x: jnp.broadcast_to(x, (C,) + jnp.shape(x)), tree)
-    origin = jnp.asarray(search.origin, self.sc.state.position.dtype)
-    threshold_sq = (search.skin / 2.0) ** 2
     vstep = jax.vmap(lambda st, nb, hl, ph: step(st, nb, hl, ph, search, limits,
                                                  update_lists=False))
-
-    def rebuild(st, nb):
-      # a reference position far away makes jax-md's own test true in every member
-      far = dataclasses.replace(nb, reference_position=st.position - origin
-                                + (4.0 * search.skin + 1.0))
-      return jax.vmap(search.update)(st.position, far)
+    rebuild = jax.vmap(search.rebuild)
 
     def one_step(carry, _):
       st, nb, hl = carry
-      moved = jnp.sum((st.position - origin - nb.reference_position) ** 2, axis=-1)
-      nb = jax.lax.cond(jnp.any(moved > threshold_sq), rebuild, lambda st, nb: nb, st, nb)
+      # one decision for the batch (neighbours.NeighbourSearch.needs_rebuild): rebuild
+      # every member when any particle of any member has moved beyond half the skin
+      nb = jax.lax.cond(search.needs_rebuild(st.position, nb), rebuild,
+                        lambda pos, nb: nb, st.position, nb)
       active = jax.vmap(is_active)(st, hl)
       new_st, _, new_hl = vstep(st, nb, hl, physics)
       keep = lambda new, old: jnp.where(

@@ -26,7 +26,6 @@ the skin, their order and the capacity differ, and the sums in the rhs round dif
 """
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 
@@ -59,9 +58,8 @@ def save(path: str, *, state, nbrs, health, next_output: int, snapshots: int,
   from sph2p_jax import __version__
   host = {f: np.asarray(getattr(state, f)) for f in STATE_FIELDS}
   hl = {f: np.asarray(getattr(health, f)) for f in HEALTH_FIELDS}
-  idx = np.asarray(nbrs.idx)
-  ref = np.asarray(nbrs.reference_position)
-  err = int(np.asarray(nbrs.error.code))
+  from sph2p_jax.neighbours import saved as saved_list
+  nb = saved_list(nbrs, search)
   tmp = path + ".tmp"
   if os.path.exists(tmp):
     os.remove(tmp)
@@ -70,14 +68,13 @@ def save(path: str, *, state, nbrs, health, next_output: int, snapshots: int,
     for name, arr in host.items():
       g.create_dataset(name, data=arr)
     g = f.create_group("neighbours")
-    g.create_dataset("idx", data=idx)
-    g.create_dataset("reference_position", data=ref)
-    g.attrs["max_occupancy"] = int(nbrs.max_occupancy)
-    g.attrs["cell_list_capacity"] = (-1 if nbrs.cell_list_capacity is None
-                                     else int(nbrs.cell_list_capacity))
-    g.attrs["error_code"] = err
-    g.attrs["format"] = getattr(search, "format", "") if search is not None else ""
-    g.attrs["method"] = getattr(search, "method", "") if search is not None else ""
+    g.create_dataset("idx", data=nb["idx"])
+    g.create_dataset("reference_position", data=nb["reference_position"])
+    g.attrs["max_occupancy"] = nb["max_occupancy"]
+    g.attrs["cell_list_capacity"] = (-1 if nb["cell_list_capacity"] is None
+                                     else nb["cell_list_capacity"])
+    for name in ("error_code", "format", "method"):
+      g.attrs[name] = nb[name]
     g = f.create_group("health")
     for name, arr in hl.items():
       g.create_dataset(name, data=arr)
@@ -171,29 +168,9 @@ def to_health(ck: dict):
 
 
 def to_neighbours(ck: dict, search):
-  """The neighbour list exactly as it was saved (pairs, reference positions, capacity).
-
-  A list is first allocated by ``search`` (for its static functions: cell list builder,
-  update rule); its arrays and capacities are then replaced by the saved ones, so the
-  chunks compiled for it have the original shapes.
-  """
-  import jax.numpy as jnp
-  from sph2p_jax.neighbours import _jax_md
-  partition, _ = _jax_md()
-  nb = ck["neighbours"]
-  if nb["format"] and nb["format"] != search.format:
-    raise CheckpointError(f"the checkpoint's neighbour list is {nb['format']}, the scene "
-                          f"asks for {search.format}")
-  ref = jnp.asarray(nb["reference_position"])
-  template = search.allocate(ref + jnp.asarray(search.origin, ref.dtype))
-  if (template.cell_list_capacity is None) != (nb["cell_list_capacity"] is None):
-    raise CheckpointError("the checkpoint's neighbour list and the scene's search differ "
-                          "in their use of a cell list")
-  idx = jnp.asarray(nb["idx"])
-  if idx.ndim != template.idx.ndim or idx.shape[:-1] != template.idx.shape[:-1]:
-    raise CheckpointError(f"the checkpoint's neighbour list has shape {tuple(idx.shape)}, "
-                          f"the scene's {tuple(template.idx.shape)}")
-  err = partition.PartitionError(jnp.asarray(nb["error_code"], template.error.code.dtype))
-  return dataclasses.replace(template, idx=idx, reference_position=ref, error=err,
-                             max_occupancy=nb["max_occupancy"],
-                             cell_list_capacity=nb["cell_list_capacity"])
+  """The neighbour list exactly as it was saved (``NeighbourSearch.restore``); raises
+  CheckpointError when it cannot be the scene's search's."""
+  try:
+    return search.restore(ck["neighbours"])
+  except ValueError as err:
+    raise CheckpointError(f"the checkpoint's neighbour list: {err}") from None

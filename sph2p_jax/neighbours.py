@@ -2,6 +2,8 @@
 
 ``allocate`` runs outside jit (it sizes the buffers); ``update`` is jittable and rebuilds
 the list only when some particle has moved more than half the skin since the last build.
+The rest of a list's lifecycle is here too: ``needs_rebuild`` and ``rebuild`` (a rebuild
+decision that a batch of runs shares), ``saved`` and ``restore`` (checkpoints).
 The box handed to jax-md is padded so that it holds at least three cells per side: jax-md
 silently falls back to all pairs otherwise. All pairs is used only when asked for, or
 for tiny scenes (N below ``ALL_PAIRS_BELOW``) where it is the cheaper choice.
@@ -57,6 +59,66 @@ class NeighbourSearch:
   def update(self, position, nbrs):
     """The list for ``position``, rebuilt only if needed (jittable)."""
     return self.update_fn(position - jnp.asarray(self.origin, position.dtype), nbrs)
+
+  # --- the list's lifecycle beyond allocate / update: a rebuild decision that a batch
+  # of runs can share, and save / restore for checkpoints ---------------------------
+
+  def needs_rebuild(self, position, nbrs):
+    """jax-md's own test (jittable): has some particle moved more than half the skin
+    since ``nbrs`` was built? ``position`` and ``nbrs`` may carry leading batch axes
+    (the answer is then for the whole batch: any member)."""
+    moved = jnp.sum((position - jnp.asarray(self.origin, position.dtype)
+                     - nbrs.reference_position) ** 2, axis=-1)
+    return jnp.any(moved > (self.skin / 2.0) ** 2)
+
+  def rebuild(self, position, nbrs):
+    """The list for ``position``, rebuilt whatever the particles moved (jittable).
+
+    jax-md's update rebuilds only when its own test says so; a reference position
+    farther than the skin from every particle makes that test true.
+    """
+    far = dataclasses.replace(nbrs, reference_position=position
+                              - jnp.asarray(self.origin, position.dtype)
+                              + (4.0 * self.skin + 1.0))
+    return self.update(position, far)
+
+  def restore(self, saved: dict):
+    """The list as ``saved(nbrs, search)`` gave it (pairs, reference positions, capacities), not
+    jittable. A list is first allocated (for jax-md's static functions: cell-list
+    builder, update rule); its arrays and capacities are then replaced by the saved
+    ones, so the chunks compiled for it have the original shapes. Raises ValueError
+    (one line) when the saved list cannot be this search's."""
+    partition, _ = _jax_md()
+    if saved.get("format") and saved["format"] != self.format:
+      raise ValueError(f"the saved neighbour list is {saved['format']}, the search "
+                       f"builds {self.format}")
+    ref = jnp.asarray(saved["reference_position"])
+    template = self.allocate(ref + jnp.asarray(self.origin, ref.dtype))
+    if (template.cell_list_capacity is None) != (saved["cell_list_capacity"] is None):
+      raise ValueError("the saved neighbour list and the search differ in their use of "
+                       "a cell list")
+    idx = jnp.asarray(saved["idx"])
+    if idx.ndim != template.idx.ndim or idx.shape[:-1] != template.idx.shape[:-1]:
+      raise ValueError(f"the saved neighbour list has shape {tuple(idx.shape)}, the "
+                       f"search's {tuple(template.idx.shape)}")
+    err = partition.PartitionError(jnp.asarray(saved["error_code"],
+                                               template.error.code.dtype))
+    return dataclasses.replace(template, idx=idx, reference_position=ref, error=err,
+                               max_occupancy=saved["max_occupancy"],
+                               cell_list_capacity=saved["cell_list_capacity"])
+
+
+def saved(nbrs, search: NeighbourSearch | None = None) -> dict:
+  """What ``NeighbourSearch.restore`` needs to give ``nbrs`` back exactly (host arrays
+  and ints; format and method those of ``search``, "" without one)."""
+  return {"idx": np.asarray(nbrs.idx),
+          "reference_position": np.asarray(nbrs.reference_position),
+          "max_occupancy": int(nbrs.max_occupancy),
+          "cell_list_capacity": (None if nbrs.cell_list_capacity is None
+                                 else int(nbrs.cell_list_capacity)),
+          "error_code": int(np.asarray(nbrs.error.code)),
+          "format": search.format if search is not None else "",
+          "method": search.method if search is not None else ""}
 
 
 def overflowed(nbrs) -> bool:

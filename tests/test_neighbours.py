@@ -57,6 +57,58 @@ def test_update_keeps_pairs_within_skin_and_rebuilds_after():
   assert neighbours.pair_set(nb3, far, 2 * h) == neighbours.brute_force_pairs(far, st.kind, 2 * h)
 
 
+def test_rebuild_decision_and_forced_rebuild_as_jax_md_takes_them():
+  """needs_rebuild is jax-md's skin test (a particle moved beyond half the skin), for one
+  run or a batch; rebuild rebuilds whatever moved (and then holds the exact pairs)."""
+  import jax
+  st = random_cloud(n=300, seed=5, boundary=False)
+  h, skin = 0.03, 0.3 * 0.03
+  s = _search(st, h, skin)
+  nbrs = s.allocate(st.position)
+  one = jnp.zeros_like(st.position).at[7, 0].set(1.0)
+  assert not bool(s.needs_rebuild(st.position, nbrs))
+  assert not bool(s.needs_rebuild(st.position + 0.45 * skin * one, nbrs))
+  assert bool(s.needs_rebuild(st.position + 0.55 * skin * one, nbrs))
+  # jax-md's update agrees: it moves the reference positions only when the test is true
+  for f, rebuilt in ((0.45, False), (0.55, True)):
+    nb = s.update(st.position + f * skin * one, nbrs)
+    assert (not np.array_equal(np.asarray(nb.reference_position),
+                               np.asarray(nbrs.reference_position))) == rebuilt
+  # a batch of two: one member that moved decides for both
+  batch = jnp.stack([st.position, st.position + 0.55 * skin * one])
+  nbrs2 = jax.tree.map(lambda x: jnp.stack([x, x]), nbrs)
+  assert bool(s.needs_rebuild(batch, nbrs2))
+  assert not bool(s.needs_rebuild(batch[:1], jax.tree.map(lambda x: x[:1], nbrs2)))
+  # a forced rebuild after a small move: new reference positions, the exact pairs
+  small = st.position + 0.2 * skin * one
+  nb = jax.jit(s.rebuild)(small, nbrs)
+  np.testing.assert_allclose(np.asarray(nb.reference_position),
+                             np.asarray(small - jnp.asarray(s.origin, small.dtype)), atol=1e-6)
+  assert neighbours.pair_set(nb, small, 2 * h) == neighbours.brute_force_pairs(
+      small, st.kind, 2 * h)
+
+
+def test_restore_gives_the_saved_list_back_and_refuses_another_search():
+  st = random_cloud(n=200, seed=6)
+  h = 0.03
+  s = _search(st, h, 0.3 * h, fmt="dense")
+  nbrs = s.allocate(st.position, extra_capacity=2)
+  saved = neighbours.saved(nbrs, s)
+  assert saved["format"] == "dense" and saved["method"] == s.method
+  back = s.restore(saved)
+  np.testing.assert_array_equal(np.asarray(back.idx), np.asarray(nbrs.idx))
+  assert back.max_occupancy == nbrs.max_occupancy
+  other = _search(st, h, 0.3 * h, fmt="ordered_sparse")
+  with pytest.raises(ValueError, match="saved neighbour list is dense, the search builds "
+                                       "ordered_sparse"):
+    other.restore(saved)
+  wide = neighbours.make_search(st.kind, np.asarray(st.position).min(0),
+                                np.asarray(st.position).max(0), h, 0.3 * h, fmt="dense",
+                                method="all_pairs")
+  with pytest.raises(ValueError, match="use of a cell list"):
+    wide.restore(saved)
+
+
 def test_overflow_detected_and_recovered():
   """A list sized for a sparse cloud overflows when the cloud is compressed; the driver's
   reallocation gives the same pairs as a generous capacity."""
