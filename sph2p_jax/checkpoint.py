@@ -58,8 +58,8 @@ def save(path: str, *, state, nbrs, health, next_output: int, snapshots: int,
   from sph2p_jax import __version__
   host = {f: np.asarray(getattr(state, f)) for f in STATE_FIELDS}
   hl = {f: np.asarray(getattr(health, f)) for f in HEALTH_FIELDS}
-  from sph2p_jax.neighbours import saved as saved_list
-  nb = saved_list(nbrs, search)
+  from sph2p_jax import neighbours
+  nb = neighbours.saved(nbrs, search)
   tmp = path + ".tmp"
   if os.path.exists(tmp):
     os.remove(tmp)
@@ -173,4 +173,5 @@ def to_neighbours(ck: dict, search):
   try:
     return search.restore(ck["neighbours"])
   except ValueError as err:
-    raise CheckpointError(f"the checkpoint's neighbour list: {err}") from None
+    raise CheckpointError(f"{err}: the checkpoint cannot continue with this scene's "
+                          "neighbour search") from None

@@ -111,9 +111,10 @@ class Runner:
     return nbrs
 
   def run_chunk(self, state, nbrs, hl, physics: Physics | None = None):
-    """One chunk of steps (with ``physics``, default the runner's), redone from the same state on a list reallocated 1.5x,
-    2.25x, ... larger while its list overflows (at most MAX_REALLOCATIONS times): the one
-    retry loop of the package (the driver and the benchmarks use it).
+    """One chunk of steps (with ``physics``, default the runner's), redone from the same
+    state on a list reallocated 1.5x, 2.25x, ... larger while its list overflows (at most
+    MAX_REALLOCATIONS times): the one retry loop of the package (the driver and the
+    benchmarks use it).
 
     Returns (state, nbrs, hl, run_s, lost_s): run_s the time of the chunk kept, lost_s
     that of the overflowed chunks and the reallocations (their compiles are in

@@ -83,8 +83,8 @@ class NeighbourSearch:
     return self.update(position, far)
 
   def restore(self, saved: dict):
-    """The list as ``saved(nbrs, search)`` gave it (pairs, reference positions, capacities), not
-    jittable. A list is first allocated (for jax-md's static functions: cell-list
+    """The list as ``saved(nbrs, search)`` gave it (pairs, reference positions,
+    capacities); not jittable. A list is first allocated (for jax-md's static functions: cell-list
     builder, update rule); its arrays and capacities are then replaced by the saved
     ones, so the chunks compiled for it have the original shapes. Raises ValueError
     (one line) when the saved list cannot be this search's."""
