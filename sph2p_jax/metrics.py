@@ -194,6 +194,15 @@ TABLE_COLUMNS = ("run", "impact t*", "1st peak p* (t*)", "plateau p*", "2nd peak
                  "max entrapped air [m^2] (t)", "wall s / sim s")
 
 
+def scene_zhou_metrics(cfg: dict, times, series: dict) -> dict:
+  """``zhou_metrics`` of a run's series with the scene's own probes (``zhou_gauges``,
+  ``zhou_p2_probe``, ``zhou_reference_probes``): what run.py's summary.json and
+  ``run_metrics`` both report."""
+  pname, gauges = zhou_gauges(cfg)
+  return zhou_metrics(times, series, pname, gauges, zhou_p2_probe(cfg),
+                      zhou_reference_probes(cfg))
+
+
 def run_metrics(run_dir: str) -> dict:
   """The metrics of one run directory, from its probes.csv (Zhou metrics, as
   ``zhou_metrics``), its snapshots (the largest entrapped-air area and its time) and its
@@ -203,12 +212,10 @@ def run_metrics(run_dir: str) -> dict:
   from sph2p_jax import config, mixing, output
   cfg = config.validate(config.read_toml(os.path.join(run_dir, output.CONFIG)))
   probes = output.read_probes(run_dir)
-  pname, gauges = zhou_gauges(cfg)
   series = {k: v for k, v in probes.items() if k != "t"}
   out = {"run": os.path.basename(os.path.normpath(run_dir)), "dp": cfg["scene"]["dp"],
-         "air": cfg["scene"]["air"], "gauges": gauges,
-         **zhou_metrics(probes["t"], series, pname, gauges, zhou_p2_probe(cfg),
-                        zhou_reference_probes(cfg))}
+         "air": cfg["scene"]["air"], "gauges": zhou_gauges(cfg)[1],
+         **scene_zhou_metrics(cfg, probes["t"], series)}
   area = (None, None)
   if cfg["scene"]["air"]:
     for _, path in output.snapshot_files(run_dir):

@@ -246,9 +246,7 @@ def _execute(cfg: dict, out_dir: str, progress: bool, ck: dict | None) -> dict:
     series = output.read_probes(out_dir)
     times = series.pop("t")
     if len(times) >= 2 and (pname or gauges):
-      summary["zhou"] = metrics.zhou_metrics(times, series, pname, gauges,
-                                             metrics.zhou_p2_probe(cfg),
-                                             metrics.zhou_reference_probes(cfg))
+      summary["zhou"] = metrics.scene_zhou_metrics(cfg, times, series)
     output.write_summary(out_dir, summary)
   return summary
 
