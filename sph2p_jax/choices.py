@@ -9,6 +9,7 @@ PRESSURE_FORMS = ("interface", "printed")        # momentum.py, eq. 5
 DIFFUSION_FORMS = ("fourtakas", "molteni", "antuono")   # continuity.py, eq. 4
 VISCOSITY_FORMS = ("all_pairs", "monaghan")     # momentum.py, eq. 7
 SHIFTING = ("none", "air", "all")                # shifting.py
+C_AIR_RULES = ("ideal_gas", "equal_b", "ratio")  # params.py: real air, eq. 10-11, a ratio
 TIME_SCHEMES = ("verlet", "symplectic")          # integrator.py, eq. 12-13 or DualSPHysics' Symplectic
 PRESSURE_METHODS = ("extrapolated", "interpolated")   # probes.py
 NEIGHBOUR_FORMATS = ("ordered_sparse", "sparse", "dense")   # neighbours.py, rhs.py

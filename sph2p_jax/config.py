@@ -106,9 +106,15 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "gamma_air": Key("float", 1.4, lo=1.0, hi=20.0, doc="air polytropic exponent"),
     "c_coef": Key("float", 10.0, lo=1.0, lo_open=False, hi=1000.0,
                   doc="c_l = c_coef * max(u_max, sqrt(g L)) (the paper's rule: 10)"),
+    "c_air_rule": Key("str", None, choices=choices.C_AIR_RULES,
+                      doc="the air's sound speed: equal_b (the paper's B_air = B_water), "
+                          "ideal_gas (B_air = p_atm, real air), ratio (c_air_ratio); "
+                          "default: ratio when c_air_ratio is set, else ideal_gas"),
     "c_air_ratio": Key("float", None, lo=0.0, lo_open=True, hi=100.0,
-                       doc="c_air / c_water; default: the paper's equal-B rule "
-                           "(12.45 at the default constants)"),
+                       doc="c_air / c_water under c_air_rule = ratio"),
+    "p_atm": Key("float", 101325.0, lo=0.0, lo_open=True, hi=1e7,
+                 doc="atmospheric pressure [Pa]: the air's stiffness under "
+                     "c_air_rule = ideal_gas"),
     "u_max": Key("float", None, lo=0.0, hi=1000.0,
                  doc="expected largest speed [m/s]; default 2 sqrt(g L), the front speed "
                      "of a dam break from the water depth L"),
@@ -264,7 +270,26 @@ def validate(raw: dict) -> dict:
       raise ConfigError("time", "section [time] is required (with t_end)")
     cfg[section] = _table(section, raw.get(section, {}), schema)
   _check_geometry(cfg)
+  _resolve_air_rule(cfg["physics"])
   return cfg
+
+
+DEFAULT_C_AIR_RULE = choices.C_AIR_RULES[0]
+
+
+def _resolve_air_rule(ph: dict) -> None:
+  """physics.c_air_rule resolved once: "ratio" when only c_air_ratio is given, else the
+  default; a ratio without the ratio rule (or the rule without a ratio) is refused."""
+  rule, ratio = ph["c_air_rule"], ph["c_air_ratio"]
+  if rule is None:
+    rule = "ratio" if ratio is not None else DEFAULT_C_AIR_RULE
+  if rule == "ratio" and ratio is None:
+    raise ConfigError("physics.c_air_ratio", "c_air_rule = 'ratio' needs c_air_ratio "
+                      "(c_air / c_water, for example 8)")
+  if rule != "ratio" and ratio is not None:
+    raise ConfigError("physics.c_air_ratio", f"applies only with c_air_rule = 'ratio' "
+                      f"(c_air_rule is {rule!r}): remove one of the two")
+  ph["c_air_rule"] = rule
 
 
 def _check_vector(key: str, vec, dim: int):
@@ -443,6 +468,23 @@ def load_scene(path, overrides=(), fragments=()) -> dict:
   for frag in fragments or ():
     raw = merge_fragment(raw, read_toml(frag), os.fspath(frag))
   return validate(apply_overrides(raw, overrides))
+
+
+def stored(raw: dict) -> dict:
+  """A config that a run stored (DIR/config.toml, a checkpoint's), as the code that wrote
+  it ran it: ``to_toml`` writes every resolved key, so a key missing there predates the
+  key, and the run had the value it implied then, not today's default. Returns the raw
+  dict completed with those values (validate it as any other)."""
+  out = copy.deepcopy(raw)
+  ph = out.get("physics")
+  if isinstance(ph, dict) and "c_air_rule" not in ph and ph.get("c_air_ratio") is None:
+    ph["c_air_rule"] = "equal_b"     # the only air before c_air_rule (2026-12-17)
+  return out
+
+
+def load_stored(path, overrides=()) -> dict:
+  """``load_scene`` for a run directory's config.toml (see ``stored``)."""
+  return validate(apply_overrides(stored(read_toml(path)), overrides))
 
 
 def to_toml(cfg: dict) -> str:

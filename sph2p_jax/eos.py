@@ -53,6 +53,14 @@ def air_sound_speed(c_water: float, gamma_water: float, rho0_water: float,
   return (c_water**2 * gamma_air * rho0_water / (gamma_water * rho0_air)) ** 0.5
 
 
+def ideal_gas_sound_speed(p_atm: float, gamma_air: float, rho0_air: float) -> float:
+  """c_g = sqrt(gamma_g p_atm / rho0_g): an ideal gas at rest at p_atm, compressed
+  isentropically. With B_g = rho0_g c_g^2 / gamma_g = p_atm the Tait form p - p_atm =
+  p_atm ((rho/rho0)^gamma - 1) is the adiabatic ideal gas exactly (331.6 m/s at 1.29
+  kg/m^3, gamma 1.4, 101,325 Pa)."""
+  return (gamma_air * p_atm / rho0_air) ** 0.5
+
+
 def cohesion_pressure(gas_alpha, rho0_water, gravity_norm, h):
   """p_coh = 1.5 gas_alpha rho0_w |g| h [Pa]: the constant of eq. 11 (see module doc)."""
   return 1.5 * gas_alpha * rho0_water * gravity_norm * h

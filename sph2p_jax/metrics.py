@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from sph2p_jax import data
+from sph2p_jax.state import AIR, FLUID
 
 IMPACT_THRESHOLD = 1000.0   # [Pa]
 RMSE_WINDOW = (2.2, 7.0)    # t sqrt(g/H)
@@ -191,7 +192,9 @@ def zhou_metrics(times, series: dict, pressure_probe: str | None,
 TABLE_COLUMNS = ("run", "impact t*", "1st peak p* (t*)", "plateau p*", "2nd peak p* (t*)",
                  "RMSE [2.2, 7]", "RMSE [2.2, 5.5]", "RMSE P2 [2.2, 7]", "RMSE H1 [m]",
                  "RMSE S1 [m]", "vs SPH H/400: P (6 / 30 / 60 mm)",
-                 "max entrapped air [m^2] (t)", "wall s / sim s")
+                 "max entrapped air [m^2] (t)", "air: max Mach, max density change",
+                 "highest water [m] (t)",
+                 "wall s / sim s")
 
 
 def scene_zhou_metrics(cfg: dict, times, series: dict) -> dict:
@@ -210,21 +213,36 @@ def run_metrics(run_dir: str) -> dict:
   import json
   import os
   from sph2p_jax import config, mixing, output
-  cfg = config.validate(config.read_toml(os.path.join(run_dir, output.CONFIG)))
+  cfg = config.load_stored(os.path.join(run_dir, output.CONFIG))
   probes = output.read_probes(run_dir)
   series = {k: v for k, v in probes.items() if k != "t"}
   out = {"run": os.path.basename(os.path.normpath(run_dir)), "dp": cfg["scene"]["dp"],
          "air": cfg["scene"]["air"], "gauges": zhou_gauges(cfg)[1],
          **scene_zhou_metrics(cfg, probes["t"], series)}
-  area = (None, None)
+  area, top = (None, None), (None, None)
+  air = {"mach": None, "density_change": None}
+  physics = None
   if cfg["scene"]["air"]:
-    for _, path in output.snapshot_files(run_dir):
-      snap = output.read_snapshot(path)
-      a = mixing.entrapped_air_area(snap["position"], snap["phase"], snap["kind"],
-                                    cfg["scene"]["dp"])
-      if area[0] is None or a > area[0]:
-        area = (a, snap["time"])
+    from sph2p_jax.scene import physics_of
+    physics = physics_of(cfg)
+  for _, path in output.snapshot_files(run_dir):
+    snap = output.read_snapshot(path)
+    y = highest_water(snap, up=cfg["scene"]["dim"] - 1)
+    if y is not None and (top[0] is None or y > top[0]):
+      top = (y, snap["time"])
+    if physics is None:
+      continue
+    a = mixing.entrapped_air_area(snap["position"], snap["phase"], snap["kind"],
+                                  cfg["scene"]["dp"])
+    if area[0] is None or a > area[0]:
+      area = (a, snap["time"])
+    for key, value in air_compression(snap, physics).items():
+      if value is not None and (air[key] is None or value > air[key]):
+        air[key] = value
   out["entrapped_air_max_m2"], out["entrapped_air_max_t_s"] = area
+  out["highest_water_m"], out["highest_water_t_s"] = top
+  out["tank_height_m"] = cfg["scene"]["tank"][-1]
+  out["air_mach_max"], out["air_density_change_max"] = air["mach"], air["density_change"]
   out["status"], out["wall_s_per_sim_s"] = None, None
   summary = os.path.join(run_dir, "summary.json")
   if os.path.exists(summary):
@@ -234,6 +252,30 @@ def run_metrics(run_dir: str) -> dict:
     if s.get("wall_s") and s.get("t_end_s"):
       out["wall_s_per_sim_s"] = s["wall_s"] / s["t_end_s"]
   return out
+
+
+def highest_water(snap: dict, up: int = -1) -> float | None:
+  """The height [m] of the highest water particle of a snapshot (the run-up jet's tip
+  in a dam break; issue: the jet must not reach the lid), None without water."""
+  water = (np.asarray(snap["kind"]) == FLUID) & (np.asarray(snap["phase"]) != AIR)
+  if not water.any():
+    return None
+  return float(np.asarray(snap["position"], float)[water, up].max())
+
+
+def air_compression(snap: dict, physics) -> dict:
+  """How far the air of a snapshot is from the weakly compressible regime its sound speed
+  assumes: ``mach`` = max |u| / c0_air and ``density_change`` = max |rho / rho0_air - 1|
+  over the air particles (None without air). WCSPH holds the density within about 1 %
+  by a Mach number of 0.1 or less (Monaghan 1994); a softer air (``physics.c_air_ratio``)
+  that moves at a Mach number near 1 is no longer the model it claims to be."""
+  air = (np.asarray(snap["kind"]) == FLUID) & (np.asarray(snap["phase"]) == AIR)
+  if not air.any():
+    return {"mach": None, "density_change": None}
+  u = np.linalg.norm(np.asarray(snap["velocity"], float)[air], axis=1)
+  rho = np.asarray(snap["density"], float)[air]
+  return {"mach": float(u.max() / float(physics.c0_air)),
+          "density_change": float(np.abs(rho / float(physics.rho0_air) - 1.0).max())}
 
 
 def run_table_row(run_dir: str) -> list[str]:
@@ -259,4 +301,8 @@ def run_table_row(run_dir: str) -> list[str]:
           fmt(p.get("rmse_p_star_2.2_5.5")),
           fmt(m.get("pressure_P2", {}).get("rmse_p_star_2.2_7")), fmt(level.get("zhou-H1")),
           fmt(level.get("zhou-H2")), vs_sph,
-          "-" if area is None else f"{area:.4f} ({m['entrapped_air_max_t_s']:.2f} s)", cost]
+          "-" if area is None else f"{area:.4f} ({m['entrapped_air_max_t_s']:.2f} s)",
+          "-" if m["air_mach_max"] is None
+          else f"{m['air_mach_max']:.2f}, {m['air_density_change_max']:.3f}",
+          "-" if m["highest_water_m"] is None
+          else f"{m['highest_water_m']:.2f} ({m['highest_water_t_s']:.2f} s)", cost]

@@ -93,19 +93,28 @@ def make_physics(*, dim: int, dp: float, gravity, water_depth: float,
                  delta: float = 0.1, gas_alpha: float = 0.0,
                  visc_alpha: float = 0.1, visc_beta: float = 0.0,
                  visc_alpha_air: float | None = None,
-                 c_air_ratio: float | None = None,
+                 c_air_ratio: float | None = None, c_air_rule: str | None = None,
+                 p_atm: float = 101325.0,
                  cfl: float = 0.2, pressure_form: str = "interface",
                  verlet_steps: int = 40, diffusion: str = "fourtakas",
                  wall_model: str = "mirror", wall_slip: str = "free_slip",
                  shifting: str = "none", shifting_coef: float = 2.0,
                  viscosity_form: str = "all_pairs", scheme: str = "verlet",
                  dtype=jnp.float32) -> Physics:
-  """Resolves the paper's rules (h = h_factor dp, c_l, equal-B c_g) into a Physics.
+  """Resolves the rules (h = h_factor dp, c_l, c_g by c_air_rule) into a Physics.
 
-  c_air_ratio: None for the paper's equal-B air (c_air = 12.45 c_water at the default
-  constants), or c_air / c_water (DualSPHysics LiquidGas' example uses 8; SPHinXsys and
-  TrixiParticles 1): the air is then softer than the paper's, B_air = rho0_air c_air^2 /
-  gamma_air, and the time step grows in proportion (docs/validation.md measures it)."""
+  c_air_rule (the air's sound speed, hence its stiffness B_air = rho0_air c_air^2 /
+  gamma_air; docs/model.md, measured in docs/validation.md):
+    "equal_b"    the paper's rule, B_air = B_water (eq. 10-11): c_air = 12.45 c_water at
+                 the default constants, so the air stiffens with the water's artificial
+                 sound speed (604 m/s, 3.3 times real air's stiffness at c_water = 20 sqrt(gL));
+    "ideal_gas"  real air: B_air = p_atm, c_air = sqrt(gamma_air p_atm / rho0_air)
+                 (331.6 m/s at the defaults), whatever the water's sound speed;
+    "ratio"      c_air = c_air_ratio c_water (DualSPHysics LiquidGas' example uses 8;
+                 SPHinXsys and TrixiParticles 1).
+  None: "ratio" when c_air_ratio is given, else the default "ideal_gas" (the first of
+  choices.C_AIR_RULES, as config.validate resolves it for scenes; "equal_b" until
+  2026-12-17)."""
   if pressure_form not in PRESSURE_FORMS:
     raise ValueError(f"pressure_form must be one of {PRESSURE_FORMS}, got {pressure_form!r}")
   if diffusion not in DIFFUSION_FORMS:
@@ -133,8 +142,19 @@ def make_physics(*, dim: int, dp: float, gravity, water_depth: float,
   if c_w <= 0.0:
     raise ValueError("the water sound speed is zero (no gravity and u_max = 0): "
                      "set physics.u_max to the largest expected speed")
-  if c_air_ratio is None:     # the paper's rule: B_air = B_water (eq. 10-11)
+  if c_air_rule is None:
+    c_air_rule = choices.C_AIR_RULES[0] if c_air_ratio is None else "ratio"
+  if c_air_rule not in choices.C_AIR_RULES:
+    raise ValueError(f"c_air_rule must be one of {choices.C_AIR_RULES}, got {c_air_rule!r}")
+  if (c_air_rule == "ratio") != (c_air_ratio is not None):
+    raise ValueError(f"c_air_ratio is given exactly when c_air_rule is 'ratio' "
+                     f"(c_air_rule {c_air_rule!r}, c_air_ratio {c_air_ratio})")
+  if c_air_rule == "equal_b":     # the paper's rule: B_air = B_water (eq. 10-11)
     c_a = eos.air_sound_speed(c_w, gamma_water, rho0_water, gamma_air, rho0_air)
+  elif c_air_rule == "ideal_gas":
+    if p_atm <= 0:
+      raise ValueError(f"p_atm must be positive, got {p_atm}")
+    c_a = eos.ideal_gas_sound_speed(p_atm, gamma_air, rho0_air)
   elif c_air_ratio > 0:
     c_a = c_air_ratio * c_w
   else:

@@ -102,10 +102,10 @@ def prepare_resume(out_dir: str, overrides=()) -> tuple[dict, dict]:
       raise ResumeError(f"--set {'.'.join(key)}: a resumed run may change only "
                         f"{', '.join(s + '.*' for s in RESUMABLE_SECTIONS)} and "
                         f"{', '.join(RESUMABLE_KEYS)}")
-  cfg = config_mod.load_scene(os.path.join(out_dir, "config.toml"), overrides)
+  cfg = config_mod.load_stored(os.path.join(out_dir, "config.toml"), overrides)
   ck = checkpoint.load(ck_path)
   try:
-    ck_cfg = config_mod.validate(tomllib.loads(ck["config"]))
+    ck_cfg = config_mod.validate(config_mod.stored(tomllib.loads(ck["config"])))
   except (tomllib.TOMLDecodeError, config_mod.ConfigError) as err:
     raise ResumeError(f"{ck_path}: its config is invalid: {err}") from None
   bad = [k for k in _differences(ck_cfg, cfg) if not _resumable(k)]

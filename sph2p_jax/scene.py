@@ -70,6 +70,29 @@ def built_tank(tank, dp: float) -> np.ndarray:
   return _spacings(tank, dp) * dp
 
 
+def physics_of(cfg: dict, dtype=jnp.float32) -> Physics:
+  """The Physics of a validated config (``params.make_physics`` with the scene's keys):
+  what ``build`` runs with, also for host-side readers of a run directory that need its
+  coefficients (reference sound speeds, stiffnesses) without building its particles."""
+  sc, ph = cfg["scene"], cfg["physics"]
+  up = sc["dim"] - 1
+  depth = max(b["origin"][up] + b["size"][up] for b in sc["water"])
+  return make_physics(
+      dim=sc["dim"], dp=sc["dp"], gravity=np.asarray(sc["gravity"], float),
+      water_depth=depth, two_phase=sc["air"],
+      h_factor=sc["h_factor"], u_max=ph["u_max"], c_coef=ph["c_coef"],
+      rho0_water=ph["rho0"], rho0_air=ph["rho0_air"], gamma_water=ph["gamma"],
+      gamma_air=ph["gamma_air"], p_background=ph["p_background"], delta=ph["delta"],
+      gas_alpha=ph["gas_alpha"], visc_alpha=ph["visc_alpha"], visc_beta=ph["visc_beta"],
+      visc_alpha_air=ph["visc_alpha_air"], c_air_ratio=ph["c_air_ratio"],
+      c_air_rule=ph["c_air_rule"], p_atm=ph["p_atm"],
+      cfl=cfg["time"]["cfl"], pressure_form=ph["pressure_form"],
+      verlet_steps=cfg["time"]["verlet_steps"], diffusion=ph["diffusion"],
+      wall_model=cfg["walls"]["model"], wall_slip=cfg["walls"]["slip"],
+      shifting=ph["shifting"], shifting_coef=ph["shifting_coef"],
+      viscosity_form=ph["viscosity_form"], scheme=cfg["time"]["scheme"], dtype=dtype)
+
+
 def build(cfg: dict) -> Scene:
   """Particles, Physics and Limits for a validated config (see config.validate)."""
   sc, ph = cfg["scene"], cfg["physics"]
@@ -100,26 +123,13 @@ def build(cfg: dict) -> Scene:
   phase = np.concatenate([fluid_phase, np.full(n_w, WATER)]).astype(np.int8)
   kind = np.concatenate([np.full(n_f, FLUID), np.full(n_w, BOUNDARY)]).astype(np.int8)
 
-  g_vec = np.asarray(sc["gravity"], float)
-  g = float(np.linalg.norm(g_vec))
-  depth = max(b["origin"][up] + b["size"][up] for b in sc["water"])
+  g = float(np.linalg.norm(np.asarray(sc["gravity"], float)))
   if cfg["numerics"]["precision"] == "float64":
     jax.config.update("jax_enable_x64", True)
     dtype = jnp.float64
   else:
     dtype = jnp.float32
-  physics = make_physics(
-      dim=dim, dp=dp, gravity=g_vec, water_depth=depth, two_phase=sc["air"],
-      h_factor=sc["h_factor"], u_max=ph["u_max"], c_coef=ph["c_coef"],
-      rho0_water=ph["rho0"], rho0_air=ph["rho0_air"], gamma_water=ph["gamma"],
-      gamma_air=ph["gamma_air"], p_background=ph["p_background"], delta=ph["delta"],
-      gas_alpha=ph["gas_alpha"], visc_alpha=ph["visc_alpha"], visc_beta=ph["visc_beta"],
-      visc_alpha_air=ph["visc_alpha_air"], c_air_ratio=ph["c_air_ratio"],
-      cfl=cfg["time"]["cfl"], pressure_form=ph["pressure_form"],
-      verlet_steps=cfg["time"]["verlet_steps"], diffusion=ph["diffusion"],
-      wall_model=cfg["walls"]["model"], wall_slip=cfg["walls"]["slip"],
-      shifting=ph["shifting"], shifting_coef=ph["shifting_coef"],
-      viscosity_form=ph["viscosity_form"], scheme=cfg["time"]["scheme"], dtype=dtype)
+  physics = physics_of(cfg, dtype)
 
   rho_w, rho_a = ph["rho0"], ph["rho0_air"]
   height = tank[up]

@@ -27,3 +27,50 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+# Where the suite's time goes: SPH2P_COMPILE_REPORT=FILE writes, per test, the seconds JAX
+# spent tracing, lowering and compiling in this process (subprocesses are not counted) and
+# prints the totals. Off by default; used to decide which tests to merge or shrink
+# (docs/performance.md, "The test suite").
+_REPORT = os.environ.get("SPH2P_COMPILE_REPORT")
+if _REPORT:
+  import json
+  import time
+  from collections import defaultdict
+
+  import pytest
+
+  _EVENTS = {"/jax/core/compile/jaxpr_trace_duration": "trace",
+             "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower",
+             "/jax/core/compile/backend_compile_duration": "compile"}
+  _per_test = defaultdict(lambda: defaultdict(float))
+  _per_function = defaultdict(lambda: defaultdict(float))
+  _current = ["(collection)"]
+
+  def _listener(event, duration, fun_name=None, **_):
+    kind = _EVENTS.get(event)
+    if kind:
+      _per_test[_current[0]][kind] += duration
+      if kind == "compile":
+        _per_test[_current[0]]["programs"] += 1
+        _per_function[str(fun_name)]["compile"] += duration
+        _per_function[str(fun_name)]["programs"] += 1
+
+  jax.monitoring.register_event_duration_secs_listener(_listener)
+
+  @pytest.hookimpl(hookwrapper=True)
+  def pytest_runtest_protocol(item, nextitem):
+    _current[0] = item.nodeid
+    start = time.perf_counter()
+    yield
+    _per_test[item.nodeid]["wall"] += time.perf_counter() - start
+
+  def pytest_sessionfinish(session, exitstatus):
+    with open(_REPORT, "w") as f:
+      json.dump({"tests": _per_test, "functions": _per_function}, f, indent=1, sort_keys=True)
+    tot = defaultdict(float)
+    for rec in _per_test.values():
+      for k, v in rec.items():
+        tot[k] += v
+    print(f"\ncompile report ({_REPORT}): " + ", ".join(f"{k} {v:.1f}" for k, v in sorted(tot.items())))

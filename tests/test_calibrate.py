@@ -20,7 +20,12 @@ SCENE = {
     # and on the sound speed and viscosity it was measured with before 2026-12-17: with
     # the defaults since (c = 20 sqrt(gL), viscosity on all pairs) the tiny twin fit from
     # 0.45 stops at 0.330 (10 % off the truth 0.3) and the CLI's loss is flat in its window.
-    "physics": {"gas_alpha": 0.3, "u_max": 0.0, "viscosity_form": "monaghan"},
+    # and on the paper's equal-B air (the default until 2026-12-17, fifth session): with
+    # real air (the default since) this tank's air is 23.7 c_water instead of 12.45 (its
+    # c_water is 14 m/s), the probe's loss flatter, and the twin fit from 0.45 stops at
+    # 0.329 against the truth 0.3.
+    "physics": {"gas_alpha": 0.3, "u_max": 0.0, "viscosity_form": "monaghan",
+                "c_air_rule": "equal_b"},
     "probes": {"pressure": [{"name": "P", "point": [0.48, 0.04]}]},
     # The calibration machinery is checked on DBC walls, whose tiny-scene loss is smooth
     # (central differences agree at eps 1e-3, 1e-4, 1e-5). With the default mirror wall

@@ -479,3 +479,42 @@ def test_the_previous_defaults_fragment_restores_them_over_a_scene():
   changed = {(s, k) for s in base for k in base[s] if base[s][k] != cfg[s][k]}
   assert changed == {("scene", "h_factor"), ("scene", "boundary_layers"), ("walls", "model"),
                      ("physics", "visc_alpha"), ("physics", "viscosity_form")}
+
+
+def test_air_rule_resolved_once_and_conflicts_refused():
+  base = {"scene": {"dp": 0.05, "tank": [1.0, 0.5], "air": True,
+                    "water": [{"origin": [0.0, 0.0], "size": [0.3, 0.2]}]},
+          "time": {"t_end": 0.1}}
+  assert config.validate(base)["physics"]["c_air_rule"] == config.DEFAULT_C_AIR_RULE
+  ratio = config.validate({**base, "physics": {"c_air_ratio": 8.0}})["physics"]
+  assert ratio["c_air_rule"] == "ratio" and ratio["c_air_ratio"] == 8.0
+  # the resolved config validates to itself (run directories store it)
+  import tomllib
+  assert config.validate(tomllib.loads(config.to_toml(
+      config.validate({**base, "physics": {"c_air_ratio": 8.0}}))))["physics"] == ratio
+  with pytest.raises(config.ConfigError, match="physics.c_air_ratio.*needs c_air_ratio"):
+    config.validate({**base, "physics": {"c_air_rule": "ratio"}})
+  with pytest.raises(config.ConfigError, match="physics.c_air_ratio: applies only with"):
+    config.validate({**base, "physics": {"c_air_rule": "ideal_gas", "c_air_ratio": 8.0}})
+  with pytest.raises(config.ConfigError, match="physics.c_air_rule"):
+    config.validate({**base, "physics": {"c_air_rule": "real"}})
+
+
+def test_a_stored_config_from_before_the_air_rule_keeps_the_air_it_ran_with():
+  """config.toml written before physics.c_air_rule existed (2026-12-17) lacks the key;
+  that run had the paper's equal-B air, not today's default, and a resume or a metric
+  of it must not switch its air."""
+  import tomllib
+  base = {"scene": {"dp": 0.05, "tank": [1.0, 0.5], "air": True,
+                    "water": [{"origin": [0.0, 0.0], "size": [0.3, 0.2]}]},
+          "time": {"t_end": 0.1}}
+  old_text = "\n".join(line for line in config.to_toml(config.validate(base)).splitlines()
+                       if not line.startswith("c_air_rule"))
+  old = tomllib.loads(old_text)
+  assert "c_air_rule" not in old["physics"]
+  assert config.validate(old)["physics"]["c_air_rule"] == "ideal_gas"    # today's default
+  assert config.validate(config.stored(old))["physics"]["c_air_rule"] == "equal_b"
+  with_ratio = {**old, "physics": {**old["physics"], "c_air_ratio": 8.0}}
+  assert config.validate(config.stored(with_ratio))["physics"]["c_air_rule"] == "ratio"
+  new = tomllib.loads(config.to_toml(config.validate(base)))
+  assert config.validate(config.stored(new))["physics"]["c_air_rule"] == "ideal_gas"

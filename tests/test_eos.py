@@ -18,7 +18,7 @@ def test_round_trip_both_phases():
 
 def test_equal_stiffness_rule():
   ph = make_physics(dim=2, dp=0.02, gravity=[0, -9.81], water_depth=0.6, two_phase=True,
-                    dtype=jnp.float64)
+                    c_air_rule="equal_b", dtype=jnp.float64)
   c_l = 10 * 2 * np.sqrt(9.81 * 0.6)   # 10 U_max, the default U_max = 2 sqrt(g L)
   assert float(ph.c0_water) == pytest.approx(c_l)
   B_w = eos.stiffness(1000.0, float(ph.c0_water), 7.0)
@@ -54,8 +54,26 @@ def test_air_sound_speed_ratio_sets_its_own_stiffness():
   assert float(ph.B_air) == pytest.approx(1.29 * (4.0 * c_l) ** 2 / 1.4, rel=1e-12)
   assert float(ph.B) == pytest.approx(1000.0 * c_l**2 / 7.0, rel=1e-12)
   equal = make_physics(dim=2, dp=0.02, gravity=[0, -9.81], water_depth=0.6, two_phase=True,
-                       dtype=jnp.float64)
+                       c_air_rule="equal_b", dtype=jnp.float64)
   assert float(equal.B_air) == pytest.approx(float(equal.B), rel=1e-12)
   with pytest.raises(ValueError, match="c_air_ratio"):
     make_physics(dim=2, dp=0.02, gravity=[0, -9.81], water_depth=0.6, two_phase=True,
                  c_air_ratio=0.0)
+
+
+def test_ideal_gas_air_is_real_air_whatever_the_water_sound_speed():
+  for c_coef, rule in ((10.0, "ideal_gas"), (20.0, None)):    # None: the default
+    ph = make_physics(dim=2, dp=0.02, gravity=[0, -9.81], water_depth=0.6, two_phase=True,
+                      c_coef=c_coef, c_air_rule=rule, dtype=jnp.float64)
+    assert float(ph.B_air) == pytest.approx(101325.0, rel=1e-12)
+    assert float(ph.c0_air) == pytest.approx(np.sqrt(1.4 * 101325.0 / 1.29), rel=1e-12)
+    # Tait with B = p_atm, gamma 1.4 is the isentropic ideal gas p_abs = p_atm (rho/rho0)^1.4
+    rho = 1.1 * 1.29
+    p_abs = 101325.0 + float(eos.tait_pressure(rho, 1.29, ph.B_air, 1.4))
+    assert p_abs == pytest.approx(101325.0 * 1.1**1.4, rel=1e-12)
+  with pytest.raises(ValueError, match="c_air_ratio"):
+    make_physics(dim=2, dp=0.02, gravity=[0, -9.81], water_depth=0.6, two_phase=True,
+                 c_air_rule="ideal_gas", c_air_ratio=8.0)
+  with pytest.raises(ValueError, match="c_air_rule"):
+    make_physics(dim=2, dp=0.02, gravity=[0, -9.81], water_depth=0.6, two_phase=True,
+                 c_air_rule="stiff")

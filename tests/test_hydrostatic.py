@@ -66,7 +66,9 @@ def test_single_phase_tank_at_rest(model):
 # Measured (adami, 95th percentile / mean): 0.6 m wide after 1 s 2.9 % / 1.1 %, after
 # 0.7 s 2.4 % / 0.9 %; 0.3 m wide after 1 s 2.5 % / 0.8 %, after 0.7 s 2.5 % / 0.6 %
 # (0.5 s: still 4.4 %). Mirror walls with h = 2 dp and alpha 0.02 do not settle here
-# (95th percentile 39 % after 1 s).
+# (95th percentile 39 % after 1 s). Those with the paper's equal-B air; with real air
+# (the default since 2026-12-17, fifth session) 0.3 m wide after 0.7 s: 2.3 % / 0.6 %,
+# largest speed 0.007 sqrt(gH), 23,237 steps.
 @pytest.mark.parametrize("model", ["adami"])
 def test_two_phase_tank_at_rest(model):
   sc, sol, depth = _settle(air=True, dp=0.025, width=0.3, t_end=0.7,

@@ -111,3 +111,33 @@ def test_the_shipped_scenes_probe_every_height_of_the_simulated_reference(scene)
       "P060": "trixi-H400-P060"}
   cfg["scene"]["tank"] = [3.0, 1.0]                        # not the Zhou tank
   assert metrics.zhou_reference_probes(cfg) == {}
+
+
+def test_air_compression_reads_the_mach_number_and_density_change_of_the_air():
+  from sph2p_jax.scene import physics_of
+  from sph2p_jax.state import AIR, BOUNDARY, FLUID, WATER
+  cfg = config.load_scene(os.path.join(ROOT, "configs", "zhou1999_two_phase.toml"),
+                          ["physics.c_air_ratio=4"])
+  physics = physics_of(cfg)
+  c_air, rho_air = float(physics.c0_air), float(physics.rho0_air)
+  assert c_air == pytest.approx(4.0 * float(physics.c0_water), rel=1e-6)
+  # air at 0.3 c_air and 5 % compressed; water and walls faster and denser, not counted
+  snap = {"kind": np.array([FLUID, FLUID, FLUID, BOUNDARY]),
+          "phase": np.array([AIR, AIR, WATER, WATER]),
+          "velocity": np.array([[0.3 * c_air * 0.6, 0.3 * c_air * 0.8], [0.1, 0.0],
+                                [50.0, 0.0], [90.0, 0.0]]),
+          "density": np.array([rho_air, 1.05 * rho_air, 1100.0, 2000.0])}
+  got = metrics.air_compression(snap, physics)
+  assert got["mach"] == pytest.approx(0.3, rel=1e-5)
+  assert got["density_change"] == pytest.approx(0.05, rel=1e-4)
+  water_only = dict(snap, phase=np.array([WATER] * 4))
+  assert metrics.air_compression(water_only, physics) == {"mach": None, "density_change": None}
+
+
+def test_highest_water_is_the_top_water_particle_not_air_nor_wall():
+  from sph2p_jax.state import AIR, BOUNDARY, FLUID, WATER
+  snap = {"kind": np.array([FLUID, FLUID, FLUID, BOUNDARY]),
+          "phase": np.array([WATER, WATER, AIR, WATER]),
+          "position": np.array([[0.1, 0.3], [2.0, 0.87], [1.0, 0.95], [0.0, 1.01]])}
+  assert metrics.highest_water(snap) == pytest.approx(0.87)
+  assert metrics.highest_water(dict(snap, phase=np.array([AIR] * 4))) is None

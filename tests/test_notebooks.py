@@ -181,7 +181,9 @@ def test_02_calibration(monkeypatch):
   # the landscape reproduces the data at the truth (same arithmetic, float64), not elsewhere
   assert v["candidates"] == pytest.approx([0.05, 0.3, 0.525, 1.0])
   loss = dict(zip(v["candidates"], v["landscape"]))
-  assert loss[0.3] < 1e-20 and min(x for a, x in loss.items() if a != 0.3) > 1e-5
+  # (elsewhere: measured 9.6e-6 at its smallest with real air, the default air since
+  # 2026-12-17; above 1e-5 with the paper's equal-B air before)
+  assert loss[0.3] < 1e-20 and min(x for a, x in loss.items() if a != 0.3) > 1e-6
   # the losses printed are those of the series shown: mean((P - data) / (rho g H))^2
   scale = 1000.0 * 9.81 * 0.2
   for key, series in (("loss_before", v["before"]), ("loss_after", v["after"])):

@@ -40,7 +40,9 @@ FALLING_BLOCK = {
 }
 # Measured (2026-12-17, the defaults): mean mixing index over the 10 instants to 0.2 s
 # 0.062 plain against 0.027 with gas_alpha 0.5 (air 0.031 against 0.009); to 0.4 s
-# 0.065 against 0.043 (air 0.032 against 0.016), at twice the cost.
+# 0.065 against 0.043 (air 0.032 against 0.016), at twice the cost. With real air (the
+# default since that day's fifth session) to 0.2 s: 0.067 against 0.027 (air 0.034
+# against 0.010), 6,746 and 6,731 steps.
 
 
 def _lattice(nx, ny, dp):
