@@ -267,8 +267,9 @@ def air_compression(snap: dict, physics) -> dict:
   """How far the air of a snapshot is from the weakly compressible regime its sound speed
   assumes: ``mach`` = max |u| / c0_air and ``density_change`` = max |rho / rho0_air - 1|
   over the air particles (None without air). WCSPH holds the density within about 1 %
-  by a Mach number of 0.1 or less (Monaghan 1994); a softer air (``physics.c_air_ratio``)
-  that moves at a Mach number near 1 is no longer the model it claims to be."""
+  by a Mach number of 0.1 or less (Monaghan 1994); a soft air (``physics.c_air_rule``
+  "ratio" with a small ``c_air_ratio``) that moves at a Mach number near 1 is no longer
+  the model it claims to be (docs/validation.md, "The air's sound speed")."""
   air = (np.asarray(snap["kind"]) == FLUID) & (np.asarray(snap["phase"]) == AIR)
   if not air.any():
     return {"mach": None, "density_change": None}

@@ -15,11 +15,12 @@ import h5py
 import numpy as np
 import pytest
 
-from sph2p_jax import cli, config, output
+from sph2p_jax import cli, config, metrics, output
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join("configs", "zhou1999_two_phase.toml")
-# the files, not the physics: u_max 0 (c = 10 sqrt(gL), the earlier default) halves the steps
+# the files, not the physics: u_max 0 (c = 10 sqrt(gL), the earlier default) halved the
+# steps under the paper's air; with real air (331.6 m/s) the air sets the step either way
 OVERRIDES = ["scene.dp=0.06", "time.t_end=0.05", "physics.u_max=0"]
 EVERY = 0.005
 N_ROWS = 10                           # 0.05 s / output.every
@@ -290,7 +291,8 @@ def test_metrics_row_of_a_run_that_reads_the_experiment(tmp_path, capsys):
   assert float(vs_p) == pytest.approx(gap / data.RHO_WATER / data.G / data.H_COLUMN, abs=0.01)
   assert 0.25 < float(vs_p) < 0.4
   assert all(float(v) < 0.02 for v in low.rstrip(")").split(" / "))
-  assert cells[11] == "-" and cells[12] == "-"                   # no snapshots, no summary
+  # no snapshots (entrapped air, the air's Mach number, the highest water), no summary
+  assert len(cells) == len(metrics.TABLE_COLUMNS) and cells[11:] == ["-"] * 4
   assert cli.main(["metrics", str(tmp_path / "missing")]) == 2
 
 
@@ -304,3 +306,13 @@ def test_calibrate_is_a_command_of_both_entry_points(capsys):
                         capture_output=True, text=True, timeout=120)
   assert proc.returncode == 0 and "--landscape" in proc.stdout, proc.stderr[-2000:]
   assert "usage: python -m sph2p_jax.calibrate" in proc.stdout
+
+
+def test_metrics_of_the_run_read_its_snapshots(run_dir):
+  """The snapshot columns of `metrics` on a real two-phase run: the air barely moves in
+  the first 0.05 s (Mach number and density change small but read), the highest water
+  is the column's top particle (0.6 m less half a spacing), no pocket yet."""
+  m = metrics.run_metrics(run_dir[0])
+  assert 0.0 < m["air_mach_max"] < 0.05 and 0.0 < m["air_density_change_max"] < 0.01
+  assert m["highest_water_m"] == pytest.approx(0.6 - 0.03, abs=0.01)
+  assert m["entrapped_air_max_m2"] == 0.0 and m["tank_height_m"] == 1.0
