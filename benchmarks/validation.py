@@ -46,24 +46,32 @@ def figure(records: list, path: str) -> None:
   import matplotlib
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt
-  fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+  fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+  value = {
+      "rmse_p_star_2.2_7": lambda r: r.get("pressure", {}).get("rmse_p_star_2.2_7"),
+      "rmse_p_star_2.2_5.5": lambda r: r.get("pressure", {}).get("rmse_p_star_2.2_5.5"),
+      "vs_sph": lambda r: r.get("vs_sph_H400", {}).get("trixi-H400-P160")}
   for air, marker in ((False, "s-"), (True, "o-")):
     rs = sorted((r for r in records if r["air"] == air), key=lambda r: r["dp"])
-    for ax, key in zip(axes, ("rmse_p_star_2.2_7", "rmse_p_star_2.2_5.5")):
-      pts = [(r["dp"], r["pressure"][key]) for r in rs
-             if r.get("pressure", {}).get(key) is not None]
+    for ax, key in zip(axes, value):
+      pts = [(r["dp"], value[key](r)) for r in rs if value[key](r) is not None]
       if pts:
         ax.plot(*zip(*pts), marker, label="two-phase" if air else "single-phase")
-  for ax, window in zip(axes, ("[2.2, 7]", "[2.2, 5.5]")):
-    ax.axhline(0.107 if window == "[2.2, 7]" else 0.046, color="k", lw=0.8, ls="--",
-               label="Marrone et al. 2011, delta-SPH (best)")
+  labels = ("RMSE of p* at P against Buchner P1, t* in [2.2, 7]",
+            "the same, t* in [2.2, 5.5]",
+            "RMSE of p* at P against the H/400 WCSPH solution, [2.2, 7]")
+  for ax, key, label in zip(axes, value, labels):
+    if key != "vs_sph":
+      ax.axhline(0.107 if key == "rmse_p_star_2.2_7" else 0.046, color="k", lw=0.8,
+                 ls="--", label="Marrone et al. 2011, delta-SPH (as ANCHORS.md lists it)")
     ax.set_xscale("log")
     ax.invert_xaxis()
     ax.set_xlabel("dp [m]")
-    ax.set_ylabel(f"RMSE of p* at P over t* in {window}")
+    ax.set_ylabel(label, fontsize=8)
     ax.grid(True, which="both", lw=0.3)
     ax.legend(fontsize=7)
-  fig.suptitle("Zhou dam break against Buchner P1, shipped defaults")
+  fig.suptitle("Zhou dam break at P: against Buchner P1 and against a converged (H/400) "
+               "single-phase WCSPH solution; shipped defaults")
   fig.tight_layout()
   fig.savefig(path, dpi=110)
   plt.close(fig)
