@@ -12,7 +12,7 @@ import math
 import os
 import tomllib
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from sph2p_jax import choices
 

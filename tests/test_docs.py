@@ -16,3 +16,15 @@ def test_readme_links_the_docs():
               "performance.md", "stability.md", "api.md"):
     assert f"docs/{doc}" in readme, doc
     assert os.path.exists(os.path.join(ROOT, "docs", doc)), doc
+
+
+def test_ci_runs_exactly_the_readme_test_command():
+  """.ci/run is the README's test command (its ParaView line and its pytest line)."""
+  readme = open(os.path.join(ROOT, "README.md")).read()
+  ci = open(os.path.join(ROOT, ".ci", "run")).read().splitlines()
+  lines = [l for l in readme.splitlines()
+           if "-m pytest" in l or l.startswith("if command -v apt-get")]
+  assert len(lines) == 2, lines
+  for line in lines:
+    assert line in ci, line
+  assert "-n 2" in lines[1]                # both cores: the suite's budget (docs/performance.md)
