@@ -11,7 +11,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from sph2p_jax import choices, eos, shifting as shifting_mod, walls
+from sph2p_jax import choices, config, eos, shifting as shifting_mod, walls
 
 PRESSURE_FORMS = choices.PRESSURE_FORMS
 DIFFUSION_FORMS = choices.DIFFUSION_FORMS
@@ -85,23 +85,45 @@ class Physics:
                                  jnp.linalg.norm(self.gravity), self.h)
 
 
+def _default(section: str, key: str):
+  """A scene key's documented default (config.SCHEMA): the one place defaults live."""
+  return config.SCHEMA[section][key].default
+
+
 def make_physics(*, dim: int, dp: float, gravity, water_depth: float,
-                 two_phase: bool, h_factor: float = 1.5, u_max: float | None = None,
-                 c_coef: float = 10.0, rho0_water: float = 1000.0,
-                 rho0_air: float = 1.29, gamma_water: float = 7.0,
-                 gamma_air: float = 1.4, p_background: float = 0.0,
-                 delta: float = 0.1, gas_alpha: float = 0.0,
-                 visc_alpha: float = 0.1, visc_beta: float = 0.0,
-                 visc_alpha_air: float | None = None,
-                 c_air_ratio: float | None = None, c_air_rule: str | None = None,
-                 p_atm: float = 101325.0,
-                 cfl: float = 0.2, pressure_form: str = "interface",
-                 verlet_steps: int = 40, diffusion: str = "fourtakas",
-                 wall_model: str = "mirror", wall_slip: str = "free_slip",
-                 shifting: str = "none", shifting_coef: float = 2.0,
-                 viscosity_form: str = "all_pairs", scheme: str = "verlet",
+                 two_phase: bool, h_factor: float = _default("scene", "h_factor"),
+                 u_max: float | None = _default("physics", "u_max"),
+                 c_coef: float = _default("physics", "c_coef"),
+                 rho0_water: float = _default("physics", "rho0"),
+                 rho0_air: float = _default("physics", "rho0_air"),
+                 gamma_water: float = _default("physics", "gamma"),
+                 gamma_air: float = _default("physics", "gamma_air"),
+                 p_background: float = _default("physics", "p_background"),
+                 delta: float = _default("physics", "delta"),
+                 gas_alpha: float = _default("physics", "gas_alpha"),
+                 visc_alpha: float = _default("physics", "visc_alpha"),
+                 visc_beta: float = _default("physics", "visc_beta"),
+                 visc_alpha_air: float | None = _default("physics", "visc_alpha_air"),
+                 c_air_ratio: float | None = _default("physics", "c_air_ratio"),
+                 c_air_rule: str | None = _default("physics", "c_air_rule"),
+                 p_atm: float = _default("physics", "p_atm"),
+                 cfl: float = _default("time", "cfl"),
+                 pressure_form: str = _default("physics", "pressure_form"),
+                 verlet_steps: int = _default("time", "verlet_steps"),
+                 diffusion: str = _default("physics", "diffusion"),
+                 wall_model: str = _default("walls", "model"),
+                 wall_slip: str = _default("walls", "slip"),
+                 shifting: str = _default("physics", "shifting"),
+                 shifting_coef: float = _default("physics", "shifting_coef"),
+                 viscosity_form: str = _default("physics", "viscosity_form"),
+                 scheme: str = _default("time", "scheme"),
                  dtype=jnp.float32) -> Physics:
   """Resolves the rules (h = h_factor dp, c_l, c_g by c_air_rule) into a Physics.
+
+  Every keyword's default is the scene key's (``config.SCHEMA``, docs/configuration.md):
+  a Physics made here without a keyword is the physics a scene gets without that key
+  (until 2026-12-17, sixth session, h_factor, visc_alpha, viscosity_form and wall_model
+  had defaults of their own here: 1.5, 0.1, all_pairs, mirror).
 
   c_air_rule (the air's sound speed, hence its stiffness B_air = rho0_air c_air^2 /
   gamma_air; docs/model.md, measured in docs/validation.md):

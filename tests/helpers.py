@@ -33,6 +33,11 @@ def physics_for(state, dp=0.02, **kw):
   g = [0.0] * (dim - 1) + [-9.81]
   kw.setdefault("two_phase", bool(np.any(np.asarray(state.phase) == AIR)))
   kw.setdefault("u_max", 2.0)
+  # the physics these unit tests were written with (make_physics' own defaults until
+  # 2026-12-17; it takes the scene defaults since): pinned, so the numbers they assert hold
+  for key, value in (("visc_alpha", 0.1), ("viscosity_form", "all_pairs"),
+                     ("wall_model", "mirror")):
+    kw.setdefault(key, value)
   return make_physics(dim=dim, dp=dp, gravity=kw.pop("gravity", g), water_depth=0.3,
                       h_factor=kw.pop("h_factor", 1.5), dtype=state.density.dtype, **kw)
 

@@ -226,7 +226,7 @@ def test_snapshot_arrays_are_host_float64_and_int8():
   from sph2p_jax.params import make_physics
   from sph2p_jax.state import make_state
   phys = make_physics(dim=2, dp=0.05, gravity=[0.0, -9.81], water_depth=0.5,
-                      two_phase=False, h_factor=1.5)
+                      two_phase=False, h_factor=1.5, wall_model="mirror")
   rho = np.array([1000.0, 1001.0, 999.0, 1002.0])
   state = make_state(np.zeros((4, 2)), np.ones((4, 2)), rho, np.ones(4), np.zeros(4),
                      np.array([0, 0, 1, 1]))

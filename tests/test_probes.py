@@ -31,7 +31,8 @@ def _hydrostatic(two_phase: bool, p_background: float = 0.0, extra=()):
   extra: additional water particles (positions) with rest density, e.g. spray.
   """
   phys = make_physics(dim=2, dp=DP, gravity=[0.0, -G], water_depth=H, two_phase=two_phase,
-                      h_factor=H_FACTOR, p_background=p_background)
+                      h_factor=H_FACTOR, p_background=p_background, wall_model="mirror",
+                      visc_alpha=0.1, viscosity_form="all_pairs")
   B = float(phys.B)
   water = _lattice(0.0, W, 0.0, H)
   p_top = RHO_A * G * (TOP - H) if two_phase else 0.0
@@ -120,7 +121,7 @@ def test_wall_offset_point_moves_wall_points_inward_by_h():
 def test_from_config_builds_the_scene_probes():
   cfg = config.load_scene(os.path.join(ROOT, "configs", "zhou1999_two_phase.toml"))
   phys = make_physics(dim=2, dp=0.03, gravity=[0.0, -G], water_depth=0.6, two_phase=True,
-                      h_factor=1.5)
+                      h_factor=1.5, wall_model="mirror")
   fns = probes.from_config(cfg, phys)
   assert list(fns) == ["P", "P2", "P006", "P030", "P060", "H1", "S1", "front"]
   assert all(callable(f) for f in fns.values())

@@ -1,0 +1,35 @@
+"""params.make_physics: its defaults are the scene's (config.SCHEMA), resolved in one place."""
+import dataclasses
+import inspect
+
+import numpy as np
+
+from sph2p_jax import config, params, scene
+
+
+def test_make_physics_without_keywords_is_the_physics_of_a_scene_without_keys():
+  cfg = config.validate({"scene": {"dp": 0.05, "tank": [1.0, 0.6], "air": True,
+                                   "water": [{"origin": [0.0, 0.0], "size": [0.4, 0.3]}]},
+                         "time": {"t_end": 0.1}})
+  bare = params.make_physics(dim=2, dp=0.05, gravity=[0.0, -9.81], water_depth=0.3,
+                             two_phase=True)
+  from_scene = scene.physics_of(cfg)
+  for field in dataclasses.fields(params.Physics):
+    a, b = getattr(bare, field.name), getattr(from_scene, field.name)
+    assert np.array_equal(np.asarray(a), np.asarray(b)), (field.name, a, b)
+  # the four that once had defaults of their own here
+  assert bare.h == 2.0 * 0.05 and float(bare.visc_alpha) == np.float32(0.02)
+  assert (bare.viscosity_form, bare.wall_model) == ("monaghan", "adami")
+
+
+def test_every_keyword_default_is_read_from_the_schema():
+  names = {"h_factor": ("scene", "h_factor"), "rho0_water": ("physics", "rho0"),
+           "gamma_water": ("physics", "gamma"), "cfl": ("time", "cfl"),
+           "verlet_steps": ("time", "verlet_steps"), "scheme": ("time", "scheme"),
+           "wall_model": ("walls", "model"), "wall_slip": ("walls", "slip")}
+  sig = inspect.signature(params.make_physics)
+  for name, p in sig.parameters.items():
+    if p.default is inspect.Parameter.empty or name == "dtype":
+      continue
+    section, key = names.get(name, ("physics", name))
+    assert p.default == config.SCHEMA[section][key].default, name
