@@ -63,12 +63,8 @@ class Problem:
   """A scene, a probe and a reference series, with a differentiable loss of the params."""
 
   def __init__(self, cfg: dict, probe: str, t_ref, p_ref, window, params=("gas_alpha",),
-               capacity: float = 1.5, smooth: float = 0.0):
-    """smooth: the width [s] of a moving average applied to the simulated series and to
-    the data alike before they are compared (0: raw samples; docs/calibration.md)."""
-    if not smooth >= 0:
-      raise ValueError(f"smooth must be a width >= 0 in seconds, got {smooth!r}")
-    self.cfg, self.params, self.smooth = cfg, tuple(params), float(smooth)
+               capacity: float = 1.5):
+    self.cfg, self.params = cfg, tuple(params)
     self.sc = scene_mod.build(cfg)
     self.search = make_search(self.sc)
     fns = probes.from_config(cfg, self.sc.physics)
@@ -96,35 +92,12 @@ class Problem:
     t_end = self.times[-1]
     lo, hi = window if window is not None else (0.0, t_end)
     t_ref, p_ref = np.asarray(t_ref, float), np.asarray(p_ref, float)
-    # a smoothed sample needs its whole averaging window inside the run (and the data)
-    half = self.smooth / 2
-    slack = 1e-9 * t_end if half else 0.0                 # rounding of t +- half
-    first = max(self.times[0], t_ref.min()) + half - slack
-    last = min(t_end, t_ref.max()) - half + slack
-    keep = (t_ref >= max(lo, first)) & (t_ref <= min(hi, last))
+    keep = (t_ref >= max(lo, self.times[0])) & (t_ref <= min(hi, self.times[-1]))
     if keep.sum() < 2:
       raise ValueError(f"fewer than two data points inside the window [{lo}, {hi}] s "
-                       f"and the run's span [{self.times[0]:.3g}, {t_end:.6g}] s"
-                       + (f" less half the smoothing width ({half:.6g} s) at each end"
-                          if half else ""))
-    self.t_ref = t_ref[keep]
-    self.p_ref = self._smoothed(self.t_ref, lambda t: np.interp(t, t_ref, p_ref), np)
+                       f"and the run's span [{self.times[0]:.3g}, {t_end:.6g}] s")
+    self.t_ref, self.p_ref = t_ref[keep], p_ref[keep]
     self._recent = []
-
-  def _offsets(self, xp):
-    """Sample offsets of the moving average: the width in steps of at most half an
-    output interval, so that the linear interpolant between instants is averaged."""
-    every = float(self.times[1] - self.times[0]) if len(self.times) > 1 else self.smooth
-    m = 2 * int(math.ceil(self.smooth / every)) + 1
-    return xp.linspace(-self.smooth / 2, self.smooth / 2, m)
-
-  def _smoothed(self, t, at, xp):
-    """The moving average of width ``self.smooth`` of the signal ``at`` at the instants t
-    (``at`` itself when smooth is 0): the mean of ``at`` at t + offsets."""
-    if self.smooth == 0:
-      return at(t)
-    off = self._offsets(xp).astype(t.dtype)
-    return xp.mean(at(t[:, None] + off[None, :]), axis=1)
 
   def with_params(self, params):
     """The same scene, probe and data fitting other parameters (``PARAMS``).
@@ -137,16 +110,6 @@ class Problem:
       raise ValueError(f"params: choose from {list(PARAMS)}, got {params!r}")
     other = copy.copy(self)
     other.params, other._value_and_grad, other._recent = tuple(params), None, []
-    return other
-
-  def with_smooth(self, smooth: float, t_ref, p_ref, window=None):
-    """The same scene and step sizing with another smoothing width of the loss, against
-    the data (t_ref, p_ref) inside ``window``; its gradient compiles on first use."""
-    if not smooth >= 0:
-      raise ValueError(f"smooth must be a width >= 0 in seconds, got {smooth!r}")
-    other = copy.copy(self)
-    other.smooth, other._value_and_grad = float(smooth), None
-    other.set_reference(t_ref, p_ref, window)
     return other
 
   def _reference(self):
@@ -203,14 +166,12 @@ class Problem:
   def loss_of_series(self, values, t_ref=None, p_ref=None):
     """The loss of a probe series at the output instants (docs/calibration.md).
 
-    t_ref, p_ref: the data (default: the problem's, inside its window; with ``smooth``
-    already averaged, as ``set_reference`` stores them); the series is averaged alike.
+    t_ref, p_ref: the data (default: the problem's, inside its window).
     """
     t_ref = self.t_ref if t_ref is None else t_ref
     p_ref = self.p_ref if p_ref is None else p_ref
-    times = jnp.asarray(self.times, values.dtype)
-    sim = self._smoothed(jnp.asarray(t_ref, values.dtype),
-                         lambda t: jnp.interp(t, times, values), jnp)
+    sim = jnp.interp(jnp.asarray(t_ref, values.dtype),
+                     jnp.asarray(self.times, values.dtype), values)
     err = (sim - jnp.asarray(p_ref, values.dtype)) / self.scale
     return jnp.mean(err**2)
 

@@ -193,9 +193,6 @@ def calibrate_main(argv=None) -> int:
                   help="first evaluate the loss at these gas_alpha values (other parameters "
                        "at their start) as one jax.vmap: landscape.csv, landscape.png; the "
                        "gradient stage starts from its best point when that beats the start")
-  ap.add_argument("--smooth", type=float, default=0.0, metavar="SECONDS",
-                  help="compare moving averages of this width [s] of the probe and the "
-                       "data instead of raw samples (docs/calibration.md; default 0)")
   ap.add_argument("--out", default="runs/calibration")
   args = ap.parse_args(argv)
   try:
@@ -221,20 +218,17 @@ def calibrate_main(argv=None) -> int:
                                      f"values >= 0, got {args.landscape!r}") from None
       if "gas_alpha" not in params:
         raise config_mod.ConfigError("--landscape", "scans gas_alpha: add it to --params")
-    if not args.smooth >= 0:
-      raise config_mod.ConfigError("--smooth", f"must be a width >= 0 in seconds, got {args.smooth!r}")
     t_ref, p_ref = reference(args.data, args.probe)
     if not cfg["scene"]["air"] and "gas_alpha" in params:
       raise config_mod.ConfigError("scene.air", "gas_alpha acts on air: calibrate a two-phase scene")
-    problem = Problem(cfg, args.probe, t_ref, p_ref, window, params, smooth=args.smooth)
+    problem = Problem(cfg, args.probe, t_ref, p_ref, window, params)
   except (config_mod.ConfigError, data_mod.DataError, ValueError) as err:
     return _error(str(err))
   os.makedirs(args.out, exist_ok=True)
   start = {n: cfg["physics"][n] for n in params}
   if "gas_alpha" in start and start["gas_alpha"] <= 0:
     start["gas_alpha"] = 0.5
-  print(f"calibrating {params} from {start} against {args.data} ({len(problem.t_ref)} points"
-        f"{f', both averaged over {args.smooth} s' if args.smooth else ''}), "
+  print(f"calibrating {params} from {start} against {args.data} ({len(problem.t_ref)} points), "
         f"{problem.steps_per_interval} steps per {cfg['output']['every']} s interval")
   try:
     lands = None
@@ -260,8 +254,7 @@ def calibrate_main(argv=None) -> int:
   plots.calibration_fit(problem.t_ref, problem.p_ref, problem.times,
                         None if before is None else before[2], after, start, best,
                         problem.probe_name, os.path.join(args.out, "calibration.png"))
-  write_calibration_report(result, args.out, args.data, probe=args.probe, window=window,
-                           smooth=args.smooth)
+  write_calibration_report(result, args.out, args.data, probe=args.probe, window=window)
   return 0
 
 
@@ -270,7 +263,7 @@ def write_calibration_report(result, out: str, data: str, log=print, **about):
   (a ``calibrate.Calibration``); prints them.
 
   summary.json: ``Calibration.summary()`` (both stages' best points, the one chosen, the
-  reliability with its warnings) after ``data`` and ``about`` (probe, window, smooth).
+  reliability with its warnings) after ``data`` and ``about`` (probe, window).
   calibrated.toml names both stages' best points and the warnings in its comments.
   """
   import csv

@@ -101,28 +101,6 @@ def test_twin_experiment_recovers_gas_alpha(twin):
   assert rel["warnings"] == []
 
 
-def test_smoothed_loss_averages_simulation_and_data_alike(twin):
-  """with_smooth(0.02): both signals are moving averages over 0.02 s (5 samples of the
-  linear interpolant between the 0.01 s instants); samples whose average would reach
-  past the run are left out."""
-  times = twin.times                                       # 0.01 ... 0.06 s
-  q = twin.with_smooth(0.02, times, 1000.0 * times)        # a linear ramp: its own average
-  np.testing.assert_allclose(q.t_ref, [0.02, 0.03, 0.04, 0.05])
-  np.testing.assert_allclose(q.p_ref, 1000.0 * q.t_ref, rtol=1e-12)
-  assert float(q.loss_of_series(jnp.asarray(1000.0 * times))) == pytest.approx(0.0, abs=1e-20)
-  spike = jnp.zeros(len(times)).at[2].set(1000.0)          # 1 kPa at 0.03 s only
-  q = twin.with_smooth(0.02, times, np.zeros(len(times)))
-  smoothed = np.array([300.0, 400.0, 300.0, 0.0])          # at 0.02, 0.03, 0.04, 0.05 s
-  assert float(q.loss_of_series(spike)) == pytest.approx(np.mean((smoothed / q.scale)**2))
-  raw = twin.with_smooth(0.0, times, np.zeros(len(times)))
-  assert float(raw.loss_of_series(spike)) == pytest.approx(1000.0**2 / 6 / raw.scale**2)
-  assert twin.smooth == 0.0 and twin._value_and_grad is not None   # the original untouched
-  with pytest.raises(ValueError, match="smooth must be a width >= 0"):
-    twin.with_smooth(-0.01, times, 1000.0 * times)
-  with pytest.raises(ValueError, match="half the smoothing width"):
-    twin.with_smooth(0.05, times, 1000.0 * times)
-
-
 def test_transforms_keep_parameters_in_range():
   for v in (1e-3, 0.5, 3.0):
     th = calibrate.to_unconstrained("gas_alpha", v)
@@ -267,7 +245,6 @@ def test_cli_fits_writes_its_files_and_refuses_bad_arguments(twin_data, tmp_path
   assert "landscape best {'gas_alpha': 0.25}" in printed and "gradient fit (from the landscape" in printed
   assert set(summary["reliability"]) >= {"gradient", "noisy", "settled", "flat", "warnings"}
   assert summary["reliability"]["flat"] is False                 # the truth stands out
-  assert summary["smooth"] == 0.0 and summary["window"] is None  # raw samples, all of the run
   assert all(f"warning: {w}" in printed for w in summary["reliability"]["warnings"])
   laid = config_mod.load_scene(scene, fragments=[out / "calibrated.toml"])
   assert laid["physics"]["gas_alpha"] == fitted["physics"]["gas_alpha"]
@@ -278,8 +255,7 @@ def test_cli_fits_writes_its_files_and_refuses_bad_arguments(twin_data, tmp_path
   assert (out / "calibration.png").stat().st_size > 0 and (out / "landscape.png").exists()
   for bad, message in ((["--landscape", "x"], "--landscape"),
                        (["--landscape", "0.2", "--params", "delta"], "scans gas_alpha"),
-                       (["--params", "visc"], "--params"), (["--window", "1,0"], "--window"),
-                       (["--smooth", "-0.01"], "--smooth")):
+                       (["--params", "visc"], "--params"), (["--window", "1,0"], "--window")):
     assert cli.calibrate_main([str(scene), "--data", str(data), "--out", str(tmp_path / "x")]
                           + bad) == 2
     assert message in capsys.readouterr().err
