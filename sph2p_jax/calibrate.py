@@ -345,6 +345,59 @@ def fit(problem: Problem, start: dict, iters: int = 30, lr: float = 0.1, log=pri
   return best[1], history
 
 
+# The physical range of each parameter, for the candidates of ``zoom``
+BOUNDS = {"gas_alpha": (0.0, math.inf), "delta": (1e-6, 1.0 - 1e-6)}
+
+
+def zoom(problem, center: dict, width: dict, levels: int = 4, candidates: int = 5,
+         center_loss: float | None = None, log=print):
+  """Derivative-free refinement: successive landscapes around the best point so far.
+
+  Each level evaluates, as one ``problem.landscape`` (one vmap), the grid of
+  ``candidates`` points per parameter spanning center +- width (clipped to ``BOUNDS``;
+  the product grid with several parameters, candidates**P points; points evaluated
+  at an earlier level, and the centre when ``center_loss`` is given, are not redone),
+  moves the centre to the lowest finite loss seen so far and divides the width by
+  (candidates - 1) / 2, so the next level's span is this level's spacing. Meant after a
+  coarse landscape, with ``width`` its spacing: where the loss through an impact is
+  rough on scales below that spacing, its gradient does not give the trend
+  (docs/calibration.md, the twin of issue 16), the losses themselves do.
+  Returns (best values, best loss, rows: one per level, {level, centre, width, loss}).
+  """
+  names = tuple(problem.params)
+  if candidates < 3 or candidates % 2 == 0:
+    raise ValueError(f"candidates must be odd and >= 3, got {candidates}")
+  if set(center) != set(names) or set(width) != set(names):
+    raise ValueError(f"center and width need exactly the parameters {names}")
+  best = {n: float(center[n]) for n in names}
+  best_loss = np.inf if center_loss is None else float(center_loss)
+  width = {n: float(width[n]) for n in names}
+  rows = []
+  seen = [] if center_loss is None else [np.array([best[n] for n in names])]
+  for level in range(1, levels + 1):
+    axes = [np.clip(best[n] + width[n] * np.linspace(-1.0, 1.0, candidates), *BOUNDS[n])
+            for n in names]
+    grid = np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=1)
+    grid = np.unique(grid, axis=0)
+    # points evaluated before (the centre, the previous level's points on this grid)
+    new = [not any(np.allclose(g, p, rtol=0, atol=1e-12) for p in seen) for g in grid]
+    grid = grid[np.asarray(new, bool)]
+    if not len(grid):
+      break
+    losses = np.asarray(problem.landscape(grid)[0], float)
+    seen.extend(grid)
+    finite = np.isfinite(losses)
+    if finite.any() and losses[finite].min() < best_loss:
+      i = int(np.argmin(np.where(finite, losses, np.inf)))
+      best, best_loss = dict(zip(names, map(float, grid[i]))), float(losses[i])
+    rows.append({"level": level, **{n: best[n] for n in names}, "loss": best_loss,
+                 **{f"width_{n}": width[n] for n in names}, "evaluated": len(grid)})
+    log(f"zoom level {level}: {len(grid)} candidates within +-{width} -> best {best} "
+        f"loss {best_loss:.6g}")
+    width = {n: w * 2.0 / (candidates - 1) for n, w in width.items()}
+  return best, best_loss, rows
+
+
 # Reliability criteria of a fit (docs/calibration.md, "Staged fit and reliability")
 NOISE_WINDOW = 5        # the last finite iterates judged for gradient noise
 NOISE_RATIO = 1.0       # noisy: the gradients mispredict the loss changes by more than them

@@ -391,3 +391,35 @@ def test_reliability_warns_of_a_flat_loss():
   assert res.reliability["flat"] is False
   res = calibrate.staged_fit(flat, {"gas_alpha": 0.3}, iters=3, lr=1e-4, log=lambda s: None)
   assert res.reliability["loss_range"]["judged"] is False and res.reliability["flat"] is None
+
+
+def test_zoom_refines_a_rough_loss_from_the_losses_alone():
+  """A loss whose gradient is its ripple (slope 0.5 cos(5000 a), the trend's 2 (a - 0.5)
+  is 0.1 at the start): the zoom's successive landscapes find the trend's minimum from the
+  losses alone. 5 candidates a level, each level's span the previous one's spacing."""
+  rough = _StandIn(lambda a: ((a - 0.5) ** 2 + 1e-4 * (1 + np.sin(5000 * a)),
+                              2 * (a - 0.5) + 0.5 * np.cos(5000 * a)))
+  start_loss = rough.f(0.45)[0]
+  best, loss, rows = calibrate.zoom(rough, {"gas_alpha": 0.45}, {"gas_alpha": 0.15},
+                                    center_loss=start_loss, log=lambda s: None)
+  assert best["gas_alpha"] == pytest.approx(0.5, abs=0.025) and loss < start_loss
+  assert [r["width_gas_alpha"] for r in rows] == pytest.approx([0.15, 0.075, 0.0375, 0.01875])
+  # 4 new points, then the 2 midpoints a level: nothing evaluated twice, not the centre
+  assert [r["evaluated"] for r in rows] == [4, 2, 2, 2]
+  assert len(rough.evaluated) == 10 and 0.45 not in rough.evaluated
+  assert rows[0]["gas_alpha"] == pytest.approx(0.525) and rows[-1]["loss"] == loss
+
+
+def test_zoom_keeps_to_the_bounds_and_steps_over_unstable_candidates():
+  quad = _Quadratic()                                  # minimum 0.7, unstable above 0.8
+  best, loss, rows = calibrate.zoom(quad, {"gas_alpha": 0.7}, {"gas_alpha": 0.2}, levels=1,
+                                    log=lambda s: None)
+  assert best == {"gas_alpha": pytest.approx(0.7)} and loss == pytest.approx(0.0)
+  assert sorted(quad.evaluated) == pytest.approx([0.5, 0.6, 0.7, 0.8, 0.9])   # 0.9: inf
+  quad = _Quadratic()
+  calibrate.zoom(quad, {"gas_alpha": 0.05}, {"gas_alpha": 0.15}, levels=1, log=lambda s: None)
+  assert min(quad.evaluated) >= 0.0 and len(quad.evaluated) == 4      # 0 once: clipped
+  with pytest.raises(ValueError, match="odd"):
+    calibrate.zoom(quad, {"gas_alpha": 0.5}, {"gas_alpha": 0.1}, candidates=4)
+  with pytest.raises(ValueError, match="exactly the parameters"):
+    calibrate.zoom(quad, {"delta": 0.5}, {"delta": 0.1})

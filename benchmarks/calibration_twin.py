@@ -1,0 +1,154 @@
+"""Issue 16's twin experiment: does a fit of gas_alpha converge through an impact?
+
+The two-phase Zhou scene at dp = 0.08 to 1.3 s; the truth is its own probe P at
+gas_alpha = 0.5; the loss window 0.4-1.3 s (the coarse impact comes after 0.85 s).
+
+    python -m benchmarks.calibration_twin landscape OUT.json     # 21 gas_alpha, one vmap
+    python -m benchmarks.calibration_twin fit START OUT.json [LANDSCAPE.json]
+    python -m benchmarks.calibration_twin zoom OUT.json LANDSCAPE.json
+    python -m benchmarks.calibration_twin figure DIR             # DIR/*.json -> DIR/twin.png
+
+`landscape` scores the same 21 series (gas_alpha 0, 0.05, ..., 1) on raw samples and on
+moving averages of 0.01, 0.02, 0.05 and 0.1 s of both signals (`smoothed_loss`); `fit`
+runs calibrate.staged_fit (Adam, lr 0.2, 10 iterations) from START, with LANDSCAPE.json's
+raw losses at 0, 0.15, ..., 0.9 as its coarse stage when given. Each process builds its
+own scene and truth. The fits with a smoothed loss (commit 29fc20b, reverted after this
+study) are in the results as partial logs.
+"""
+from __future__ import annotations
+
+import glob
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+SETS = ["scene.dp=0.08", "time.t_end=1.3", "physics.gas_alpha=0.5"]
+TRUTH, WINDOW = 0.5, (0.4, 1.3)
+WIDTHS = (0.0, 0.01, 0.02, 0.05, 0.1)
+
+
+def _problem():
+  from sph2p_jax import calibrate, config
+  cfg = config.load_scene("configs/zhou1999_two_phase.toml", SETS)
+  pb = calibrate.Problem(cfg, "P", [0.1, 0.2, 1.3], [0.0, 0.0, 0.0], None, ("gas_alpha",))
+  _, series, _ = pb.landscape([[TRUTH]])
+  return pb, series[0]
+
+
+def smoothed_loss(times, series, truth, width, window, scale):
+  """The loss of calibrate.Problem (mean squared misfit in units of rho g H at the output
+  instants in the window) with both series replaced by moving averages of ``width``
+  seconds (the mean of the linear interpolant at 2 ceil(width / every) + 1 points), the
+  instants whose average would leave the run dropped: the smoothed loss that was tried
+  (commit 29fc20b) and dropped (docs/calibration.md)."""
+  times = np.asarray(times)
+  every = times[1] - times[0]
+  half, slack = width / 2, 1e-9 * times[-1]
+  t = times[(times >= max(window[0], times[0] + half - slack))
+            & (times <= min(window[1], times[-1] - half + slack))]
+  off = np.linspace(-half, half, 2 * int(np.ceil(width / every)) + 1) if width else np.zeros(1)
+  avg = lambda v: np.mean(np.interp(t[:, None] + off[None, :], times, v), axis=1)
+  return float(np.mean(((avg(series) - avg(truth)) / scale) ** 2))
+
+
+def landscape(path):
+  t0 = time.time()
+  pb, truth = _problem()
+  grid = np.round(np.arange(0.0, 1.0001, 0.05), 3)
+  _, series, how = pb.landscape(grid[:, None])
+  out = {"sets": SETS, "truth_gas_alpha": TRUTH, "window": WINDOW, "grid": grid.tolist(),
+         "how": how, "losses": {}}
+  for width in WIDTHS:
+    out["losses"][str(width)] = [smoothed_loss(pb.times, v, truth, width, WINDOW, pb.scale)
+                                 if np.isfinite(v).all() else None for v in series]
+  out["wall_s"] = time.time() - t0
+  json.dump(out, open(path, "w"), indent=1)
+
+
+def fit(start, path, coarse=None):
+  """coarse: a landscape.json whose raw losses at every third grid point (0, 0.15, ...,
+  0.9: the truth not among them) are the landscape stage of staged_fit."""
+  from sph2p_jax import calibrate
+  t0 = time.time()
+  pb, truth = _problem()
+  pb.set_reference(pb.times, truth, WINDOW)
+  land = None
+  if coarse:
+    d = json.load(open(coarse))
+    keep = [i for i in range(len(d["grid"])) if i % 3 == 0]
+    land = (np.array([[d["grid"][i]] for i in keep]),
+            np.array([d["losses"]["0.0"][i] for i in keep], float))
+  res = calibrate.staged_fit(pb, {"gas_alpha": start}, iters=10, lr=0.2, landscape=land,
+                             log=lambda m: print(m, flush=True))
+  json.dump({"sets": SETS, "smooth": 0.0, "start": start, "coarse": coarse,
+             "summary": res.summary(), "history": res.history, "wall_s": time.time() - t0},
+            open(path, "w"), indent=1, default=float)
+
+
+def zoom(path, coarse):
+  """calibrate.zoom from the coarse landscape's best point (of 0, 0.15, ..., 0.9), its
+  spacing 0.15 as the first half-width, 4 levels of 5 candidates."""
+  from sph2p_jax import calibrate
+  t0 = time.time()
+  pb, truth = _problem()
+  pb.set_reference(pb.times, truth, WINDOW)
+  d = json.load(open(coarse))
+  keep = [i for i in range(len(d["grid"])) if i % 3 == 0]
+  i = min(keep, key=lambda k: d["losses"]["0.0"][k])
+  best, loss, rows = calibrate.zoom(pb, {"gas_alpha": d["grid"][i]}, {"gas_alpha": 0.15},
+                                    levels=4, candidates=5,
+                                    center_loss=d["losses"]["0.0"][i],
+                                    log=lambda m: print(m, flush=True))
+  json.dump({"sets": SETS, "coarse": coarse, "coarse_best": d["grid"][i], "best": best,
+             "best_loss": loss, "levels": rows, "wall_s": time.time() - t0},
+            open(path, "w"), indent=1, default=float)
+
+
+def figure(folder):
+  import matplotlib
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+  fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
+  land = json.load(open(os.path.join(folder, "landscape.json")))
+  for width, losses in land["losses"].items():
+    a.plot(land["grid"], [np.nan if x is None else x for x in losses], "o-", ms=3,
+           label=f"moving average {float(width):g} s" if float(width) else "raw samples")
+  a.axvline(TRUTH, color="k", lw=0.5)
+  a.set(xlabel="gas_alpha", ylabel="loss", yscale="log",
+        title="twin loss over gas_alpha (truth 0.5)")
+  a.legend(fontsize=7)
+  for path in sorted(glob.glob(os.path.join(folder, "fit_*.json"))):
+    f = json.load(open(path))
+    h = f["history"]
+    how = f"average {f['smooth']:g} s" if f["smooth"] else "raw loss"
+    start = "coarse landscape's 0.45" if f.get("coarse") else f"{f['start']:g}"
+    b.plot([r["iter"] for r in h], [r["gas_alpha"] for r in h], "o-", ms=3,
+           label=f"Adam from {start}, {how}")
+  for path in sorted(glob.glob(os.path.join(folder, "zoom*.json"))):
+    z = json.load(open(path))
+    b.plot([0] + [r["level"] for r in z["levels"]],
+           [z["coarse_best"]] + [r["gas_alpha"] for r in z["levels"]], "s-", ms=4, color="k",
+           label="zoom from the coarse landscape's 0.45 (level)")
+  b.axhspan(TRUTH * 0.95, TRUTH * 1.05, color="0.85")
+  b.set(xlabel="Adam iteration (lr 0.2) / zoom level", ylabel="gas_alpha",
+        title="fits (grey: within 5 % of the truth)")
+  b.legend(fontsize=7)
+  fig.tight_layout()
+  fig.savefig(os.path.join(folder, "twin.png"), dpi=110)
+
+
+if __name__ == "__main__":
+  mode = sys.argv[1]
+  if mode == "landscape":
+    landscape(sys.argv[2])
+  elif mode == "fit":
+    fit(float(sys.argv[2]), sys.argv[3], sys.argv[4] if len(sys.argv) > 4 else None)
+  elif mode == "zoom":
+    zoom(sys.argv[2], sys.argv[3])
+  elif mode == "figure":
+    figure(sys.argv[2])
+  else:
+    sys.exit(__doc__)
