@@ -345,6 +345,8 @@ def fit(problem: Problem, start: dict, iters: int = 30, lr: float = 0.1, log=pri
   return best[1], history
 
 
+REFINEMENTS = ("gradient", "zoom")     # the second stage of staged_fit
+
 # The physical range of each parameter, for the candidates of ``zoom``
 BOUNDS = {"gas_alpha": (0.0, math.inf), "delta": (1e-6, 1.0 - 1e-6)}
 
@@ -362,7 +364,8 @@ def zoom(problem, center: dict, width: dict, levels: int = 4, candidates: int = 
   coarse landscape, with ``width`` its spacing: where the loss through an impact is
   rough on scales below that spacing, its gradient does not give the trend
   (docs/calibration.md, the twin of issue 16), the losses themselves do.
-  Returns (best values, best loss, rows: one per level, {level, centre, width, loss}).
+  Returns (best values, best loss, rows: one per level, {level, the best values so far,
+  loss, width_NAME, evaluated, wall_s}).
   """
   names = tuple(problem.params)
   if candidates < 3 or candidates % 2 == 0:
@@ -375,6 +378,7 @@ def zoom(problem, center: dict, width: dict, levels: int = 4, candidates: int = 
   rows = []
   seen = [] if center_loss is None else [np.array([best[n] for n in names])]
   for level in range(1, levels + 1):
+    t0 = time.perf_counter()
     axes = [np.clip(best[n] + width[n] * np.linspace(-1.0, 1.0, candidates), *BOUNDS[n])
             for n in names]
     grid = np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=1)
@@ -391,7 +395,8 @@ def zoom(problem, center: dict, width: dict, levels: int = 4, candidates: int = 
       i = int(np.argmin(np.where(finite, losses, np.inf)))
       best, best_loss = dict(zip(names, map(float, grid[i]))), float(losses[i])
     rows.append({"level": level, **{n: best[n] for n in names}, "loss": best_loss,
-                 **{f"width_{n}": width[n] for n in names}, "evaluated": len(grid)})
+                 **{f"width_{n}": width[n] for n in names}, "evaluated": len(grid),
+                 "wall_s": time.perf_counter() - t0})
     log(f"zoom level {level}: {len(grid)} candidates within +-{width} -> best {best} "
         f"loss {best_loss:.6g}")
     width = {n: w * 2.0 / (candidates - 1) for n, w in width.items()}
@@ -421,7 +426,7 @@ class Calibration:
   landscape: dict | None     # candidates, losses, best, best_loss (None without a landscape)
   best: dict
   best_loss: float
-  best_from: str             # "gradient fit" or "landscape"
+  best_from: str             # "gradient fit", "zoom" or "landscape"
   reliability: dict
 
   def summary(self) -> dict:
@@ -443,8 +448,10 @@ def finite_or_none(x):
 
 
 def staged_fit(problem, start: dict, iters: int = 20, lr: float = 0.2, landscape=None,
-               log=print, tol: float = 0.0) -> Calibration:
-  """Coarse to fine: ``fit`` from the better of ``start`` and a landscape's best point.
+               log=print, tol: float = 0.0, refine: str = "gradient",
+               levels: int = 4) -> Calibration:
+  """Coarse to fine: ``fit`` (or ``zoom``) from the better of ``start`` and a landscape's
+  best point.
 
   landscape: None or (candidates [C, P] physical values in the order of
   ``problem.params``, losses [C]), as ``Problem.landscape`` gives them. The start is
@@ -452,8 +459,19 @@ def staged_fit(problem, start: dict, iters: int = 20, lr: float = 0.2, landscape
   landscape's lowest finite loss is below it, or the start is unstable, Adam starts from
   the landscape's best point. The result's ``best`` is the lower of the fit's best
   iterate and the landscape's best point: never worse than what either stage found.
+
+  refine: "gradient" (Adam, ``iters`` iterations at ``lr``) or "zoom" (``levels`` levels
+  of ``zoom`` around that point, its first half-width the landscape's spacing next to
+  its best point; needs a landscape over gas_alpha alone). The zoom's history rows are
+  its levels (level 0 the centre), their gradients NaN: the reliability then judges
+  the loss range only, and reports the zoom's last half-width (``zoom_width``).
   """
   names = tuple(problem.params)
+  if refine not in REFINEMENTS:
+    raise ValueError(f"refine must be one of {REFINEMENTS}, got {refine!r}")
+  if refine == "zoom" and (landscape is None or names != ("gas_alpha",)):
+    raise ValueError("the zoom refines gas_alpha alone from a landscape over it: give a "
+                     "landscape and params ('gas_alpha',)")
   dtype = problem.sc.physics.delta.dtype
   land, cand, losses = None, None, None
   if landscape is not None:
@@ -479,15 +497,34 @@ def staged_fit(problem, start: dict, iters: int = 20, lr: float = 0.2, landscape
     fit_start, fit_from = dict(land["best"]), "landscape"
     log(f"the landscape's best point {fit_start} (loss {land['best_loss']:.6g}) is better "
         f"than the start {start} (loss {start_loss:.6g}): the gradient stage starts there")
-  fit_best, history = fit(problem, fit_start, iters, lr, log, tol)
+  zoom_width = None
+  if refine == "zoom":
+    values = np.sort(np.unique(cand[:, 0]))
+    others = np.abs(values - fit_start["gas_alpha"])
+    others = others[others > 1e-12]
+    width = float(others.min()) if len(others) else max(0.5 * fit_start["gas_alpha"], 0.1)
+    centre_loss = land["best_loss"] if fit_from == "landscape" else start_loss
+    history = [{"iter": 0, "loss": float(centre_loss), **fit_start,
+                "grad_gas_alpha": math.nan, "wall_s": 0.0}]
+    fit_best, _, rows = zoom(problem, fit_start, {"gas_alpha": width}, levels=levels,
+                             center_loss=centre_loss, log=log)
+    history += [{"iter": r["level"], "loss": r["loss"], "gas_alpha": r["gas_alpha"],
+                 "grad_gas_alpha": math.nan, "wall_s": r["wall_s"]} for r in rows]
+    zoom_width = rows[-1]["width_gas_alpha"] if rows else width
+    stage = "zoom"
+  else:
+    fit_best, history = fit(problem, fit_start, iters, lr, log, tol)
+    stage = "gradient fit"
   fit_best_loss = min(r["loss"] for r in history)
-  best, best_loss, best_from = dict(fit_best), float(fit_best_loss), "gradient fit"
+  best, best_loss, best_from = dict(fit_best), float(fit_best_loss), stage
   if land is not None and land["best"] is not None and land["best_loss"] < fit_best_loss:
     best, best_loss, best_from = dict(land["best"]), land["best_loss"], "landscape"
   extra = [] if land is None else list(zip(cand, losses))
   if fit_from == "landscape":
     extra.append(([start[n] for n in names], start_loss))
   rel = reliability(history, names, extra, tol=tol)
+  if zoom_width is not None:
+    rel["zoom_width"] = {"gas_alpha": zoom_width}
   return Calibration(names, dict(start), float(start_loss), fit_start, fit_from, history,
                      dict(fit_best), float(fit_best_loss), land, best, best_loss, best_from,
                      rel)

@@ -193,6 +193,11 @@ def calibrate_main(argv=None) -> int:
                   help="first evaluate the loss at these gas_alpha values (other parameters "
                        "at their start) as one jax.vmap: landscape.csv, landscape.png; the "
                        "gradient stage starts from its best point when that beats the start")
+  ap.add_argument("--refine", default="gradient", choices=("gradient", "zoom"),
+                  help="the stage after the landscape: Adam on the gradient (--iters, --lr) "
+                       "or zoom: --levels successive landscapes around its best point, each "
+                       "half as wide (gas_alpha alone; docs/calibration.md)")
+  ap.add_argument("--levels", type=int, default=4, help="zoom levels (--refine zoom)")
   ap.add_argument("--out", default="runs/calibration")
   args = ap.parse_args(argv)
   try:
@@ -218,6 +223,12 @@ def calibrate_main(argv=None) -> int:
                                      f"values >= 0, got {args.landscape!r}") from None
       if "gas_alpha" not in params:
         raise config_mod.ConfigError("--landscape", "scans gas_alpha: add it to --params")
+    if args.refine == "zoom":
+      if landscape is None or params != ("gas_alpha",):
+        raise config_mod.ConfigError("--refine", "zoom refines gas_alpha from its landscape: "
+                                     "give --landscape A1,A2,... and --params gas_alpha")
+      if not 1 <= args.levels <= 50:
+        raise config_mod.ConfigError("--levels", f"must be 1 to 50, got {args.levels}")
     t_ref, p_ref = reference(args.data, args.probe)
     if not cfg["scene"]["air"] and "gas_alpha" in params:
       raise config_mod.ConfigError("scene.air", "gas_alpha acts on air: calibrate a two-phase scene")
@@ -242,19 +253,23 @@ def calibrate_main(argv=None) -> int:
       return 3
     before = None
   try:
-    result = staged_fit(problem, start, args.iters, args.lr, landscape=lands)
+    result = staged_fit(problem, start, args.iters, args.lr, landscape=lands,
+                        refine=args.refine, levels=args.levels)
   except health.SimulationUnstable as err:
     print(f"unstable: {err}", file=sys.stderr)
     return 3
   best = result.best
   if result.best_from == "landscape":
     after = series[result.landscape["best_index"]]
+  elif result.best_from == "zoom":              # a forward run, no gradient needed
+    after = problem.landscape([[best["gas_alpha"]]])[1][0]
   else:
     after = problem.value_and_grad(jnp.asarray([to_unconstrained(n, best[n]) for n in params]))[2]
   plots.calibration_fit(problem.t_ref, problem.p_ref, problem.times,
                         None if before is None else before[2], after, start, best,
                         problem.probe_name, os.path.join(args.out, "calibration.png"))
-  write_calibration_report(result, args.out, args.data, probe=args.probe, window=window)
+  write_calibration_report(result, args.out, args.data, probe=args.probe, window=window,
+                           refine=args.refine)
   return 0
 
 
@@ -279,7 +294,8 @@ def write_calibration_report(result, out: str, data: str, log=print, **about):
     f.write("\n")
   land, best, warnings = result.landscape, result.best, result.reliability["warnings"]
   stages = ((f"landscape best {land['best']} loss {land['best_loss']:.6g}; " if land else "")
-            + f"gradient fit (from the {result.fit_start_from} {result.fit_start}) best "
+            + f"{'zoom' if 'zoom_width' in result.reliability else 'gradient fit'} "
+            f"(from the {result.fit_start_from} {result.fit_start}) best "
             f"{result.fit_best} loss {result.fit_best_loss:.6g}")
   with open(os.path.join(out, "calibrated.toml"), "w") as f:
     f.write(f"# fitted by sph2p_jax.calibrate against {data}: loss {result.best_loss:.6g} "

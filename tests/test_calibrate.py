@@ -423,3 +423,53 @@ def test_zoom_keeps_to_the_bounds_and_steps_over_unstable_candidates():
     calibrate.zoom(quad, {"gas_alpha": 0.5}, {"gas_alpha": 0.1}, candidates=4)
   with pytest.raises(ValueError, match="exactly the parameters"):
     calibrate.zoom(quad, {"delta": 0.5}, {"delta": 0.1})
+
+
+def test_staged_fit_with_the_zoom_refines_from_the_landscape():
+  rough = _StandIn(lambda a: ((a - 0.5) ** 2 + 1e-4 * (1 + np.sin(5000 * a)),
+                              2 * (a - 0.5) + 0.5 * np.cos(5000 * a)))
+  cand = np.array([[0.0], [0.15], [0.3], [0.45], [0.6], [0.75], [0.9]])
+  res = calibrate.staged_fit(rough, {"gas_alpha": 0.25}, landscape=(cand, rough.landscape(cand)[0]),
+                             refine="zoom", levels=4, log=lambda s: None)
+  assert res.fit_start_from == "landscape" and res.fit_start == {"gas_alpha": 0.45}
+  assert res.best_from == "zoom" and res.best["gas_alpha"] == pytest.approx(0.5, abs=0.025)
+  assert [r["iter"] for r in res.history] == [0, 1, 2, 3, 4]
+  assert res.history[0]["gas_alpha"] == 0.45 and np.isnan(res.history[1]["grad_gas_alpha"])
+  assert res.best_loss <= res.landscape["best_loss"]
+  assert res.reliability["zoom_width"] == {"gas_alpha": pytest.approx(0.15 / 8)}
+  assert res.reliability["noisy"] is None and res.reliability["flat"] is False
+  with pytest.raises(ValueError, match="zoom refines gas_alpha alone"):
+    calibrate.staged_fit(rough, {"gas_alpha": 0.25}, refine="zoom")
+  with pytest.raises(ValueError, match="refine must be one of"):
+    calibrate.staged_fit(rough, {"gas_alpha": 0.25}, refine="bisect")
+
+
+def test_cli_zoom_refines_the_landscape_and_writes_the_same_report(twin_data, tmp_path, capsys):
+  from sph2p_jax import config as config_mod
+  t, p = twin_data
+  scene = tmp_path / "tiny.toml"
+  scene.write_text(config_mod.to_toml(_cfg(gas_alpha=0.45)))
+  data = tmp_path / "probes.csv"
+  data.write_text("t,P\n" + "".join(f"{a},{b}\n" for a, b in zip(t, p)))
+  out = tmp_path / "zoom"
+  assert cli.calibrate_main([str(scene), "--data", str(data), "--params", "gas_alpha",
+                             "--landscape", "0.1,0.25,0.6", "--refine", "zoom",
+                             "--levels", "2", "--out", str(out)]) == 0
+  printed = capsys.readouterr().out
+  summary = json.loads((out / "summary.json").read_text())
+  history = list(csv.DictReader(open(out / "history.csv")))
+  assert summary["refine"] == "zoom" and summary["fit_start"] == {"gas_alpha": 0.25}
+  assert [int(r["iter"]) for r in history] == [0, 1, 2]
+  assert summary["best_loss"] <= summary["landscape"]["best_loss"]
+  # the zoom's first level spans 0.25 +- 0.15 (the landscape's spacing next to 0.25)
+  assert summary["reliability"]["zoom_width"]["gas_alpha"] == pytest.approx(0.075)
+  assert abs(summary["best"]["gas_alpha"] - 0.3) <= 0.0375 + 1e-9
+  assert "zoom level 2" in printed and "zoom (from the landscape" in printed
+  fitted = config_mod.read_toml(out / "calibrated.toml")
+  assert fitted["physics"]["gas_alpha"] == summary["best"]["gas_alpha"]
+  assert (out / "calibration.png").stat().st_size > 0
+  for bad, message in ((["--refine", "zoom"], "--refine"),
+                       (["--refine", "zoom", "--landscape", "0.2", "--levels", "0"], "--levels")):
+    assert cli.calibrate_main([str(scene), "--data", str(data), "--out", str(tmp_path / "x")]
+                              + bad) == 2
+    assert message in capsys.readouterr().err
