@@ -216,13 +216,19 @@ def test_an_unstable_iterate_is_logged_and_stepped_back_from():
   assert best["gas_alpha"] == pytest.approx(0.7, abs=0.05)
 
 
-def test_cli_fits_writes_its_files_and_refuses_bad_arguments(twin_data, tmp_path, capsys):
-  from sph2p_jax import config as config_mod
+def _cli_files(twin_data, tmp_path):
+  """The tiny scene (gas_alpha 0.45) and the twin data as the command reads them."""
   t, p = twin_data
   scene = tmp_path / "tiny.toml"
-  scene.write_text(config_mod.to_toml(_cfg(gas_alpha=0.45)))
+  scene.write_text(config.to_toml(_cfg(gas_alpha=0.45)))
   data = tmp_path / "probes.csv"
   data.write_text("t,P\n" + "".join(f"{a},{b}\n" for a, b in zip(t, p)))
+  return scene, data
+
+
+def test_cli_fits_writes_its_files_and_refuses_bad_arguments(twin_data, tmp_path, capsys):
+  from sph2p_jax import config as config_mod
+  scene, data = _cli_files(twin_data, tmp_path)
   out = tmp_path / "fit"
   args = [str(scene), "--data", str(data), "--params", "gas_alpha", "--iters", "3",
           "--lr", "0.3", "--landscape", "0.1,0.25,0.6", "--out", str(out)]
@@ -446,11 +452,7 @@ def test_staged_fit_with_the_zoom_refines_from_the_landscape():
 
 def test_cli_zoom_refines_the_landscape_and_writes_the_same_report(twin_data, tmp_path, capsys):
   from sph2p_jax import config as config_mod
-  t, p = twin_data
-  scene = tmp_path / "tiny.toml"
-  scene.write_text(config_mod.to_toml(_cfg(gas_alpha=0.45)))
-  data = tmp_path / "probes.csv"
-  data.write_text("t,P\n" + "".join(f"{a},{b}\n" for a, b in zip(t, p)))
+  scene, data = _cli_files(twin_data, tmp_path)
   out = tmp_path / "zoom"
   assert cli.calibrate_main([str(scene), "--data", str(data), "--params", "gas_alpha",
                              "--landscape", "0.1,0.25,0.6", "--refine", "zoom",
