@@ -428,6 +428,7 @@ class Calibration:
   best_loss: float
   best_from: str             # "gradient fit", "zoom" or "landscape"
   reliability: dict
+  refine: str = "gradient"   # the second stage: "gradient" (Adam) or "zoom"
 
   def summary(self) -> dict:
     """A JSON-ready dict (non-finite numbers as null)."""
@@ -462,7 +463,8 @@ def staged_fit(problem, start: dict, iters: int = 20, lr: float = 0.2, landscape
 
   refine: "gradient" (Adam, ``iters`` iterations at ``lr``) or "zoom" (``levels`` levels
   of ``zoom`` around that point, its first half-width the landscape's spacing next to
-  its best point; needs a landscape over gas_alpha alone). The zoom's history rows are
+  that point (a landscape of one value: half the point's value, at least 0.1); needs a
+  landscape over gas_alpha alone). The zoom's history rows are
   its levels (level 0 the centre), their gradients NaN: the reliability then judges
   the loss range only, and reports the zoom's last half-width (``zoom_width``).
   """
@@ -496,10 +498,11 @@ def staged_fit(problem, start: dict, iters: int = 20, lr: float = 0.2, landscape
   if land is not None and land["best"] is not None and land["best_loss"] < start_loss:
     fit_start, fit_from = dict(land["best"]), "landscape"
     log(f"the landscape's best point {fit_start} (loss {land['best_loss']:.6g}) is better "
-        f"than the start {start} (loss {start_loss:.6g}): the gradient stage starts there")
+        f"than the start {start} (loss {start_loss:.6g}): the "
+        f"{'zoom' if refine == 'zoom' else 'gradient stage'} starts there")
   zoom_width = None
   if refine == "zoom":
-    values = np.sort(np.unique(cand[:, 0]))
+    values = np.unique(cand[:, 0])
     others = np.abs(values - fit_start["gas_alpha"])
     others = others[others > 1e-12]
     width = float(others.min()) if len(others) else max(0.5 * fit_start["gas_alpha"], 0.1)
@@ -527,7 +530,7 @@ def staged_fit(problem, start: dict, iters: int = 20, lr: float = 0.2, landscape
     rel["zoom_width"] = {"gas_alpha": zoom_width}
   return Calibration(names, dict(start), float(start_loss), fit_start, fit_from, history,
                      dict(fit_best), float(fit_best_loss), land, best, best_loss, best_from,
-                     rel)
+                     rel, refine)
 
 
 def reliability(history, params, points=(), window: int = NOISE_WINDOW, tol: float = 0.0):

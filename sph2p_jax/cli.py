@@ -178,7 +178,8 @@ def calibrate_main(argv=None) -> int:
   import jax.numpy as jnp
   import numpy as np
   from sph2p_jax import config as config_mod, data as data_mod, health, plots
-  from sph2p_jax.calibrate import PARAMS, Problem, reference, staged_fit, to_unconstrained
+  from sph2p_jax.calibrate import (PARAMS, REFINEMENTS, Problem, reference, staged_fit,
+                                   to_unconstrained)
   ap = argparse.ArgumentParser(prog="python -m sph2p_jax.calibrate",
                                description="Fit gas_alpha (and delta) to a pressure series.")
   ap.add_argument("scene")
@@ -193,7 +194,7 @@ def calibrate_main(argv=None) -> int:
                   help="first evaluate the loss at these gas_alpha values (other parameters "
                        "at their start) as one jax.vmap: landscape.csv, landscape.png; the "
                        "gradient stage starts from its best point when that beats the start")
-  ap.add_argument("--refine", default="gradient", choices=("gradient", "zoom"),
+  ap.add_argument("--refine", default=REFINEMENTS[0], choices=REFINEMENTS,
                   help="the stage after the landscape: Adam on the gradient (--iters, --lr) "
                        "or zoom: --levels successive landscapes around its best point, each "
                        "half as wide (gas_alpha alone; docs/calibration.md)")
@@ -268,8 +269,7 @@ def calibrate_main(argv=None) -> int:
   plots.calibration_fit(problem.t_ref, problem.p_ref, problem.times,
                         None if before is None else before[2], after, start, best,
                         problem.probe_name, os.path.join(args.out, "calibration.png"))
-  write_calibration_report(result, args.out, args.data, probe=args.probe, window=window,
-                           refine=args.refine)
+  write_calibration_report(result, args.out, args.data, probe=args.probe, window=window)
   return 0
 
 
@@ -294,7 +294,7 @@ def write_calibration_report(result, out: str, data: str, log=print, **about):
     f.write("\n")
   land, best, warnings = result.landscape, result.best, result.reliability["warnings"]
   stages = ((f"landscape best {land['best']} loss {land['best_loss']:.6g}; " if land else "")
-            + f"{'zoom' if 'zoom_width' in result.reliability else 'gradient fit'} "
+            + f"{'zoom' if result.refine == 'zoom' else 'gradient fit'} "
             f"(from the {result.fit_start_from} {result.fit_start}) best "
             f"{result.fit_best} loss {result.fit_best_loss:.6g}")
   with open(os.path.join(out, "calibrated.toml"), "w") as f:
