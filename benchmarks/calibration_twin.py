@@ -68,6 +68,15 @@ def landscape(path):
   json.dump(out, open(path, "w"), indent=1)
 
 
+def coarse_stage(path):
+  """(candidates [7, 1], raw losses [7]) of a landscape.json at every third grid point
+  (0, 0.15, ..., 0.9: the truth 0.5 not among them): the coarse stage of `fit` and `zoom`."""
+  d = json.load(open(path))
+  keep = [i for i in range(len(d["grid"])) if i % 3 == 0]
+  return (np.array([[d["grid"][i]] for i in keep]),
+          np.array([d["losses"]["0.0"][i] for i in keep], float))
+
+
 def fit(start, path, coarse=None):
   """coarse: a landscape.json whose raw losses at every third grid point (0, 0.15, ...,
   0.9: the truth not among them) are the landscape stage of staged_fit."""
@@ -75,12 +84,7 @@ def fit(start, path, coarse=None):
   t0 = time.time()
   pb, truth = _problem()
   pb.set_reference(pb.times, truth, WINDOW)
-  land = None
-  if coarse:
-    d = json.load(open(coarse))
-    keep = [i for i in range(len(d["grid"])) if i % 3 == 0]
-    land = (np.array([[d["grid"][i]] for i in keep]),
-            np.array([d["losses"]["0.0"][i] for i in keep], float))
+  land = coarse_stage(coarse) if coarse else None
   res = calibrate.staged_fit(pb, {"gas_alpha": start}, iters=10, lr=0.2, landscape=land,
                              log=lambda m: print(m, flush=True))
   json.dump({"sets": SETS, "smooth": 0.0, "start": start, "coarse": coarse,
@@ -95,14 +99,13 @@ def zoom(path, coarse):
   t0 = time.time()
   pb, truth = _problem()
   pb.set_reference(pb.times, truth, WINDOW)
-  d = json.load(open(coarse))
-  keep = [i for i in range(len(d["grid"])) if i % 3 == 0]
-  i = min(keep, key=lambda k: d["losses"]["0.0"][k])
-  best, loss, rows = calibrate.zoom(pb, {"gas_alpha": d["grid"][i]}, {"gas_alpha": 0.15},
-                                    levels=4, candidates=5,
-                                    center_loss=d["losses"]["0.0"][i],
+  cand, losses = coarse_stage(coarse)
+  i = int(np.argmin(losses))
+  centre = float(cand[i, 0])
+  best, loss, rows = calibrate.zoom(pb, {"gas_alpha": centre}, {"gas_alpha": 0.15},
+                                    levels=4, candidates=5, center_loss=float(losses[i]),
                                     log=lambda m: print(m, flush=True))
-  json.dump({"sets": SETS, "coarse": coarse, "coarse_best": d["grid"][i], "best": best,
+  json.dump({"sets": SETS, "coarse": coarse, "coarse_best": centre, "best": best,
              "best_loss": loss, "levels": rows, "wall_s": time.time() - t0},
             open(path, "w"), indent=1, default=float)
 
