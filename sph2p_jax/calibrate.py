@@ -39,10 +39,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sph2p_jax import data as data_mod, health, neighbours, probes
+from sph2p_jax import data as data_mod, driver, health, integrator, neighbours, probes
 from sph2p_jax import scene as scene_mod
 from sph2p_jax.api import make_search
-from sph2p_jax.integrator import run_steps
 
 PARAMS = ("gas_alpha", "delta")
 
@@ -123,7 +122,6 @@ class Problem:
 
   def _estimate_steps(self) -> int:
     """Steps per output interval: a forward run's largest count, with 25% to spare."""
-    from sph2p_jax import driver
     counts = []
     runner = driver.Runner(self.sc.physics, self.search, self.sc.limits, 16)
     st, nb = self.sc.state, runner.allocate(self.sc.state)
@@ -144,23 +142,15 @@ class Problem:
                          for i, n in enumerate(self.params)})
 
   def series(self, physics):
-    """Probe values at the output instants, plus (overflowed, cause, final time)."""
+    """Probe values at the output instants, plus (overflowed, cause, final time): one
+    ``integrator.rollout`` of K steps an instant, checkpointed for reverse mode."""
     probe = probes.from_config(self.cfg, physics)[self.probe_name]
-    K = self.steps_per_interval
-    search, limits = self.search, self.sc.limits
-
-    @jax.checkpoint
-    def interval(carry, t_target):
-      state, nbrs, hl = carry
-      hl = hl.replace(t_target=t_target)
-      state, nbrs, hl = run_steps(state, nbrs, hl, physics, search, limits, K,
-                                  checkpoint_steps=True)
-      return (state, nbrs, hl), probe(state)
-
     st = self.sc.state
-    hl = health.initial(0.0, st.density.dtype)
-    (st, nbrs, hl), values = jax.lax.scan(
-        interval, (st, self.nbrs, hl), jnp.asarray(self.times, st.density.dtype))
+    carry = (st, self.nbrs, health.initial(0.0, st.density.dtype))
+    (st, nbrs, hl), values = integrator.rollout(
+        integrator.make_step(physics, self.search, self.sc.limits), carry,
+        jnp.asarray(self.times, st.density.dtype), self.steps_per_interval,
+        save=lambda c: probe(c[0]), checkpoint=True)
     return values, (nbrs.did_buffer_overflow, hl.cause, st.time)
 
   def loss_of_series(self, values, t_ref=None, p_ref=None):
@@ -223,42 +213,18 @@ class Problem:
     return losses, values, f"jax.vmap over {len(thetas)} candidates on {len(devices)} device(s)"
 
   def _batched_losses(self, thetas, t_ref, p_ref):
-    """(losses [C], series [C, T], (overflowed, cause, final time) [C]) of thetas [C, P]."""
-    from sph2p_jax.integrator import is_active, step
+    """(losses [C], series [C, T], (overflowed, cause, final time) [C]) of thetas [C, P]:
+    one ``integrator.rollout`` of ``integrator.make_batched_step``."""
     C = thetas.shape[0]
-    search, limits, K = self.search, self.sc.limits, self.steps_per_interval
     physics = jax.vmap(self.physics_for)(thetas)
-    probe_fns = lambda ph: probes.from_config(self.cfg, ph)[self.probe_name]
-    probe = jax.vmap(lambda st, ph: probe_fns(ph)(st))
+    probe = jax.vmap(lambda st, ph: probes.from_config(self.cfg, ph)[self.probe_name](st))
     bcast = lambda tree: jax.tree.map(lambda x: jnp.broadcast_to(x, (C,) + jnp.shape(x)), tree)
-    vstep = jax.vmap(lambda st, nb, hl, ph: step(st, nb, hl, ph, search, limits,
-                                                 update_lists=False))
-    rebuild = jax.vmap(search.rebuild)
-
-    def one_step(carry, _):
-      st, nb, hl = carry
-      # one decision for the batch (neighbours.NeighbourSearch.needs_rebuild): rebuild
-      # every member when any particle of any member has moved beyond half the skin
-      nb = jax.lax.cond(search.needs_rebuild(st.position, nb), rebuild,
-                        lambda pos, nb: nb, st.position, nb)
-      active = jax.vmap(is_active)(st, hl)
-      new_st, _, new_hl = vstep(st, nb, hl, physics)
-      keep = lambda new, old: jnp.where(
-          active.reshape((C,) + (1,) * (new.ndim - 1)), new, old)
-      return (jax.tree.map(keep, new_st, st), nb, jax.tree.map(keep, new_hl, hl)), None
-
-    def interval(carry, t_target):
-      st, nb, hl = carry
-      hl = hl.replace(t_target=jnp.broadcast_to(t_target, (C,)))
-      carry = jax.lax.cond(jnp.any(jax.vmap(is_active)(st, hl)),
-                           lambda c: jax.lax.scan(one_step, c, None, length=K)[0],
-                           lambda c: c, (st, nb, hl))
-      return carry, probe(carry[0], physics)
-
     st0 = self.sc.state
     init = (bcast(st0), bcast(self.nbrs), bcast(health.initial(0.0, st0.density.dtype)))
-    (st, nb, hl), values = jax.lax.scan(interval, init,
-                                        jnp.asarray(self.times, st0.density.dtype))
+    (st, nb, hl), values = integrator.rollout(
+        integrator.make_batched_step(physics, self.search, self.sc.limits), init,
+        jnp.asarray(self.times, st0.density.dtype), self.steps_per_interval,
+        save=lambda c: probe(c[0], physics))
     values = values.T                                             # [C, T]
     return (jax.vmap(lambda v: self.loss_of_series(v, t_ref, p_ref))(values), values,
             (nb.did_buffer_overflow, hl.cause, st.time))
@@ -279,7 +245,9 @@ class Problem:
     return result
 
   def _evaluate(self, theta):
-    for _ in range(6):
+    """value_and_grad of the loss, redone (driver.retry) on a list 1.5x larger while the
+    list overflowed, or with 1.5x the steps an instant while the run ended short."""
+    def attempt(i):
       if self._value_and_grad is None:
         self._value_and_grad = jax.jit(jax.value_and_grad(self.loss_fn, has_aux=True))
       (loss, (values, aux)), grad = self._value_and_grad(theta, *self._reference())
@@ -289,7 +257,7 @@ class Problem:
         self.nbrs = self.search.allocate(self.sc.state.position,
                                          extra_capacity=self._extra(self.capacity))
         self._value_and_grad = None
-        continue
+        return None, "the neighbour list overflowed"
       if int(cause):
         raise health.SimulationUnstable({"time": float(t_final), "step": -1,
                                          "cause": health.describe(int(cause)),
@@ -297,9 +265,10 @@ class Problem:
       if float(t_final) < self.times[-1] * (1 - 1e-6):
         self.steps_per_interval = int(self.steps_per_interval * 1.5) + 1
         self._value_and_grad = None
-        continue
-      return float(loss), np.asarray(grad), np.asarray(values)
-    raise RuntimeError("calibration could not size its neighbour list or step count")
+        return None, f"the rollout ended short of {self.times[-1]:.6g} s"
+      return (float(loss), np.asarray(grad), np.asarray(values)), None
+
+    return driver.retry(attempt)
 
 
 def fit(problem: Problem, start: dict, iters: int = 30, lr: float = 0.1, log=print,

@@ -112,28 +112,29 @@ class Runner:
 
   def run_chunk(self, state, nbrs, hl, physics: Physics | None = None):
     """One chunk of steps (with ``physics``, default the runner's), redone from the same
-    state on a list reallocated 1.5x, 2.25x, ... larger while its list overflows (at most
-    MAX_REALLOCATIONS times): the one retry loop of the package (the driver and the
-    benchmarks use it).
+    state on a list reallocated 1.5x, 2.25x, ... larger while its list overflows
+    (``retry``, at most MAX_REALLOCATIONS times; the driver and the benchmarks use it).
 
     Returns (state, nbrs, hl, run_s, lost_s): run_s the time of the chunk kept, lost_s
     that of the overflowed chunks and the reallocations (their compiles are in
     stats.compile_s); stats.reallocations counts them."""
-    lost = 0.0
-    for attempt in range(MAX_REALLOCATIONS + 1):
-      fn = self.compiled(state, nbrs, hl, physics)
+    lost, lists = [0.0], [nbrs]
+
+    def attempt(i):
+      fn = self.compiled(state, lists[0], hl, physics)
       t0 = _time.perf_counter()
-      new_state, new_nbrs, new_hl = fn(state, nbrs, hl)
+      new_state, new_nbrs, new_hl = fn(state, lists[0], hl)
       jax.block_until_ready(new_state.time)
       elapsed = _time.perf_counter() - t0
       if not neighbours.overflowed(new_nbrs):
-        return new_state, new_nbrs, new_hl, elapsed, lost
+        return (new_state, new_nbrs, new_hl, elapsed, lost[0]), None
       self.stats.reallocations += 1
       t1 = _time.perf_counter()
-      nbrs = self.allocate(state, extra=1.5 ** (attempt + 1))
-      lost += elapsed + (_time.perf_counter() - t1)
-    raise neighbours.NeighbourOverflow(
-        f"neighbour list still overflows after {MAX_REALLOCATIONS} reallocations")
+      lists[0] = self.allocate(state, extra=1.5 ** (i + 1))
+      lost[0] += elapsed + (_time.perf_counter() - t1)
+      return None, "the neighbour list overflowed"
+
+    return retry(attempt, error=neighbours.NeighbourOverflow)
 
   def advance_to(self, state, nbrs, hl, t_target, physics: Physics | None = None):
     """Runs chunks (with ``physics``, default the runner's) until state.time reaches
@@ -147,6 +148,21 @@ class Runner:
       self.stats.steps += int(state.step) - step0
       self.stats.chunks += 1
     return state, nbrs, hl
+
+
+def retry(attempt: Callable, limit: int = MAX_REALLOCATIONS, error=RuntimeError):
+  """The package's one retry loop: ``attempt(i)`` for i = 0, 1, ... returns (result,
+  None) when its result stands, or (None, reason) after it has resized what the next
+  try needs (a larger neighbour list, more steps an instant); at most ``limit`` retries,
+  then ``error`` naming the last reason. Used by Runner.run_chunk (a chunk whose list
+  overflowed) and calibrate.Problem (a rollout whose list overflowed or ran short of
+  steps)."""
+  reason = None
+  for i in range(limit + 1):
+    result, reason = attempt(i)
+    if reason is None:
+      return result
+  raise error(f"{reason} still after {limit} retries, each larger")
 
 
 def diagnostic(state, hl, limits, physics) -> dict:

@@ -131,34 +131,102 @@ def step(state: ParticleState, nbrs, hl, physics: Physics, search,
 
 
 def is_active(state: ParticleState, hl) -> jnp.ndarray:
-  """True while a run has not reached its target time and no health check has failed."""
-  return (state.time < hl.t_target) & (hl.cause == 0)
+  """True while a run has not reached its target time and no health check has failed
+  (for a batch: while any of its runs has not)."""
+  return jnp.any((state.time < hl.t_target) & (hl.cause == 0))
+
+
+# -- the time loop: a step function of the carry (state, nbrs, hl), and one rollout --
+
+def make_step(physics: Physics, search, limits: health_mod.Limits) -> Callable:
+  """step_fn(carry) -> carry, carry = (state, nbrs, hl): one ``step`` of ``physics``."""
+  def step_fn(carry):
+    return step(*carry, physics, search, limits)
+  return step_fn
+
+
+def make_batched_step(physics: Physics, search, limits: health_mod.Limits) -> Callable:
+  """The step of a batch of runs: carry leaves and ``physics`` have a leading axis C.
+
+  One vmapped ``step`` of every member, with one neighbour-rebuild decision for the
+  batch (neighbours.NeighbourSearch.needs_rebuild: every member's list is rebuilt when
+  any particle of any member has moved beyond half the skin; under a plain vmap
+  jax-md's test is a select and every member would rebuild at every step, and a list
+  rebuilt early is still exact); a member that has reached its target or failed a health
+  check keeps its state while the others go on.
+  """
+  vstep = jax.vmap(lambda st, nb, hl, ph: step(st, nb, hl, ph, search, limits,
+                                               update_lists=False))
+  vrebuild = jax.vmap(search.rebuild)
+
+  def step_fn(carry):
+    st, nb, hl = carry
+    nb = lax.cond(search.needs_rebuild(st.position, nb), vrebuild,
+                  lambda pos, nb: nb, st.position, nb)
+    active = jax.vmap(is_active)(st, hl)
+    new_st, _, new_hl = vstep(st, nb, hl, physics)
+    keep = lambda new, old: jnp.where(
+        active.reshape(active.shape + (1,) * (new.ndim - 1)), new, old)
+    return jax.tree.map(keep, new_st, st), nb, jax.tree.map(keep, new_hl, hl)
+
+  return step_fn
+
+
+def steps(step_fn: Callable, carry, length: int, checkpoint: bool = False):
+  """``length`` calls of ``step_fn`` in one lax.scan, each skipped (``lax.cond``) once
+  ``is_active`` is false, so the state of a first failure is kept. With ``checkpoint``
+  each step is a ``jax.checkpoint``: reverse mode keeps one carry per step instead of
+  every pair intermediate."""
+  if checkpoint:
+    step_fn = jax.checkpoint(step_fn)
+
+  def body(carry, _):
+    return lax.cond(is_active(carry[0], carry[2]), step_fn, lambda c: c, carry), None
+
+  return lax.scan(body, carry, None, length=length)[0]
+
+
+def rollout(step_fn: Callable, carry, times, length: int, save: Callable | None = None,
+            checkpoint: bool = False):
+  """The package's time loop: for each instant t of ``times`` [T], the health record's
+  target becomes t, up to ``length`` steps of ``step_fn`` run (``steps``: the last step
+  lands on t, the rest are skipped), and ``save(carry)`` records what the caller asks
+  for (any pytree, stacked over the instants; the driver's probes, calibration's probe
+  series). Pure: jit, vmap or differentiate it as you need.
+
+  Returns (carry, saved). ``length`` bounds the steps per instant: a run that needs more
+  ends short of its instant (``state.time < t``), which the caller checks (the driver
+  calls it again from there; calibration grows ``length``). With ``checkpoint`` every
+  interval and every step is a ``jax.checkpoint``: reverse mode stores one carry per
+  instant and one per step of the interval being replayed (memory grows with T + length,
+  not T x length x pairs).
+  """
+  save = save or (lambda carry: ())
+
+  def interval(carry, t):
+    state, nbrs, hl = carry
+    hl = hl.replace(t_target=jnp.broadcast_to(t, jnp.shape(hl.t_target)).astype(
+        hl.t_target.dtype))
+    carry = steps(step_fn, (state, nbrs, hl), length, checkpoint)
+    return carry, save(carry)
+
+  if checkpoint:
+    interval = jax.checkpoint(interval)
+  return lax.scan(interval, carry, jnp.asarray(times))
 
 
 def run_steps(state: ParticleState, nbrs, hl, physics: Physics, search,
               limits: health_mod.Limits, length: int, checkpoint_steps: bool = False):
-  """``length`` steps of one lax.scan (pure; jit or differentiate it as you need).
-
-  Returns (state, nbrs, hl). ``search`` is a neighbours.NeighbourSearch (its update runs
-  inside every step). With checkpoint_steps, each step is a ``jax.checkpoint``: reverse
-  mode then keeps one state per step instead of every pair intermediate.
-  """
-  def one_step(carry):
-    return step(*carry, physics, search, limits)
-
-  if checkpoint_steps:
-    one_step = jax.checkpoint(one_step)
-
-  def body(carry, _):
-    state, nbrs, hl = carry
-    return lax.cond(is_active(state, hl), one_step, lambda c: c, carry), None
-
-  (state, nbrs, hl), _ = lax.scan(body, (state, nbrs, hl), None, length=length)
-  return state, nbrs, hl
+  """``length`` steps of one lax.scan towards ``hl.t_target`` (``steps`` of
+  ``make_step``; pure: jit or differentiate it as you need). Returns (state, nbrs, hl)."""
+  return steps(make_step(physics, search, limits), (state, nbrs, hl), length,
+               checkpoint_steps)
 
 
 def make_chunk(search, length: int, limits: health_mod.Limits) -> Callable:
-  """chunk(state, nbrs, hl, physics) -> (state, nbrs, hl): ``length`` steps, jitted.
+  """chunk(state, nbrs, hl, physics) -> (state, nbrs, hl): a ``rollout`` of at most
+  ``length`` steps to the one instant hl.t_target, jitted (the driver calls it until
+  the instant is reached).
 
   The physics is an argument, not a constant of the compiled code: one executable serves
   every set of coefficients (gas_alpha, delta, visc_alpha, cfl, ...) with the same static
@@ -167,6 +235,8 @@ def make_chunk(search, length: int, limits: health_mod.Limits) -> Callable:
 
   @jax.jit
   def chunk(state, nbrs, hl, physics):
-    return run_steps(state, nbrs, hl, physics, search, limits, length)
+    carry, _ = rollout(make_step(physics, search, limits), (state, nbrs, hl),
+                       jnp.reshape(hl.t_target, (1,)), length)
+    return carry
 
   return chunk

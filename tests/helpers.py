@@ -28,6 +28,27 @@ def random_cloud(n=120, dim=2, seed=0, two_phase=True, boundary=True, dtype=jnp.
   return make_state(x, v, rho, m, phase, kind, dtype)
 
 
+TINY_TANK = {"dp": 0.04, "tank": [0.48, 0.32], "air": True,
+             "water": [{"origin": [0.0, 0.0], "size": [0.16, 0.2]}]}
+PROBE_P = {"name": "P", "point": [0.48, 0.04]}      # on the tiny tank's impact wall
+
+
+def tiny_dam_break(t_end, every=0.01, snapshot_every=None, probes=None, scene=None,
+                   **sections):
+  """The raw config of the suite's one tiny dam break: a 0.16 m x 0.2 m column in a
+  0.48 m x 0.32 m tank with air at dp 0.04 (a few hundred particles), to ``t_end`` [s],
+  output every ``every`` (snapshots too unless ``snapshot_every``), the probe P on the
+  impact wall unless ``probes`` (a [probes] table) says otherwise. ``scene``: scene keys
+  to change; ``sections``: other tables (time keys go with t_end)."""
+  raw = {"scene": {**json.loads(json.dumps(TINY_TANK)), **(scene or {})},
+         "time": {"t_end": t_end, **sections.pop("time", {})},
+         "probes": probes if probes is not None else {"pressure": [dict(PROBE_P)]},
+         "output": {"every": every,
+                    "snapshot_every": every if snapshot_every is None else snapshot_every}}
+  raw.update(json.loads(json.dumps(sections)))
+  return raw
+
+
 def physics_for(state, dp=0.02, **kw):
   dim = state.dim
   g = [0.0] * (dim - 1) + [-9.81]

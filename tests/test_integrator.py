@@ -1,3 +1,4 @@
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -8,7 +9,7 @@ from sph2p_jax.integrator import (advance, is_euler_step, symplectic_advance,
 from sph2p_jax.rhs import Derivatives
 from sph2p_jax.state import FLUID, WATER, make_state
 
-from helpers import physics_for
+from helpers import physics_for, tiny_dam_break
 
 
 def _single_particle(dtype=jnp.float64):
@@ -88,3 +89,72 @@ def test_symplectic_predictor_and_corrector():
   assert float(new.density[0]) == pytest.approx(1000.0 - 4.0 * dt)
   assert float(new.time) == pytest.approx(dt) and int(new.step) == 1
   np.testing.assert_allclose(new.velocity_prev, st.velocity)
+
+
+def _tiny_scene():
+  from sph2p_jax import api, config
+  return api.build(config.validate(tiny_dam_break(0.03, numerics={"precision": "float64"})))
+
+
+def test_rollout_is_the_drivers_time_loop():
+  """One rollout of make_step over the output instants gives what the driver's chunks
+  give (the same steps, lists and probe), and a bound on the steps an instant too small
+  for the run ends it short of its instant instead of overrunning it."""
+  from sph2p_jax import api, integrator, probes
+  sc = _tiny_scene()
+  search = api.make_search(sc)
+  probe = probes.from_config(sc.config, sc.physics)["P"]
+  sol = driver.simulate(sc.state, sc.physics, 0.03, search=search, limits=sc.limits,
+                        every=0.01, probes={"P": probe}, chunk=16)
+  assert sol.stats.steps > 30 and sol.stats.chunks > 3        # several chunks an instant
+  carry = (sc.state, search.allocate(sc.state.position),
+           health.initial(0.0, sc.state.density.dtype))
+  step_fn = integrator.make_step(sc.physics, search, sc.limits)
+  run = jax.jit(lambda c, length: integrator.rollout(step_fn, c, sol.times, length,
+                                                     save=lambda c: probe(c[0])),
+                static_argnums=1)
+  (st, nb, hl), values = run(carry, sol.stats.steps)
+  assert int(hl.cause) == 0 and not neighbours.overflowed(nb)
+  assert int(st.step) == sol.stats.steps and float(st.time) == pytest.approx(0.03, abs=1e-12)
+  np.testing.assert_allclose(np.asarray(values), sol.probes["P"], rtol=1e-9, atol=1e-6)
+  np.testing.assert_allclose(np.asarray(st.position), np.asarray(sol.state.position),
+                             rtol=0, atol=1e-12)
+  (short, _, _), _ = run(carry, 5)
+  assert int(short.step) == 15 and float(short.time) < 0.03       # 5 steps an instant
+
+
+def test_batched_step_runs_each_member_as_alone():
+  """make_batched_step: two members with other coefficients, one rebuild decision, give
+  each what its own rollout gives; a member that fails stops while the other goes on."""
+  from sph2p_jax import api, integrator
+  sc = _tiny_scene()
+  search = api.make_search(sc)
+  times = np.asarray([0.01, 0.02])
+  nbrs = search.allocate(sc.state.position)
+  hl0 = health.initial(0.0, sc.state.density.dtype)
+  alphas = [0.0, 0.5]
+  single = []
+  for a in alphas:
+    ph = sc.physics.replace(gas_alpha=jnp.asarray(a, sc.physics.delta.dtype))
+    (st, _, _), _ = integrator.rollout(integrator.make_step(ph, search, sc.limits),
+                                       (sc.state, nbrs, hl0), times, 400)
+    single.append(st)
+  batch = lambda tree: jax.tree.map(lambda *x: jnp.stack(x), *tree)
+  physics = batch([sc.physics.replace(gas_alpha=jnp.asarray(a, sc.physics.delta.dtype))
+                   for a in alphas])
+  carry = (batch([sc.state] * 2), batch([nbrs] * 2), batch([hl0] * 2))
+  (st, nb, hl), _ = integrator.rollout(
+      integrator.make_batched_step(physics, search, sc.limits), carry, times, 400)
+  assert np.all(np.asarray(hl.cause) == 0)
+  for i, alone in enumerate(single):
+    assert int(st.step[i]) == int(alone.step)
+    np.testing.assert_allclose(np.asarray(st.position[i]), np.asarray(alone.position),
+                               rtol=0, atol=1e-10)
+  assert float(jnp.max(jnp.abs(st.position[0] - st.position[1]))) > 1e-6   # they differ
+  # a member whose health record has failed keeps its state; the other runs on
+  failed = hl.replace(cause=hl.cause.at[0].set(1))
+  (st2, _, _), _ = integrator.rollout(
+      integrator.make_batched_step(physics, search, sc.limits), (st, nb, failed),
+      np.asarray([0.03]), 400)
+  assert int(st2.step[0]) == int(st.step[0]) and float(st2.time[0]) == float(st.time[0])
+  assert float(st2.time[1]) == pytest.approx(0.03, abs=1e-12)
