@@ -14,19 +14,14 @@ from sph2p_jax import build, driver, load_scene, probes, simulate
 from sph2p_jax.params import Physics
 from sph2p_jax.state import FLUID, WATER, ParticleState
 
+from helpers import PROBE_P, tiny_dam_break
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DOC = os.path.join(ROOT, "docs", "api.md")
 BLOCK = re.compile(r"^```python[ \t]*\n(.*?)^```[ \t]*$", re.S | re.M)
 
-TINY = {
-    "scene": {"dp": 0.04, "tank": [0.48, 0.32], "air": True,
-              "water": [{"origin": [0.0, 0.0], "size": [0.16, 0.2]}]},
-    "time": {"t_end": 0.025},
-    "probes": {"pressure": [{"name": "P", "point": [0.48, 0.04]}],
-               "level": [{"name": "L", "x": 0.08}],
-               "front": [{"name": "front"}]},
-    "output": {"every": 0.01, "snapshot_every": 0.01},
-}
+TINY = tiny_dam_break(0.025, probes={"pressure": [PROBE_P], "level": [{"name": "L", "x": 0.08}],
+                                     "front": [{"name": "front"}]})
 
 
 def python_blocks(path=DOC):

@@ -13,11 +13,11 @@ import pytest
 
 from sph2p_jax import calibrate, cli, config
 
-SCENE = {
-    "scene": {"dp": 0.04, "tank": [0.48, 0.32], "air": True,
-              "water": [{"origin": [0.0, 0.0], "size": [0.16, 0.2]}]},
-    "time": {"t_end": 0.06},
-    # and on the sound speed and viscosity it was measured with before 2026-12-17: with
+from helpers import tiny_dam_break
+
+SCENE = tiny_dam_break(0.06, **{
+    # The tiny twin runs on the sound speed and viscosity it was measured with before
+    # 2026-12-17: with
     # the defaults since (c = 20 sqrt(gL), viscosity on all pairs) the tiny twin fit from
     # 0.45 stops at 0.330 (10 % off the truth 0.3) and the CLI's loss is flat in its window.
     # and on the paper's equal-B air (the default until 2026-12-17, fifth session): with
@@ -26,15 +26,13 @@ SCENE = {
     # 0.329 against the truth 0.3.
     "physics": {"gas_alpha": 0.3, "u_max": 0.0, "viscosity_form": "monaghan",
                 "c_air_rule": "equal_b"},
-    "probes": {"pressure": [{"name": "P", "point": [0.48, 0.04]}]},
     # The calibration machinery is checked on DBC walls, whose tiny-scene loss is smooth
     # (central differences agree at eps 1e-3, 1e-4, 1e-5). With the default mirror wall
     # (measured 2026-12-15) the same loss is not: central differences give -6.0e-4 /
     # -4.3e-4 / -2.5e-4 at those eps, and from 0.45 the twin fit climbs to 0.52 against
     # the truth 0.3 (gradient -0.22 at 0.45): issue 16's rough landscape at toy size.
     "walls": {"model": "dbc", "slip": "no_slip"},
-    "output": {"every": 0.01, "snapshot_every": 0.01},
-}
+})
 
 
 def _cfg(**physics):

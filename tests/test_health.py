@@ -18,11 +18,9 @@ import pytest
 from sph2p_jax import api, cli, config, driver, health, output
 from sph2p_jax.state import AIR, FLUID, WATER
 
-RAW = {"scene": {"dp": 0.04, "tank": [0.48, 0.32], "air": True,
-                 "water": [{"origin": [0.0, 0.0], "size": [0.16, 0.2]}]},
-       "time": {"t_end": 0.02},
-       "probes": {"pressure": [{"name": "P", "point": [0.48, 0.04]}]},
-       "output": {"every": 0.0005, "snapshot_every": 0.001}}
+from helpers import tiny_dam_break
+
+RAW = tiny_dam_break(0.02, every=0.0005, snapshot_every=0.001)
 DIAGNOSTIC_KEYS = {"time", "step", "cause", "cause_bits", "particles"}
 
 

@@ -11,6 +11,8 @@ import pytest
 from sph2p_jax import api
 from sph2p_jax.state import AIR, BOUNDARY, FLUID
 
+from helpers import tiny_dam_break
+
 
 @pytest.mark.parametrize("ratio", [None, 2.0])
 def test_air_starts_in_balance_with_its_own_stiffness(ratio):
@@ -32,12 +34,10 @@ def test_air_starts_in_balance_with_its_own_stiffness(ratio):
   assert np.all(rho[walls] == pytest.approx(1000.0))      # mirror walls hold rho0
 
 
-DAM = {"scene": {"dp": 0.04, "tank": [0.48, 0.32], "air": True,
-                 "water": [{"origin": [0.0, 0.0], "size": [0.16, 0.2]}]},
-       "time": {"t_end": 0.01},
-       "probes": {"pressure": [{"name": "P", "point": [0.0, 0.04]}], "front": [{"name": "front"}]},
-       "output": {"every": 0.0025, "snapshot_every": 0.0025},
-       "numerics": {"neighbour_method": "all_pairs"}}
+DAM = tiny_dam_break(0.01, every=0.0025,
+                     probes={"pressure": [{"name": "P", "point": [0.0, 0.04]}],
+                             "front": [{"name": "front"}]},
+                     numerics={"neighbour_method": "all_pairs"})
 
 FLOAT32_RUN = """
 import json, sys

@@ -28,7 +28,7 @@ import pytest
 from sph2p_jax import api, calibrate, config, driver, health, mixing, neighbours
 from sph2p_jax.state import AIR, BOUNDARY, FLUID, WATER, make_state
 
-from helpers import physics_for
+from helpers import physics_for, tiny_dam_break
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ZHOU = os.path.join(ROOT, "configs", "zhou1999_two_phase.toml")
@@ -172,13 +172,7 @@ def test_gas_correction_reduces_mixing(falling_block_runs):
 
 def test_stable_rollout_has_finite_gradients():
   """float32, the corrected model: d loss / d (gas_alpha, delta) through 0.03 s."""
-  raw = {"scene": {"dp": 0.04, "tank": [0.48, 0.32], "air": True,
-                   "water": [{"origin": [0.0, 0.0], "size": [0.16, 0.2]}]},
-         "time": {"t_end": 0.03},
-         "physics": {"gas_alpha": 0.5},
-         "probes": {"pressure": [{"name": "P", "point": [0.48, 0.04]}]},
-         "output": {"every": 0.01, "snapshot_every": 0.01}}
-  cfg = config.validate(raw)
+  cfg = config.validate(tiny_dam_break(0.03, physics={"gas_alpha": 0.5}))
   pb = calibrate.Problem(cfg, "P", [0.01, 0.02, 0.03], [50.0, 100.0, 150.0], None,
                          ("gas_alpha", "delta"))
   theta = jnp.asarray([calibrate.to_unconstrained("gas_alpha", 0.5),
@@ -193,11 +187,8 @@ def test_stable_rollout_has_finite_gradients():
 # --- density diffusion against the Euler interval --------------------------------------
 
 def _delta_run(delta, verlet_steps, scheme="verlet"):
-  raw = {"scene": {"dp": 0.02, "tank": [0.48, 0.32], "air": True,
-                   "water": [{"origin": [0.0, 0.0], "size": [0.16, 0.2]}]},
-         "time": {"t_end": 0.03, "verlet_steps": verlet_steps, "scheme": scheme},
-         "physics": {"delta": delta},
-         "output": {"every": 0.01, "snapshot_every": 0.01}}
+  raw = tiny_dam_break(0.03, scene={"dp": 0.02}, probes={}, physics={"delta": delta},
+                       time={"verlet_steps": verlet_steps, "scheme": scheme})
   return api.simulate(api.build(config.validate(raw)), 0.03, every=0.01)
 
 
