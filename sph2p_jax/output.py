@@ -83,7 +83,8 @@ class RunWriter:
   probes.csv and the snapshots are first cut back to that instant (a run killed after
   its checkpoint wrote more), config.toml is rewritten with ``config_toml``. Raises
   RunFilesError, before changing anything, if the files hold less than the checkpoint.
-  ``snapshots`` lists (time, particles) of the snapshots written so far.
+  ``snapshots`` lists (time, particles) of the snapshots written so far, ``rows`` the
+  probe rows (t, then the probes' values).
   """
 
   def __init__(self, out_dir: str, probe_names, config_toml: str, dim: int,
@@ -92,17 +93,23 @@ class RunWriter:
     self.names = list(probe_names)
     self.dim = dim
     if resume is None:
-      self.snapshots = _start(out_dir, self.names, config_toml)
+      self.snapshots, self.rows = _start(out_dir, self.names, config_toml), []
     else:
-      self.snapshots = _cut_back(out_dir, self.names, config_toml, dim, *resume)
+      self.snapshots, self.rows = _cut_back(out_dir, self.names, config_toml, dim, *resume)
     self._csv_file = open(os.path.join(out_dir, PROBES), "a", newline="")
     self._csv = csv.writer(self._csv_file, lineterminator="\n")
 
   def probe_row(self, t: float, values: dict) -> None:
     """Appends the row of output instant t (values: probe name -> value), flushed."""
-    row = [t] + [values[n] for n in self.names]
-    self._csv.writerow([repr(float(v)) for v in row])   # repr: the float64 exactly
+    row = [float(t)] + [float(values[n]) for n in self.names]
+    self._csv.writerow([repr(v) for v in row])   # repr: the float64 exactly
     self._csv_file.flush()
+    self.rows.append(row)
+
+  def series(self) -> dict:
+    """The probes.csv written so far, rows kept on resume included, as ``read_probes``
+    reads it back (name -> [T] float64, 't' included), from memory."""
+    return _table(["t"] + self.names, self.rows)
 
   def snapshot(self, t: float, step: int, arrays: dict) -> None:
     """Writes the next snapshot file (arrays: FIELDS, see snapshot_arrays), then the index."""
@@ -199,7 +206,7 @@ def _start(out_dir: str, names: list, config_toml: str) -> list:
 def _cut_back(run_dir: str, names: list, config_toml: str, dim: int, rows: int,
               n_snapshots: int) -> list:
   """Cuts a run's files back to a checkpoint's rows and snapshots; returns the kept
-  snapshots' (time, particles). Checks first, then changes, the index before the files
+  snapshots' (time, particles) and probe rows. Checks first, then changes, the index before the files
   it names: a kill in between leaves files that a second resume cuts back the same way."""
   path = os.path.join(run_dir, PROBES)
   try:
@@ -230,7 +237,7 @@ def _cut_back(run_dir: str, names: list, config_toml: str, dim: int, rows: int,
   _remove_stale(run_dir, n_snapshots)
   _atomic_write(path, "".join([lines[0]] + body))
   _atomic_write(os.path.join(run_dir, CONFIG), config_toml)
-  return kept
+  return kept, [[float(c) for c in _cells(line)] for line in body]
 
 
 def _cells(line: str) -> list:
@@ -254,7 +261,7 @@ def _whole_rows(lines, width: int) -> list:
 
 def snapshot_arrays(state, physics) -> dict:
   """Host copies (float64) of what a snapshot holds."""
-  from sph2p_jax.rhs import particle_fields
+  from sph2p_jax.eos import particle_fields
   p = particle_fields(state, physics).pressure
   return {"position": np.asarray(state.position, np.float64),
           "velocity": np.asarray(state.velocity, np.float64),
@@ -280,7 +287,11 @@ def read_probes(run_dir: str) -> dict:
   with open(os.path.join(run_dir, PROBES), newline="") as f:
     lines = f.read().splitlines(keepends=True)
   names = _cells(lines[0])
-  rows = [[float(c) for c in _cells(line)] for line in _whole_rows(lines[1:], len(names))]
+  return _table(names, [[float(c) for c in _cells(line)]
+                        for line in _whole_rows(lines[1:], len(names))])
+
+
+def _table(names: list, rows: list) -> dict:
   table = np.asarray(rows, np.float64).reshape(len(rows), len(names))
   return {name: table[:, i] for i, name in enumerate(names)}
 

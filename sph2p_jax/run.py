@@ -119,101 +119,152 @@ def prepare_resume(out_dir: str, overrides=()) -> tuple[dict, dict]:
   return cfg, ck
 
 
+class _Run:
+  """The bookkeeping of one run into its directory (host side), in the order a run
+  meets it: ``start`` (the scene's first snapshot), ``on_output`` at every output
+  instant (probe row, snapshot, the instant kept for a checkpoint, a periodic
+  checkpoint, the progress bar), ``finish`` (the last checkpoint, summary.json).
+
+  ``last`` is the last output instant reached (state, list, health record, counters):
+  what a checkpoint saves; ``saved_k`` the instant of the last checkpoint written;
+  ``prior`` what the run's earlier parts (before a resume) counted.
+  """
+
+  def __init__(self, cfg: dict, out_dir: str, scene, search, runner, writer, prior: dict,
+               saved_k, t_start: float, bar, t_wall: float):
+    self.cfg, self.dir, self.scene, self.search = cfg, out_dir, scene, search
+    self.runner, self.writer, self.prior, self.bar = runner, writer, prior, bar
+    out = cfg["output"]
+    self.toml = config_mod.to_toml(cfg)
+    self.t_end = cfg["time"]["t_end"]
+    self.every_snap = max(int(round(out["snapshot_every"] / out["every"])), 1)
+    self.snapshots_on, self.ck_every = out["snapshots"], out["checkpoint_every"]
+    self.k = saved_k or 0                # output instants completed
+    self.saved_k = saved_k
+    self.last = None
+    self.t_prev = t_start
+    self.ck_s, self.ck_n = float(prior["checkpoint_s"]), int(prior["checkpoints"])
+    self.ck_bytes = 0
+    self.t_wall = t_wall                 # when this part of the run began (perf_counter)
+
+  def stats_now(self) -> dict:
+    """The counters as of now (a checkpoint keeps those of its own instant)."""
+    st = self.runner.stats
+    return {**{f: getattr(st, f) for f in STATS_FIELDS},
+            "wall_s": self.prior["wall_s"] + time.perf_counter() - self.t_wall,
+            "resumes": self.prior["resumes"], "checkpoint_s": self.ck_s,
+            "checkpoints": self.ck_n}
+
+  def save_checkpoint(self) -> None:
+    """A checkpoint of the last output instant reached, unless it has one already."""
+    if self.last is None or self.saved_k == self.last["k"]:
+      return
+    t0 = time.perf_counter()
+    last = self.last
+    stats = {**last["stats"], "checkpoint_s": self.ck_s, "checkpoints": self.ck_n + 1}
+    self.ck_bytes = checkpoint.save(
+        checkpoint.path_in(self.dir), state=last["state"], nbrs=last["nbrs"],
+        health=last["hl"], next_output=last["k"], snapshots=last["snapshots"],
+        config_toml=self.toml, stats=stats, search=self.search)
+    self.ck_s += time.perf_counter() - t0
+    self.ck_n += 1
+    self.saved_k = last["k"]
+
+  def start(self, resumed: bool) -> None:
+    if not resumed and self.snapshots_on:
+      self.writer.snapshot(0.0, 0, output.snapshot_arrays(self.scene.state,
+                                                          self.scene.physics))
+
+  def on_output(self, t, state, values) -> None:
+    self.writer.probe_row(t, values)
+    self.k += 1
+    if self.snapshots_on and (self.k % self.every_snap == 0 or t >= self.t_end - 1e-12):
+      self.writer.snapshot(t, int(state.step),
+                           output.snapshot_arrays(state, self.scene.physics))
+    self.last = {"k": self.k, "state": state, "nbrs": self.runner.nbrs,
+                 "hl": self.runner.health, "snapshots": len(self.writer.snapshots),
+                 "stats": self.stats_now()}
+    if self.ck_every > 0 and (math.floor(t / self.ck_every + 1e-9)
+                              > math.floor(self.t_prev / self.ck_every + 1e-9)):
+      self.save_checkpoint()
+    self.t_prev = t
+    if self.bar is not None:
+      st, n = self.runner.stats, self.scene.state.n
+      rate = st.steps / st.run_s if st.run_s else 0.0
+      self.bar.n = round(t, 6)
+      self.bar.set_postfix_str(f"{rate:,.0f} steps/s, {rate * n / 1e6:.2f} M particle-steps/s")
+      self.bar.refresh()
+
+  def finish(self, summary: dict) -> dict:
+    """Closes the files, writes the last checkpoint and summary.json (the run's
+    counters, and the Zhou metrics from the probe rows in memory); returns the summary."""
+    if self.bar is not None:
+      self.bar.close()
+    self.writer.close()
+    try:
+      self.save_checkpoint()
+    except Exception as err:  # noqa: BLE001 - never hide the run's own outcome
+      summary["checkpoint_error"] = f"{type(err).__name__}: {err}"
+    st = self.runner.stats
+    summary.update({
+        "t_end_s": self.t_end, "steps": st.steps, "chunks": st.chunks,
+        "neighbour_reallocations": st.reallocations, "compile_s": st.compile_s,
+        "run_s": st.run_s,
+        "wall_s": self.prior["wall_s"] + time.perf_counter() - self.t_wall,
+        "particle_steps_per_s": st.particle_steps_per_s(self.scene.state.n),
+        "checkpoints": self.ck_n, "checkpoint_s": self.ck_s,
+        "checkpoint_bytes": self.ck_bytes})
+    if self.saved_k is not None:
+      summary["checkpoint"] = {"file": checkpoint.NAME, "next_output": self.saved_k}
+    if self.prior["resumes"]:
+      summary["resumed_from_t"] = self.prior["resumes"]
+    pname, gauges = metrics.zhou_gauges(self.cfg)
+    series = self.writer.series()
+    times = series.pop("t")
+    if len(times) >= 2 and (pname or gauges):
+      summary["zhou"] = metrics.scene_zhou_metrics(self.cfg, times, series)
+    output.write_summary(self.dir, summary)
+    return summary
+
+
 def _execute(cfg: dict, out_dir: str, progress: bool, ck: dict | None) -> dict:
+  """A run (ck None) or the rest of one (ck: its checkpoint) into out_dir."""
   t_wall = time.perf_counter()
   scene = api.build(cfg)
   search = api.make_search(scene)
   probe_fns = probes.from_config(cfg, scene.physics)
   toml = config_mod.to_toml(cfg)
-  out = cfg["output"]
-  t_end = cfg["time"]["t_end"]
-  every_snap = max(int(round(out["snapshot_every"] / out["every"])), 1)
-  ck_every = out["checkpoint_every"]
   runner = simulate_mod.Runner(scene.physics, search, scene.limits, cfg["time"]["chunk"])
-  n = scene.state.n
   prior = {"wall_s": 0.0, "resumes": [], "checkpoint_s": 0.0, "checkpoints": 0}
   if ck is None:
-    state, nbrs, hl, k0 = scene.state, None, None, 0
+    state, nbrs, hl, saved_k = scene.state, None, None, None
     writer = output.RunWriter(out_dir, probe_fns, toml, scene.state.dim)
   else:
-    state = checkpoint.to_state(ck)
-    for name in ("kind", "phase", "mass"):
-      if not np.array_equal(np.asarray(getattr(state, name)),
-                            np.asarray(getattr(scene.state, name))):
-        raise ResumeError(f"the checkpoint's particles ({state.n}) are not the scene's "
-                          f"({n}): its {name} differs")
-    nbrs = checkpoint.to_neighbours(ck, search)
-    hl = checkpoint.to_health(ck)
-    k0 = ck["next_output"]
-    saved = ck["stats"]
+    state, nbrs, hl = _resumed_state(ck, scene, search)
+    saved_k = ck["next_output"]
     for name in STATS_FIELDS:
-      if name in saved:
-        setattr(runner.stats, name, type(getattr(runner.stats, name))(saved[name]))
-    for name in prior:
-      prior[name] = saved.get(name, prior[name])
+      if name in ck["stats"]:
+        setattr(runner.stats, name, type(getattr(runner.stats, name))(ck["stats"][name]))
+    prior = {name: ck["stats"].get(name, value) for name, value in prior.items()}
     prior["resumes"] = list(prior["resumes"]) + [ck["time"]]
     try:
       writer = output.RunWriter(out_dir, probe_fns, toml, scene.state.dim,
-                                resume=(k0, ck["snapshots"]))
+                                resume=(saved_k, ck["snapshots"]))
     except output.RunFilesError as err:
       raise ResumeError(str(err)) from None
-  bar = _progress(t_end, progress, float(state.time))
-  k = {"i": k0}
-  last = {"k": None}                           # the last output instant reached
-  saved_k = {"k": k0 if ck is not None else None}
-  ck_time = {"s": float(prior["checkpoint_s"]), "n": int(prior["checkpoints"]),
-             "bytes": 0}
-
-  def stats_now() -> dict:
-    """The counters as of now (a checkpoint keeps those of its own instant)."""
-    st = runner.stats
-    return {**{f: getattr(st, f) for f in STATS_FIELDS},
-            "wall_s": prior["wall_s"] + time.perf_counter() - t_wall,
-            "resumes": prior["resumes"], "checkpoint_s": ck_time["s"],
-            "checkpoints": ck_time["n"]}
-
-  def save_checkpoint():
-    if last["k"] is None or saved_k["k"] == last["k"]:
-      return
-    t0 = time.perf_counter()
-    stats = {**last["stats"], "checkpoint_s": ck_time["s"], "checkpoints": ck_time["n"] + 1}
-    ck_time["bytes"] = checkpoint.save(
-        checkpoint.path_in(out_dir), state=last["state"], nbrs=last["nbrs"],
-        health=last["hl"], next_output=last["k"], snapshots=last["snapshots"],
-        config_toml=toml, stats=stats, search=search)
-    ck_time["s"] += time.perf_counter() - t0
-    ck_time["n"] += 1
-    saved_k["k"] = last["k"]
-
-  t_prev = {"t": float(state.time)}
-
-  def on_output(t, state, values):
-    writer.probe_row(t, values)
-    k["i"] += 1
-    if out["snapshots"] and (k["i"] % every_snap == 0 or t >= t_end - 1e-12):
-      writer.snapshot(t, int(state.step), output.snapshot_arrays(state, scene.physics))
-    last.update(k=k["i"], state=state, nbrs=runner.nbrs, hl=runner.health,
-                snapshots=len(writer.snapshots), stats=stats_now())
-    if ck_every > 0 and (math.floor(t / ck_every + 1e-9)
-                         > math.floor(t_prev["t"] / ck_every + 1e-9)):
-      save_checkpoint()
-    t_prev["t"] = t
-    if bar is not None:
-      rate = runner.stats.steps / runner.stats.run_s if runner.stats.run_s else 0.0
-      bar.n = round(t, 6)
-      bar.set_postfix_str(f"{rate:,.0f} steps/s, {rate * n / 1e6:.2f} M particle-steps/s")
-      bar.refresh()
-
+  t_end = cfg["time"]["t_end"]
+  session = _Run(cfg, out_dir, scene, search, runner, writer, prior, saved_k,
+                 float(state.time), _progress(t_end, progress, float(state.time)), t_wall)
   summary = {"status": "running", "particles": counts(scene.state),
              "neighbour_method": search.method,
              "tank_built_m": [round(float(v), 12) for v in
                               scene_mod.built_tank(cfg["scene"]["tank"], cfg["scene"]["dp"])]}
-  if ck is None and out["snapshots"]:
-    writer.snapshot(0.0, 0, output.snapshot_arrays(scene.state, scene.physics))
+  session.start(resumed=ck is not None)
   try:
     simulate_mod.simulate(state, scene.physics, t_end, search=search, limits=scene.limits,
-                          every=out["every"], probes=probe_fns, on_output=on_output,
-                          chunk=cfg["time"]["chunk"], runner=runner, nbrs=nbrs, health=hl)
+                          every=cfg["output"]["every"], probes=probe_fns,
+                          on_output=session.on_output, chunk=cfg["time"]["chunk"],
+                          runner=runner, nbrs=nbrs, health=hl)
     summary["status"] = "completed"
   except health.SimulationUnstable as err:
     summary["status"] = "unstable"
@@ -223,32 +274,19 @@ def _execute(cfg: dict, out_dir: str, progress: bool, ck: dict | None) -> dict:
     summary["status"] = "interrupted"
     raise
   finally:
-    if bar is not None:
-      bar.close()
-    writer.close()
-    try:
-      save_checkpoint()
-    except Exception as err:  # noqa: BLE001 - never hide the run's own outcome
-      summary["checkpoint_error"] = f"{type(err).__name__}: {err}"
-    st = runner.stats
-    summary.update({
-        "t_end_s": t_end, "steps": st.steps, "chunks": st.chunks,
-        "neighbour_reallocations": st.reallocations, "compile_s": st.compile_s,
-        "run_s": st.run_s, "wall_s": prior["wall_s"] + time.perf_counter() - t_wall,
-        "particle_steps_per_s": st.particle_steps_per_s(n),
-        "checkpoints": ck_time["n"], "checkpoint_s": ck_time["s"],
-        "checkpoint_bytes": ck_time["bytes"]})
-    if saved_k["k"] is not None:
-      summary["checkpoint"] = {"file": checkpoint.NAME, "next_output": saved_k["k"]}
-    if prior["resumes"]:
-      summary["resumed_from_t"] = prior["resumes"]
-    pname, gauges = metrics.zhou_gauges(cfg)
-    series = output.read_probes(out_dir)
-    times = series.pop("t")
-    if len(times) >= 2 and (pname or gauges):
-      summary["zhou"] = metrics.scene_zhou_metrics(cfg, times, series)
-    output.write_summary(out_dir, summary)
+    session.finish(summary)
   return summary
+
+
+def _resumed_state(ck: dict, scene, search):
+  """(state, neighbour list, health record) of a checkpoint, checked against the scene."""
+  state = checkpoint.to_state(ck)
+  for name in ("kind", "phase", "mass"):
+    if not np.array_equal(np.asarray(getattr(state, name)),
+                          np.asarray(getattr(scene.state, name))):
+      raise ResumeError(f"the checkpoint's particles ({state.n}) are not the scene's "
+                        f"({scene.state.n}): its {name} differs")
+  return state, checkpoint.to_neighbours(ck, search), checkpoint.to_health(ck)
 
 
 def _progress(t_end: float, enabled: bool, t_start: float = 0.0):
