@@ -42,6 +42,33 @@ def hydrostatic_density_difference(rho0, B, gamma, g_dot_r):
   return rho0 * rho0 * g_dot_r / (gamma * B)
 
 
+def pair_rates(A: dict, B: dict, F, ur, r: tuple, r2, inv_d, cbar, g_dot_r, physics):
+  """Density rates that pair (a, b) adds to a and to b [kg/m^3/s]: eq. 3 for every pair,
+  eq. 4 between fluid particles of one phase, with the hydrostatic ("fourtakas") or
+  linear ("antuono") part of rho_a - rho_b left undiffused.
+
+  A, B: the two sides' fields as the fluid sees them (rhs._per_particle through
+  walls.seen_by_fluid); F, ur, r2, inv_d, cbar as ``pair_terms``; r = x_a - x_b
+  (components); g_dot_r = g . r_ab.
+  """
+  fluid_pair = ~A["bd"] & ~B["bd"]
+  if physics.two_phase:
+    diffuse = (fluid_pair & (A["air"] == B["air"])).astype(r2.dtype)
+  else:
+    diffuse = fluid_pair.astype(r2.dtype)
+  rho_hydro = rho_hydro_ba = 0.0
+  if physics.diffusion == "fourtakas":
+    rho_hydro = hydrostatic_density_difference(A["rho0"], A["B"], A["gamma"], g_dot_r)
+    rho_hydro_ba = -rho_hydro   # same phase (diffusion acts within a phase only)
+  elif physics.diffusion == "antuono":
+    rho_hydro = linear_density_difference(A["grad_rho"], B["grad_rho"], r)
+    rho_hydro_ba = -rho_hydro
+  return pair_terms(
+      rho_a=A["rho"], rho_b=B["rho"], vol_a=A["vol"], vol_b=B["vol"], F=F, ur=ur, r2=r2,
+      inv_d=inv_d, cbar=cbar, diffuse=diffuse, delta=physics.delta, h=physics.h,
+      rho_hydro=rho_hydro, rho_hydro_ba=rho_hydro_ba)
+
+
 def pair_terms(*, rho_a, rho_b, vol_a, vol_b, F, ur, r2, inv_d, cbar, diffuse, delta, h,
                rho_hydro=0.0, rho_hydro_ba=0.0):
   """Density rates that pair (a, b) adds to a and to b [kg/m^3/s].

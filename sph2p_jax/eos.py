@@ -4,13 +4,18 @@ p = B [(rho/rho0)^gamma - 1] + p_b, with B = rho0 c0^2 / gamma          (eq. 9-1
 gas: p = B [(rho/rho0)^gamma - 1] + p_b - p_coh                           (eq. 11)
 
 The cohesion pressure p_coh of eq. 11 is the constant that the gas momentum correction
-(eq. 6, see rhs.py) subtracts between gas particles; it is a function of the dimensionless
+(eq. 6, see momentum.py) subtracts between gas particles; it is a function of the dimensionless
 coefficient ``gas_alpha`` (DualSPHysics LiquidGas' MPCoefficient) only:
 p_coh = gas_alpha * 1.5 * rho0_water * |g| * h  [Pa].  gas_alpha = 0 gives p_coh = 0.
 """
 from __future__ import annotations
 
+import dataclasses
+
+import jax
 import jax.numpy as jnp
+
+from sph2p_jax.state import AIR, BOUNDARY, ParticleState
 
 
 def tait_pressure(density, rho0, B, gamma, p_background=0.0):
@@ -64,3 +69,42 @@ def ideal_gas_sound_speed(p_atm: float, gamma_air: float, rho0_air: float) -> fl
 def cohesion_pressure(gas_alpha, rho0_water, gravity_norm, h):
   """p_coh = 1.5 gas_alpha rho0_w |g| h [Pa]: the constant of eq. 11 (see module doc)."""
   return 1.5 * gas_alpha * rho0_water * gravity_norm * h
+
+
+# -- per particle ------------------------------------------------------------------
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class ParticleFields:
+  """Per-particle EOS quantities: rest density, gamma, c0, B [Pa], pressure [Pa], sound
+  speed [m/s]."""
+  rho0: jax.Array
+  gamma: jax.Array
+  c0: jax.Array
+  B: jax.Array
+  pressure: jax.Array
+  sound_speed: jax.Array
+
+
+def particle_fields(state: ParticleState, physics) -> ParticleFields:
+  """The equation of state of every particle (eq. 9-11, without the cohesion constant,
+  which acts in pairs): each phase's constants, and the pressure and sound speed of its
+  density (a wall particle's density floored at the water's rho0). physics: a
+  params.Physics (which imports this module for its constants)."""
+  boundary = state.kind == BOUNDARY
+  if physics.two_phase:
+    air = (state.phase == AIR) & ~boundary
+    rho0 = jnp.where(air, physics.rho0_air, physics.rho0_water)
+    gamma = jnp.where(air, physics.gamma_air, physics.gamma_water)
+    c0 = jnp.where(air, physics.c0_air, physics.c0_water)
+    B = jnp.where(air, physics.B_air, physics.B)
+  else:
+    rho0, gamma, c0 = physics.rho0_water, physics.gamma_water, physics.c0_water
+    B = physics.B
+  density = jnp.where(boundary, jnp.maximum(state.density, physics.rho0_water),
+                      state.density)
+  p = tait_pressure(density, rho0, B, gamma, physics.p_background)
+  c = sound_speed(density, rho0, B, gamma)
+  shape = state.density.shape
+  return ParticleFields(jnp.broadcast_to(rho0, shape), jnp.broadcast_to(gamma, shape),
+                        jnp.broadcast_to(c0, shape), jnp.broadcast_to(B, shape), p, c)

@@ -40,6 +40,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from sph2p_jax import walls
+
 
 def pressure_term(p_a, p_b, inv_rho_a, inv_rho_b, form: str):
   """P_ab of eq. 5 [m^5 / (kg s^2)] in the chosen form, from 1/rho of each side."""
@@ -50,27 +52,64 @@ def pressure_term(p_a, p_b, inv_rho_a, inv_rho_b, form: str):
   raise ValueError(f"unknown pressure form {form!r}")
 
 
-def viscosity_term(*, ur, inv_d, cbar, rho_a, rho_b, visc_alpha, visc_beta, h,
-                   inv_rho_a=None, inv_rho_b=None, c_a=None, c_b=None, mixed=None,
-                   alpha_a=None, alpha_b=None, form="monaghan"):
+def pair_factor(A: dict, B: dict, ur, inv_d, cbar, physics):
+  """(x, mu) of pair (a, b): its acceleration of a is -m_b x grad_a W_ab (eq. 5), with
+  x = P_ab + Pi_ab (the viscous term kept or dropped for fluid-wall pairs by walls.slip)
+  + the gas correction between gas particles (eq. 6); mu_ab of eq. 8.
+
+  A, B: the two sides' fields as the fluid sees them (rhs._per_particle through
+  walls.seen_by_fluid); ur = u_ab . r_ab; inv_d = 1 / (r_ab^2 + eta^2); cbar the mean of
+  the two sides' c0. Two-phase, each side's alpha is its phase's (visc_alpha_air for
+  air) and a pair across phases takes the harmonic-mean form (module doc).
+  """
+  bd_a, bd_b = A["bd"], B["bd"]
+  inv_a, inv_b = A["inv_rho"], B["inv_rho"]
+  rho_a, rho_b = A["rho"], B["rho"]
+  x = pressure_term(A["p"], B["p"], inv_a, inv_b, physics.pressure_form)
+  if physics.two_phase:
+    alpha_a = jnp.where(A["air"], physics.visc_alpha_air, physics.visc_alpha)
+    alpha_b = jnp.where(B["air"], physics.visc_alpha_air, physics.visc_alpha)
+    linear = jnp.where(A["air"] != B["air"],
+                       interphase_coefficient(alpha_a, alpha_b, A["c0"], B["c0"], rho_a,
+                                              rho_b, inv_a, inv_b),
+                       same_phase_coefficient(alpha_a, cbar, rho_a, rho_b))
+  else:
+    linear = same_phase_coefficient(physics.visc_alpha, cbar, rho_a, rho_b)
+  pi, mu = viscosity_term(ur=ur, inv_d=inv_d, linear=linear, rho_a=rho_a, rho_b=rho_b,
+                          visc_beta=physics.visc_beta, h=physics.h,
+                          form=physics.viscosity_form)
+  x = x + walls.slip(pi, ~bd_a & ~bd_b, physics)
+  if physics.two_phase:
+    gas_gas = (A["air"] & B["air"] & ~(bd_a & bd_b)).astype(ur.dtype)
+    x = x + cohesion_term(physics.cohesion_pressure, inv_a, inv_b, gas_gas)
+  return x, mu
+
+
+def same_phase_coefficient(visc_alpha, cbar, rho_a, rho_b):
+  """visc_alpha cbar / rhobar: the linear coefficient of eq. 7 within a phase."""
+  return visc_alpha * cbar * (2.0 / (rho_a + rho_b))
+
+
+def interphase_coefficient(alpha_a, alpha_b, c_a, c_b, rho_a, rho_b, inv_rho_a,
+                           inv_rho_b):
+  """2 eta_a eta_b / ((eta_a + eta_b) rho_a rho_b), eta_i = alpha_i c_i rho_i: the linear
+  coefficient of eq. 7 across phases (module doc); 0 when both alphas are 0."""
+  eta_a, eta_b = alpha_a * c_a * rho_a, alpha_b * c_b * rho_b
+  eta_sum = eta_a + eta_b
+  return (jnp.where(eta_sum > 0, 2.0 * eta_a * eta_b, 0.0) * (inv_rho_a * inv_rho_b)
+          / jnp.where(eta_sum > 0, eta_sum, 1.0))
+
+
+def viscosity_term(*, ur, inv_d, linear, rho_a, rho_b, visc_beta, h, form="monaghan"):
   """Pi_ab of eq. 7 and mu_ab of eq. 8 (mu is also what the acoustic time step needs).
 
-  inv_d = 1 / (r_ab^2 + eta^2). mixed (optional, with inv_rho_a, inv_rho_b, c_a, c_b and
-  each side's alpha): pairs across phases, which take the harmonic-mean form; visc_alpha
-  is then the alpha of same-phase pairs (per pair). form: "monaghan" (approaching pairs
-  only) or "all_pairs" (the linear term for every pair).
+  inv_d = 1 / (r_ab^2 + eta^2); linear: the coefficient of -mu_ab (``same_phase_coefficient``
+  or ``interphase_coefficient``). form: "monaghan" (approaching pairs only) or
+  "all_pairs" (the linear term for every pair; the quadratic one still only approaching).
   """
   mu = h * ur * inv_d
-  inv_rhobar = 2.0 / (rho_a + rho_b)
-  linear = visc_alpha * cbar * inv_rhobar
-  if mixed is not None:
-    eta_a, eta_b = alpha_a * c_a * rho_a, alpha_b * c_b * rho_b
-    eta_sum = eta_a + eta_b        # 0 only when both alphas are 0: no viscosity then
-    harmonic = (jnp.where(eta_sum > 0, 2.0 * eta_a * eta_b, 0.0) * (inv_rho_a * inv_rho_b)
-                / jnp.where(eta_sum > 0, eta_sum, 1.0))
-    linear = jnp.where(mixed, harmonic, linear)
   approaching = ur < 0.0
-  quadratic = visc_beta * mu**2 * inv_rhobar
+  quadratic = visc_beta * mu**2 * (2.0 / (rho_a + rho_b))
   if form == "monaghan":
     return jnp.where(approaching, -linear * mu + quadratic, 0.0), mu
   if form == "all_pairs":

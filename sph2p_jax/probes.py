@@ -31,7 +31,7 @@ import numpy as np
 
 from sph2p_jax import choices, kernel
 from sph2p_jax.params import Physics
-from sph2p_jax.rhs import particle_fields
+from sph2p_jax.eos import particle_fields
 from sph2p_jax.scene import built_tank
 from sph2p_jax.state import AIR, FLUID, WATER
 

@@ -13,6 +13,13 @@ or per wall particle, or "dbc", dynamic boundary particles whose density evolves
 and whose pressure is the water EOS). Walls receive no acceleration. The adami wall
 pressure and the "antuono" density gradient (continuity.py) are sums over the pairs,
 taken in a pass before the rates.
+
+This module is the pair loop, not the equations: per pair it forms the geometry (r,
+kernel gradient, what each side is as the fluid sees it, walls.seen_by_fluid) and asks
+continuity.pair_rates (eq. 3-4) and momentum.pair_factor (eq. 5-8) for their terms,
+each of which decides which of its terms apply to the pair; the per-particle fields are
+eos.particle_fields (eq. 9-11), the time-step limit timestep.py (eq. 14), the fused
+reductions reductions.py.
 """
 from __future__ import annotations
 
@@ -21,9 +28,12 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from sph2p_jax import continuity, eos, kernel, momentum, shifting, walls
+from sph2p_jax import continuity, kernel, momentum, shifting, walls
+from sph2p_jax.eos import particle_fields
 from sph2p_jax.params import Physics
+from sph2p_jax.reductions import max_of, row_sums_and_max
 from sph2p_jax.state import AIR, BOUNDARY, FLUID, ParticleState
+from sph2p_jax.timestep import time_step_limit
 
 
 @jax.tree_util.register_dataclass
@@ -40,40 +50,6 @@ class Derivatives:
   grad_c: jax.Array | None = None
   div_r: jax.Array | None = None
   grad_wall: jax.Array | None = None
-
-
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class ParticleFields:
-  """Per-particle EOS quantities: rest density, gamma, c0, B [Pa], pressure [Pa], sound
-  speed [m/s]."""
-  rho0: jax.Array
-  gamma: jax.Array
-  c0: jax.Array
-  B: jax.Array
-  pressure: jax.Array
-  sound_speed: jax.Array
-
-
-def particle_fields(state: ParticleState, physics: Physics) -> ParticleFields:
-  """EOS per particle (eq. 9-11, without the cohesion constant, which acts in pairs)."""
-  boundary = state.kind == BOUNDARY
-  if physics.two_phase:
-    air = (state.phase == AIR) & ~boundary
-    rho0 = jnp.where(air, physics.rho0_air, physics.rho0_water)
-    gamma = jnp.where(air, physics.gamma_air, physics.gamma_water)
-    c0 = jnp.where(air, physics.c0_air, physics.c0_water)
-    B = jnp.where(air, physics.B_air, physics.B)
-  else:
-    rho0, gamma, c0 = physics.rho0_water, physics.gamma_water, physics.c0_water
-    B = physics.B
-  density = jnp.where(boundary, jnp.maximum(state.density, physics.rho0_water),
-                      state.density)
-  p = eos.tait_pressure(density, rho0, B, gamma, physics.p_background)
-  c = eos.sound_speed(density, rho0, B, gamma)
-  shape = state.density.shape
-  return ParticleFields(jnp.broadcast_to(rho0, shape), jnp.broadcast_to(gamma, shape),
-                        jnp.broadcast_to(c0, shape), jnp.broadcast_to(B, shape), p, c)
 
 
 def rhs(state: ParticleState, pairs: jax.Array, physics: Physics,
@@ -148,48 +124,6 @@ def pair_sums(state, fields, pairs, physics: Physics, layout: str):
   return rates, max_of(t["mu"])
 
 
-@jax.custom_jvp
-def row_sums_and_max(cols: tuple, mu):
-  """(row sums of each [N, K] array in cols, row max of mu [N, K]) in one reduction.
-
-  One variadic ``lax.reduce`` instead of a sum per column and a max: XLA on CPU then
-  evaluates the whole pair chain in one fused kernel over the rows, where separate
-  reductions made it store the gathered fields and intermediates as [N, K] arrays and
-  recompute the chain for the max (measured 2.3x on a float64 step, 1.7x float32
-  two-phase; docs/performance.md). Derivatives: the sums are linear; the max carries
-  none (it only sets the time step, which is held fixed, ``stop_gradient``).
-  """
-  zero = jnp.zeros((), mu.dtype)
-
-  def combine(xs, ys):
-    return (tuple(x + y for x, y in zip(xs[:-1], ys[:-1]))
-            + (jnp.maximum(xs[-1], ys[-1]),))
-
-  out = jax.lax.reduce(tuple(cols) + (mu,), (zero,) * (len(cols) + 1), combine, (1,))
-  return tuple(out[:-1]), out[-1]
-
-
-@row_sums_and_max.defjvp
-def _row_sums_and_max_jvp(primals, tangents):
-  cols, mu = primals
-  dcols, _ = tangents
-  sums, mu_rows = row_sums_and_max(cols, mu)
-  return (sums, mu_rows), (tuple(jnp.sum(d, axis=1) for d in dcols),
-                           jnp.zeros_like(mu_rows))
-
-
-def max_of(x, initial=0.0):
-  """max(initial, max(x)) of a 1-D array, as a row reduction over blocks of 128.
-
-  XLA on CPU rewrites a long reduction into a reduce-window tree that costs about 0.2 ms
-  per call at 7,000 elements; reducing the rows of a [n/128, 128] view is fused and
-  vectorised."""
-  x = jnp.ravel(x)
-  pad = (-x.size) % 128
-  x = jnp.concatenate([x, jnp.full((pad,), initial, x.dtype)]) if pad else x
-  return jnp.max(jnp.max(x.reshape(-1, 128), axis=1, initial=initial), initial=initial)
-
-
 def _pair_rates(A: dict, B: dict, valid, physics: Physics, both: bool) -> dict:
   """Per-pair rates from the gathered particle fields of a and b (any leading shape)."""
   h, eta2 = physics.h, physics.eta2
@@ -207,51 +141,11 @@ def _pair_rates(A: dict, B: dict, valid, physics: Physics, both: bool) -> dict:
   A, B = walls.seen_by_fluid(A, B, g_dot_r, physics)
   u = tuple(va - vb for va, vb in zip(A["v"], B["v"]))
   ur = sum(ui * ri for ui, ri in zip(u, r))
-  rho_a, rho_b = A["rho"], B["rho"]
-  inv_a, inv_b = A["inv_rho"], B["inv_rho"]
-  m_a, m_b = A["m"], B["m"]
-  vol_a, vol_b = A["vol"], B["vol"]
   inv_d = 1.0 / (r2 + eta2)                      # the pair's one division (eq. 4, 8)
   cbar = 0.5 * (A["c0"] + B["c0"])
-  fluid_pair = ~bd_a & ~bd_b
-  if physics.two_phase:
-    same_phase = A["air"] == B["air"]
-    # gas with gas, the mirror copy of a gas particle included (dbc walls are water)
-    gas_gas = (A["air"] & B["air"] & ~(bd_a & bd_b)).astype(r2.dtype)
-    diffuse = (fluid_pair & same_phase).astype(r2.dtype)
-  else:
-    diffuse = fluid_pair.astype(r2.dtype)
-
-  rho_hydro = rho_hydro_ba = 0.0
-  if physics.diffusion == "fourtakas":
-    rho_hydro = continuity.hydrostatic_density_difference(
-        A["rho0"], A["B"], A["gamma"], g_dot_r)
-    rho_hydro_ba = -rho_hydro   # same phase (diffusion acts within a phase only)
-  elif physics.diffusion == "antuono":
-    rho_hydro = continuity.linear_density_difference(A["grad_rho"], B["grad_rho"], r)
-    rho_hydro_ba = -rho_hydro
-  drho_a, drho_b = continuity.pair_terms(
-      rho_a=rho_a, rho_b=rho_b, vol_a=vol_a, vol_b=vol_b, F=F, ur=ur, r2=r2, inv_d=inv_d,
-      cbar=cbar, diffuse=diffuse, delta=physics.delta, h=h,
-      rho_hydro=rho_hydro, rho_hydro_ba=rho_hydro_ba)
-
-  x = momentum.pressure_term(A["p"], B["p"], inv_a, inv_b, physics.pressure_form)
-  if physics.two_phase:
-    alpha_a = jnp.where(A["air"], physics.visc_alpha_air, physics.visc_alpha)
-    alpha_b = jnp.where(B["air"], physics.visc_alpha_air, physics.visc_alpha)
-    pi, mu = momentum.viscosity_term(
-        ur=ur, inv_d=inv_d, cbar=cbar, rho_a=rho_a, rho_b=rho_b, visc_alpha=alpha_a,
-        visc_beta=physics.visc_beta, h=h, inv_rho_a=inv_a, inv_rho_b=inv_b,
-        c_a=A["c0"], c_b=B["c0"], mixed=A["air"] != B["air"], alpha_a=alpha_a,
-        alpha_b=alpha_b, form=physics.viscosity_form)
-  else:
-    pi, mu = momentum.viscosity_term(ur=ur, inv_d=inv_d, cbar=cbar, rho_a=rho_a,
-                                     rho_b=rho_b, visc_alpha=physics.visc_alpha,
-                                     visc_beta=physics.visc_beta, h=h,
-                                     form=physics.viscosity_form)
-  x = x + walls.slip(pi, fluid_pair, physics)
-  if physics.two_phase:
-    x = x + momentum.cohesion_term(physics.cohesion_pressure, inv_a, inv_b, gas_gas)
+  drho_a, drho_b = continuity.pair_rates(A, B, F, ur, r, r2, inv_d, cbar, g_dot_r, physics)
+  x, mu = momentum.pair_factor(A, B, ur, inv_d, cbar, physics)
+  m_a, m_b = A["m"], B["m"]
   xF = x * F                                     # P_ab grad_a W_ab = xF r, per unit masses
   out = {"rates_a": (drho_a,) + tuple(-m_b * xF * ri for ri in r),
          "mu": jnp.abs(mu) * live}
@@ -262,25 +156,3 @@ def _pair_rates(A: dict, B: dict, valid, physics: Physics, both: bool) -> dict:
     if both:
       out["rates_b"] = out["rates_b"] + shift_b
   return out
-
-
-def time_step_limit(state, fields, accel, mu_max, physics: Physics):
-  """min(dt_f, dt_cv, dt_v) over fluid particles (eq. 14, before the CFL factor).
-
-  dt_f = min_a sqrt(h / |f_a|); dt_cv = h / (max_a c_a + max_ab |mu_ab|), the acoustic
-  limit as DualSPHysics evaluates it (largest sound speed and largest viscous rate over
-  all pairs: no per-particle reduction needed); dt_v = 0.125 h^2 / nu with
-  nu = visc_alpha h c0 / (2 (d + 2)), the kinematic viscosity of Monaghan's term.
-  """
-  h = physics.h
-  fluid = state.kind == FLUID
-  big = jnp.asarray(jnp.finfo(state.density.dtype).max, state.density.dtype)
-  a_norm = jnp.sqrt(sum(accel[:, i] ** 2 for i in range(accel.shape[1])))
-  # min_a sqrt(h / |f_a|) = sqrt(h / max_a |f_a|)
-  dt_f = jnp.sqrt(h / jnp.maximum(max_of(jnp.where(fluid, a_norm, 0.0)), 1e-30))
-  c_max = max_of(jnp.where(fluid, fields.sound_speed, 0.0))
-  dt_cv = h / (c_max + jnp.maximum(mu_max, 0.0))
-  c_max = max_of(jnp.where(fluid, fields.c0, 0.0))
-  nu = physics.visc_alpha * h * c_max / (2.0 * (physics.dim + 2))
-  dt_v = jnp.where(nu > 0, 0.125 * h**2 / jnp.maximum(nu, 1e-30), big)
-  return jnp.minimum(jnp.minimum(dt_f, dt_cv), dt_v)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from sph2p_jax import api
-from sph2p_jax.rhs import particle_fields
+from sph2p_jax.eos import particle_fields
 from sph2p_jax.state import AIR, FLUID, WATER
 
 H = 0.3

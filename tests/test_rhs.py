@@ -4,7 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sph2p_jax import continuity, kernel, neighbours
+from sph2p_jax import continuity, eos, kernel, neighbours
 from sph2p_jax import rhs as rhs_mod
 from sph2p_jax.rhs import rhs
 from sph2p_jax.state import AIR, BOUNDARY, FLUID
@@ -275,7 +275,7 @@ def test_antuono_diffusion_leaves_a_linear_density_field_alone_at_a_cut_support(
   for form in ("antuono", "molteni"):      # without gravity Fourtakas is Molteni
     ph = physics_for(st, diffusion=form, gravity=[0.0, 0.0], u_max=2.0)
     if form == "antuono":
-      per = rhs_mod._per_particle(st, rhs_mod.particle_fields(st, ph))
+      per = rhs_mod._per_particle(st, eos.particle_fields(st, ph))
       grad = np.stack(continuity.density_gradient(per, pairs, "dense", st.n, ph), -1)
       np.testing.assert_allclose(grad, np.broadcast_to(G, grad.shape), rtol=1e-9)
     f = jax.jit(rhs, static_argnums=3)

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sph2p_jax import api, kernel, neighbours, probes, rhs, walls
+from sph2p_jax import api, eos, kernel, neighbours, probes, rhs, walls
 from sph2p_jax.scene import built_tank
 from sph2p_jax.state import FLUID, WATER, make_state
 
@@ -88,7 +88,7 @@ def test_adami_wall_pressure_is_the_shepard_sum_of_each_phase():
   and the air's from the air, and none where no fluid of that phase is within 2 h."""
   st = random_cloud(n=150, seed=3)
   ph = physics_for(st, wall_model="adami")
-  fields = rhs.particle_fields(st, ph)
+  fields = eos.particle_fields(st, ph)
   per = rhs._per_particle(st, fields)
   s = neighbours.make_search(
       st.kind, np.asarray(st.position).min(0), np.asarray(st.position).max(0), ph.h,
@@ -127,7 +127,7 @@ def test_adami_wall_pressure_has_a_finite_gradient_at_the_edge_of_the_support():
 
   def p_wall(x):
     s = st.replace(position=x)
-    per = rhs._per_particle(s, rhs.particle_fields(s, ph))
+    per = rhs._per_particle(s, eos.particle_fields(s, ph))
     pairs = jnp.asarray([[1, 2], [0, 2], [0, 1]])              # dense rows, all pairs
     out = walls.adami_pressure(per, pairs, ph, "dense", 3)
     return out["p_wall"][0], out["has_wall"][0]
