@@ -254,3 +254,24 @@ def test_provenance_git_commit_is_none_when_git_fails(monkeypatch):
                                        stderr="fatal: ambiguous argument 'HEAD'\n")
   monkeypatch.setattr(output.subprocess, "run", failed)
   assert output.provenance()["git_commit"] is None
+
+
+def test_series_in_memory_is_what_probes_csv_reads_back_also_on_resume(tmp_path):
+  """RunWriter.series (the summary's metrics read it) equals read_probes of the file,
+  before and after a resume that cut the file back to a checkpoint's rows."""
+  d = str(tmp_path)
+  rng = np.random.default_rng(3)
+  w = output.RunWriter(d, ["P"], "", 2)
+  for k in range(5):
+    w.probe_row(0.01 * (k + 1), {"P": np.float32(rng.normal() * 1e3)})
+  w.close()
+  for name, values in output.read_probes(d).items():
+    assert np.array_equal(w.series()[name], values)
+  w = output.RunWriter(d, ["P"], "", 2, resume=(3, 0))       # a checkpoint at row 3
+  assert len(w.series()["t"]) == 3
+  w.probe_row(0.04, {"P": 1.5})
+  w.close()
+  back = output.read_probes(d)
+  assert len(back["t"]) == 4 and back["P"][-1] == 1.5
+  for name, values in back.items():
+    assert np.array_equal(w.series()[name], values)
