@@ -2,6 +2,8 @@
 
     python -m benchmarks.validation --run         # runs the study into runs/validation/
     python -m benchmarks.validation DIR [DIR ...]  # reads run directories made before
+    python -m benchmarks.validation DIR --with-records RESULT.json
+        # adds the records of an earlier result for the (dp, scene) pairs DIR does not run
 
 Every run is the shipped scene (configs/zhou1999_{single,two}_phase.toml) at one dp with
 nothing else changed, so the figure shows the defaults. Writes
@@ -81,6 +83,10 @@ def main(argv=None) -> int:
   ap = argparse.ArgumentParser()
   ap.add_argument("dirs", nargs="*", help="run directories of the study")
   ap.add_argument("--run", action="store_true", help="run the study into runs/validation")
+  ap.add_argument("--with-records", metavar="JSON",
+                  help="an earlier result of this benchmark: its records for the (dp, "
+                       "scene) pairs not among the run directories are kept (each "
+                       "marked with the file it came from)")
   args = ap.parse_args(argv)
   dirs = list(args.dirs)
   if args.run:
@@ -88,6 +94,13 @@ def main(argv=None) -> int:
   if not dirs:
     ap.error("give run directories or --run")
   records = [metrics.run_metrics(d) for d in dirs]
+  if args.with_records:
+    import json
+    with open(args.with_records) as f:
+      earlier = json.load(f)["records"]
+    have = {(r["dp"], r["air"]) for r in records}
+    records += [{**r, "from": os.path.relpath(args.with_records, ROOT)} for r in earlier
+                if (r["dp"], r["air"]) not in have]
   path = write_result("validation", {"machine": machine(), "records": records})
   figure(records, os.path.join(ROOT, "docs", "figures", "rmse_vs_dp.png"))
   print(f"wrote {path} and docs/figures/rmse_vs_dp.png")
