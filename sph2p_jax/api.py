@@ -25,10 +25,9 @@ def load_scene(path, overrides=()) -> dict:
 
 
 def build(cfg: dict) -> scene_mod.Scene:
-  """Particles, physics and domain of a validated config (or a raw dict)."""
-  if "numerics" not in cfg or "health" not in cfg:
-    cfg = config_mod.validate(cfg)
-  return scene_mod.build(cfg)
+  """Particles, physics and domain of a config (raw or validated: it is validated
+  here, which leaves a validated one as it is)."""
+  return scene_mod.build(config_mod.validate(cfg))
 
 
 DEFAULT_SKIN = {True: 0.1, False: 0.3}   # x h; measured: docs/performance.md

@@ -93,6 +93,7 @@ def _run(args) -> int:
       cfg, ck = run.prepare_resume(out, args.set)
     else:
       cfg, ck = config.load_scene(args.scene, args.set, args.fragments), None
+    config.check_memory(cfg)
   except (run.ResumeError, config.ConfigError) as err:
     return _error(str(err))
   except Exception as err:  # noqa: BLE001 - a scene that crashes the checks is still input
@@ -203,6 +204,7 @@ def calibrate_main(argv=None) -> int:
   args = ap.parse_args(argv)
   try:
     cfg = config_mod.load_scene(args.scene, args.set)
+    config_mod.check_memory(cfg)
     params = tuple(p.strip() for p in args.params.split(",") if p.strip())
     bad = [p for p in params if p not in PARAMS]
     if bad or not params:

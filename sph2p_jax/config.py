@@ -246,7 +246,7 @@ def _table(prefix: str, table, schema: dict[str, Key]) -> dict:
   out = {}
   for name, spec in schema.items():
     key = f"{prefix}.{name}"
-    if name in table:
+    if name in table and not (table[name] is None and spec.default is None):
       out[name] = _value(key, table[name], spec)
     elif spec.required:
       raise ConfigError(key, f"is required ({spec.doc or spec.kind})")
@@ -256,7 +256,11 @@ def _table(prefix: str, table, schema: dict[str, Key]) -> dict:
 
 
 def validate(raw: dict) -> dict:
-  """Checks a raw scene dict and returns it with every default filled in."""
+  """Checks a raw scene dict and returns it with every default filled in.
+
+  Idempotent: a validated config validates to itself (a key whose default is None may
+  hold None, which TOML cannot write), so a caller need not know whether a dict was
+  validated before (api.build validates what it is given)."""
   if not isinstance(raw, dict):
     raise ConfigError("", "a scene must be a TOML table")
   for section in raw:
@@ -352,16 +356,30 @@ def _check_geometry(cfg: dict) -> None:
     raise ConfigError("output.snapshot_every",
                       f"must be a whole multiple of output.every = {out['every']:g} s")
   n = estimate_particles(cfg)
-  limit = cfg["numerics"]["max_particles"]
+  if n > cfg["numerics"]["max_particles"]:
+    raise _too_large(cfg, n, None)
+
+
+def check_memory(cfg: dict, available: int | None = None) -> None:
+  """Refuses (ConfigError on scene.dp) a validated scene whose particles would take more
+  than 80 % of this machine's available memory (``available`` bytes; default: what the
+  machine has now). The command lines call it before building a scene; ``validate``
+  does not, so that a config validates the same on every machine."""
+  avail = _available_memory() if available is None else available
+  n = estimate_particles(cfg)
+  if avail and float(min(n, 10**30)) * BYTES_PER_PARTICLE > 0.8 * avail:
+    raise _too_large(cfg, n, avail)
+
+
+def _too_large(cfg: dict, n: int, avail: int | None) -> ConfigError:
   mem = float(min(n, 10**30)) * BYTES_PER_PARTICLE
-  avail = _available_memory()
-  if n > limit or (avail and mem > 0.8 * avail):
-    shown = f"{n:,}" if n < 10**30 else "more than 10^30"
-    gib = f"{mem / 2**30:.1f}" if mem < 1e15 else f"{mem / 2**30:.2g}"
-    raise ConfigError("scene.dp", f"dp = {dp:g} m gives about {shown} particles "
-                                  f"(about {gib} GiB), more than this machine "
-                                  f"can hold ({(avail or 0) / 2**30:.1f} GiB available, "
-                                  f"numerics.max_particles = {limit:,}): raise dp")
+  shown = f"{n:,}" if n < 10**30 else "more than 10^30"
+  gib = f"{mem / 2**30:.1f}" if mem < 1e15 else f"{mem / 2**30:.2g}"
+  limit = (f"this machine can hold ({avail / 2**30:.1f} GiB available)" if avail is not None
+           else f"numerics.max_particles = {cfg['numerics']['max_particles']:,} allows")
+  return ConfigError("scene.dp", f"dp = {cfg['scene']['dp']:g} m gives about {shown} "
+                                 f"particles (about {gib} GiB), more than {limit}: "
+                                 "raise dp")
 
 
 def estimate_particles(cfg: dict) -> int:

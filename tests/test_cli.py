@@ -216,6 +216,19 @@ def test_bad_overrides_exit_2_in_process(capsys, tmp_path, args, message):
   assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("command", ["run", "calibrate"])
+def test_a_scene_beyond_the_machines_memory_exits_2_before_building(capsys, tmp_path,
+                                                                     monkeypatch, command):
+  monkeypatch.setattr(config, "_available_memory", lambda: 2**20)     # 1 MiB left
+  args = (["--out", str(tmp_path / "o")] if command == "run" else
+          ["--data", "buchner-P1", "--params", "gas_alpha", "--out", str(tmp_path / "o")])
+  rc = cli.main([command, os.path.join(ROOT, SCENE), *args])
+  err = capsys.readouterr().err
+  assert rc == 2 and err.count("\n") == 1, err
+  assert "more than this machine can hold (0.0 GiB available): raise dp" in err, err
+  assert not (tmp_path / "o").exists()
+
+
 def test_missing_scene_exits_2_in_process(capsys, tmp_path):
   rc = cli.main(["run", str(tmp_path / "nope.toml")])
   assert rc == 2

@@ -518,3 +518,28 @@ def test_a_stored_config_from_before_the_air_rule_keeps_the_air_it_ran_with():
   assert config.validate(config.stored(with_ratio))["physics"]["c_air_rule"] == "ratio"
   new = tomllib.loads(config.to_toml(config.validate(base)))
   assert config.validate(config.stored(new))["physics"]["c_air_rule"] == "ideal_gas"
+
+
+def test_the_memory_check_is_the_command_lines_not_validations(tmp_path):
+  """validate gives the same answer on every machine (only numerics.max_particles
+  bounds it); config.check_memory, which the command lines call, refuses what the
+  machine's memory cannot hold, with the estimate and what is available."""
+  cfg = config.load_scene(_write(tmp_path, GOOD.replace("dp = 0.03", "dp = 0.002"), "s.toml"))
+  n = config.estimate_particles(cfg)
+  assert n * config.BYTES_PER_PARTICLE > 2**30            # 1.6 GB: validates anyway
+  config.check_memory(cfg, available=64 * 2**30)          # fits in 64 GiB
+  with pytest.raises(config.ConfigError) as info:
+    config.check_memory(cfg, available=2**30)
+  msg = str(info.value)
+  assert msg.startswith(f"scene.dp: dp = 0.002 m gives about {n:,} particles")
+  assert "more than this machine can hold (1.0 GiB available): raise dp" in msg
+
+
+@pytest.mark.parametrize("overrides", [(), ("physics.c_air_ratio=8",),
+                                       ("numerics.skin=0.2", "physics.visc_alpha_air=0.05")])
+@pytest.mark.parametrize("scene", ["zhou1999_two_phase.toml", "zhou1999_single_phase.toml"])
+def test_validation_is_idempotent(scene, overrides):
+  """A validated config validates to itself (its None defaults included), so api.build
+  can validate whatever it is given instead of guessing from its keys."""
+  cfg = config.load_scene(os.path.join(ROOT, "configs", scene), list(overrides))
+  assert config.validate(copy.deepcopy(cfg)) == cfg
