@@ -118,20 +118,21 @@ class Runner:
     Returns (state, nbrs, hl, run_s, lost_s): run_s the time of the chunk kept, lost_s
     that of the overflowed chunks and the reallocations (their compiles are in
     stats.compile_s); stats.reallocations counts them."""
-    lost, lists = [0.0], [nbrs]
+    lost = 0.0
 
     def attempt(i):
-      fn = self.compiled(state, lists[0], hl, physics)
+      nonlocal nbrs, lost
+      fn = self.compiled(state, nbrs, hl, physics)
       t0 = _time.perf_counter()
-      new_state, new_nbrs, new_hl = fn(state, lists[0], hl)
+      new_state, new_nbrs, new_hl = fn(state, nbrs, hl)
       jax.block_until_ready(new_state.time)
       elapsed = _time.perf_counter() - t0
       if not neighbours.overflowed(new_nbrs):
-        return (new_state, new_nbrs, new_hl, elapsed, lost[0]), None
+        return (new_state, new_nbrs, new_hl, elapsed, lost), None
       self.stats.reallocations += 1
       t1 = _time.perf_counter()
-      lists[0] = self.allocate(state, extra=1.5 ** (i + 1))
-      lost[0] += elapsed + (_time.perf_counter() - t1)
+      nbrs = self.allocate(state, extra=1.5 ** (i + 1))
+      lost += elapsed + (_time.perf_counter() - t1)
       return None, "the neighbour list overflowed"
 
     return retry(attempt, error=neighbours.NeighbourOverflow)

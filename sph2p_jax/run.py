@@ -130,12 +130,11 @@ class _Run:
   ``prior`` what the run's earlier parts (before a resume) counted.
   """
 
-  def __init__(self, cfg: dict, out_dir: str, scene, search, runner, writer, prior: dict,
-               saved_k, t_start: float, bar, t_wall: float):
-    self.cfg, self.dir, self.scene, self.search = cfg, out_dir, scene, search
+  def __init__(self, cfg: dict, toml: str, out_dir: str, scene, search, runner, writer,
+               prior: dict, saved_k, t_start: float, bar, t_wall: float):
+    self.cfg, self.toml, self.dir, self.scene, self.search = cfg, toml, out_dir, scene, search
     self.runner, self.writer, self.prior, self.bar = runner, writer, prior, bar
     out = cfg["output"]
-    self.toml = config_mod.to_toml(cfg)
     self.t_end = cfg["time"]["t_end"]
     self.every_snap = max(int(round(out["snapshot_every"] / out["every"])), 1)
     self.snapshots_on, self.ck_every = out["snapshots"], out["checkpoint_every"]
@@ -253,7 +252,7 @@ def _execute(cfg: dict, out_dir: str, progress: bool, ck: dict | None) -> dict:
     except output.RunFilesError as err:
       raise ResumeError(str(err)) from None
   t_end = cfg["time"]["t_end"]
-  session = _Run(cfg, out_dir, scene, search, runner, writer, prior, saved_k,
+  session = _Run(cfg, toml, out_dir, scene, search, runner, writer, prior, saved_k,
                  float(state.time), _progress(t_end, progress, float(state.time)), t_wall)
   summary = {"status": "running", "particles": counts(scene.state),
              "neighbour_method": search.method,
