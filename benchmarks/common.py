@@ -79,6 +79,7 @@ def timed_steps(overrides, steps: int, warm_chunks: int = 1, order: str = "built
   n_chunks = max(steps // chunk, 1)
   run_s = realloc_s = 0.0
   compiled_before, reallocs_before = runner.stats.compile_s, runner.stats.reallocations
+  rebuilds_before = int(hl.rebuilds)
   for _ in range(n_chunks):
     st, nbrs, hl, kept_s, lost_s = runner.run_chunk(st, nbrs, hl)
     # the lost chunks, the new lists and their compiles are counted apart (realloc_s):
@@ -95,7 +96,8 @@ def timed_steps(overrides, steps: int, warm_chunks: int = 1, order: str = "built
           "particle_steps_per_s": n * done / run_s,
           "stored_pairs": pairs, "pair_layout": search.format,
           "dt_s": float(st.dt_prev), "healthy": int(hl.cause) == 0,
-          "reallocations": reallocs, "realloc_s": realloc_s, "peak_rss_mib": peak_rss_mib()}
+          "reallocations": reallocs, "realloc_s": realloc_s,
+          "rebuilds": int(hl.rebuilds) - rebuilds_before, "peak_rss_mib": peak_rss_mib()}
 
 
 def write_result(suite: str, payload: dict) -> str:

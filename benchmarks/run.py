@@ -11,6 +11,9 @@ apart from run time. Sections (docs/performance.md reads them):
             single-phase scene
   levers    pair layout, skin, chunk length, precision, h/dp, particle order (memory
             locality: as built, shuffled, cell-sorted), one at a time
+  rebuilds  whole two-phase Zhou runs over the skin: neighbour-list rebuilds, steps per
+            rebuild, and the cost of a step in the whole run against a step from rest
+            (issue 13's target: within 1.2x), with the RMSE at P beside each
   peers     PySPH and jax-sph dam breaks at the same dp (benchmarks/peers), if set up
 """
 from __future__ import annotations
@@ -33,12 +36,12 @@ from benchmarks.common import ZHOU_TWO_PHASE, machine, peak_rss_mib, timed_steps
 from sph2p_jax import config, data, metrics, run as run_mod  # noqa: E402
 
 SUITES = {
-  "quick": {"accuracy_dp": [0.06, 0.04], "float64_dp": [0.06], "growth_dp": [0.06, 0.03, 0.02, 0.01, 0.006],
+  "quick": {"rebuild_dp": 0.04, "skins": [0.1, 0.2, 0.3], "accuracy_dp": [0.06, 0.04], "float64_dp": [0.06], "growth_dp": [0.06, 0.03, 0.02, 0.01, 0.006],
             "air_heights": [0.7, 0.8, 1.0, 1.2], "air_dp": 0.06, "lever_dp": 0.03, "order_dp": 0.01, "peers_dp": [0.02]},
-  "full": {"accuracy_dp": [0.06, 0.04, 0.03, 0.02], "float64_dp": [0.06, 0.04],
+  "full": {"rebuild_dp": 0.02, "skins": [0.05, 0.1, 0.2, 0.3], "accuracy_dp": [0.06, 0.04, 0.03, 0.02], "float64_dp": [0.06, 0.04],
            "growth_dp": [0.06, 0.03, 0.02, 0.01, 0.006], "air_heights": [0.7, 0.8, 0.9, 1.0, 1.2, 1.4],
            "air_dp": 0.04, "lever_dp": 0.03, "order_dp": 0.01, "peers_dp": [0.02, 0.01]},
-  "gpu": {"accuracy_dp": [0.03, 0.02, 0.015, 0.01], "float64_dp": [],
+  "gpu": {"rebuild_dp": 0.01, "skins": [0.1, 0.2, 0.3], "accuracy_dp": [0.03, 0.02, 0.015, 0.01], "float64_dp": [],
           "growth_dp": [0.03, 0.01, 0.005, 0.003, 0.0018], "air_heights": [], "air_dp": 0.02,
           "lever_dp": 0.01, "order_dp": 0.005, "peers_dp": []},
 }
@@ -71,6 +74,8 @@ def zhou_run(overrides, label: str) -> dict:
          "first_peak_Pa": p.get("first_peak_Pa"),
          "first_peak_error_Pa": None if p.get("first_peak_Pa") is None else p["first_peak_Pa"] - peak_ref,
          "rmse_level_H1_m": z.get("rmse_level_H1_m"), "rmse_level_S1_m": z.get("rmse_level_S1_m"),
+         "neighbour_rebuilds": s.get("neighbour_rebuilds"),
+         "steps_per_rebuild": s.get("steps_per_rebuild"),
          "peak_rss_mib": peak_rss_mib()}
   print(f"  {label}: {rec['status']}, {rec['particles']['total']} particles, "
         f"{rec['wall_s_per_sim_s']:.1f} s/sim-s, RMSE P {rec['rmse_buchner_P1_Pa']}", flush=True)
@@ -146,6 +151,28 @@ def levers(spec) -> list:
   return out
 
 
+def rebuilds(spec) -> list:
+  """Whole two-phase runs at one dp over the skin, each after the cost of a step from
+  rest with the same settings (256 steps: no rebuild yet), so that their ratio says
+  what the flow's rebuilds (and the particles' drift from their built order) cost."""
+  out = []
+  for skin in spec["skins"]:
+    ov = [f"scene.dp={spec['rebuild_dp']}", f"numerics.skin={skin}"]
+    rest = timed_steps(ov, steps=256)
+    whole = zhou_run(ov, f"two-phase dp={spec['rebuild_dp']} skin={skin}")
+    whole |= {"skin_h": skin, "rest_s_per_step": rest["s_per_step"],
+              "rest_rebuilds": rest["rebuilds"], "stored_pairs_at_rest": rest["stored_pairs"],
+              "whole_s_per_step": whole["run_s"] / whole["steps"]}
+    whole["whole_over_rest"] = whole["whole_s_per_step"] / rest["s_per_step"]
+    out.append(whole)
+    print(f"  skin {skin} h: {whole['steps']} steps, {whole['neighbour_rebuilds']} rebuilds "
+          f"({whole['steps_per_rebuild']:.1f} steps each), "
+          f"{whole['whole_s_per_step'] * 1e3:.2f} ms/step whole against "
+          f"{rest['s_per_step'] * 1e3:.2f} from rest ({whole['whole_over_rest']:.2f}x)",
+          flush=True)
+  return out
+
+
 def peers(spec) -> list:
   """Our single-phase dam break beside PySPH's and jax-sph's (benchmarks/peers)."""
   out = []
@@ -187,7 +214,7 @@ def figure(payload: dict, path: str) -> None:
   import matplotlib
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt
-  fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+  fig, axes = plt.subplots(1, 4, figsize=(20, 4.2))
   ax = axes[0]
   acc = payload.get("accuracy", [])
   for series in sorted({r["series"] for r in acc}):
@@ -217,6 +244,21 @@ def figure(payload: dict, path: str) -> None:
     ax.set_xlabel("M particle-steps/s")
     ax.tick_params(labelsize=6)
     ax.set_title("levers (two-phase Zhou)")
+  ax = axes[3]
+  rb = [r for r in payload.get("rebuilds", []) if r.get("steps_per_rebuild")]
+  if rb:
+    skins = [r["skin_h"] for r in rb]
+    ax.plot(skins, [r["whole_s_per_step"] * 1e3 for r in rb], "o-", label="whole run")
+    ax.plot(skins, [r["rest_s_per_step"] * 1e3 for r in rb], "s--", label="from rest")
+    for r in rb:
+      ax.annotate(f"{r['steps_per_rebuild']:.0f} steps/rebuild\nRMSE* {r['rmse_p_star_2.2_7']:.3f}"
+                  if r.get("rmse_p_star_2.2_7") is not None else
+                  f"{r['steps_per_rebuild']:.0f} steps/rebuild",
+                  (r["skin_h"], r["whole_s_per_step"] * 1e3), fontsize=6)
+    ax.set_xlabel("skin [x h]")
+    ax.set_ylabel("ms per step")
+    ax.set_title(f"neighbour rebuilds, two-phase dp={rb[0]['overrides'][0].split('=')[1]}")
+    ax.legend(fontsize=7)
   fig.tight_layout()
   fig.savefig(path, dpi=120)
   plt.close(fig)
@@ -225,12 +267,14 @@ def figure(payload: dict, path: str) -> None:
 def main(argv=None) -> int:
   ap = argparse.ArgumentParser()
   ap.add_argument("--suite", choices=sorted(SUITES), default="quick")
-  ap.add_argument("--only", help="comma list of sections: accuracy,growth,air,levers,peers")
+  ap.add_argument("--only", help="comma list of sections: accuracy,growth,air,levers,"
+                                 "rebuilds,peers")
   args = ap.parse_args(argv)
   spec = SUITES[args.suite]
-  sections = (args.only or "accuracy,growth,air,levers,peers").split(",")
+  sections = (args.only or "accuracy,growth,air,levers,rebuilds,peers").split(",")
   payload = {"suite": args.suite, "machine": machine(), "started": time.strftime("%Y-%m-%dT%H:%M:%S")}
-  for name, fn in (("growth", growth), ("levers", levers), ("peers", peers),
+  for name, fn in (("growth", growth), ("levers", levers), ("rebuilds", rebuilds),
+                   ("peers", peers),
                    ("accuracy", accuracy), ("air", air_extent)):
     if name in sections:
       print(f"[{name}]", flush=True)

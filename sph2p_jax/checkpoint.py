@@ -35,7 +35,8 @@ import numpy as np
 FORMAT_VERSION = 2   # 2: scenes have [walls] (mirror by default); a version-1 run was DBC
 STATE_FIELDS = ("position", "velocity", "density", "velocity_prev", "density_prev",
                 "mass", "phase", "kind", "time", "step", "dt_prev")
-HEALTH_FIELDS = ("t_target", "dt_first", "dt_min", "cause", "bad_step", "bad_time")
+HEALTH_FIELDS = ("t_target", "dt_first", "dt_min", "cause", "bad_step", "bad_time",
+                 "rebuilds")
 NAME = "checkpoint.h5"
 
 
@@ -124,7 +125,8 @@ def load(path: str) -> dict:
                     "cell_list_capacity": None if cap < 0 else cap,
                     "error_code": int(g.attrs["error_code"]),
                     "format": str(g.attrs["format"]), "method": str(g.attrs["method"])}
-      health = {n: f["health"][n][()] for n in HEALTH_FIELDS}
+      # a checkpoint from before the rebuild counter (2026-12-18) has no "rebuilds"
+      health = {n: f["health"][n][()] for n in HEALTH_FIELDS if n in f["health"]}
       out = {"state": state, "neighbours": neighbours, "health": health,
              "next_output": int(f.attrs["next_output"]),
              "snapshots": int(f.attrs["snapshots"]), "config": str(f.attrs["config"]),
@@ -164,7 +166,10 @@ def to_state(ck: dict):
 def to_health(ck: dict):
   import jax.numpy as jnp
   from sph2p_jax.health import Health
-  return Health(**{n: jnp.asarray(v) for n, v in ck["health"].items()})
+  fields = {n: jnp.asarray(v) for n, v in ck["health"].items()}
+  # checkpoints written before the rebuild counter (2026-12-18) start it at 0
+  fields.setdefault("rebuilds", jnp.asarray(0, jnp.int32))
+  return Health(**fields)
 
 
 def to_neighbours(ck: dict, search):

@@ -39,6 +39,7 @@ class Stats:
   steps: int = 0
   chunks: int = 0
   reallocations: int = 0
+  rebuilds: int = 0        # neighbour-list rebuilds (jax-md's skin test) in the steps
   compile_s: float = 0.0
   run_s: float = 0.0
   pairs: int = 0
@@ -143,10 +144,11 @@ class Runner:
     hl = hl.replace(t_target=jnp.asarray(t_target, hl.t_target.dtype))
     target = float(hl.t_target)
     while float(state.time) < target and int(hl.cause) == 0:
-      step0 = int(state.step)
+      step0, rebuilds0 = int(state.step), int(hl.rebuilds)
       state, nbrs, hl, elapsed, _ = self.run_chunk(state, nbrs, hl, physics)
       self.stats.run_s += elapsed
       self.stats.steps += int(state.step) - step0
+      self.stats.rebuilds += int(hl.rebuilds) - rebuilds0
       self.stats.chunks += 1
     return state, nbrs, hl
 

@@ -41,13 +41,16 @@ class Limits:
 class Health:
   """Carried through the scan: t_target [] s; dt_first [] s (0 until the first step);
   dt_min [] s; cause [] int32 bitmask of the first failure (0: healthy);
-  bad_step [] int32; bad_time [] s."""
+  bad_step [] int32; bad_time [] s; rebuilds [] int32: neighbour-list rebuilds made
+  by the steps this record has followed (a counter for the cost of a run, not a
+  check)."""
   t_target: jax.Array
   dt_first: jax.Array
   dt_min: jax.Array
   cause: jax.Array
   bad_step: jax.Array
   bad_time: jax.Array
+  rebuilds: jax.Array
 
   def replace(self, **changes) -> "Health":
     return dataclasses.replace(self, **changes)
@@ -56,7 +59,8 @@ class Health:
 def initial(t_target, dtype=jnp.float32) -> Health:
   z = jnp.asarray(0.0, dtype)
   return Health(jnp.asarray(t_target, dtype), z, jnp.asarray(jnp.inf, dtype),
-                jnp.asarray(0, jnp.int32), jnp.asarray(-1, jnp.int32), z)
+                jnp.asarray(0, jnp.int32), jnp.asarray(-1, jnp.int32), z,
+                jnp.asarray(0, jnp.int32))
 
 
 def failing(state, limits: Limits, physics):

@@ -113,7 +113,9 @@ def step(state: ParticleState, nbrs, hl, physics: Physics, search,
   Returns (state, nbrs, hl). With ``update_lists=False`` the caller has brought ``nbrs``
   up to date for ``state.position`` (a batch of runs that shares its rebuild decision).
   """
+  rebuilt = jnp.asarray(False)
   if update_lists:
+    rebuilt = search.needs_rebuild(state.position, nbrs)   # jax-md's own test, counted
     nbrs = search.update(state.position, nbrs)
   d = rhs(state, nbrs.idx, physics, search.format)
   dt_cfl = lax.stop_gradient(physics.cfl * d.dt_max)
@@ -127,7 +129,7 @@ def step(state: ParticleState, nbrs, hl, physics: Physics, search,
   else:
     new = advance(state, d, dt, physics)
   hl = health_mod.check(hl, new, dt_cfl, limits, physics, t_prev=state.time)
-  return new, nbrs, hl
+  return new, nbrs, hl.replace(rebuilds=hl.rebuilds + rebuilt.astype(jnp.int32))
 
 
 def is_active(state: ParticleState, hl) -> jnp.ndarray:
@@ -161,10 +163,11 @@ def make_batched_step(physics: Physics, search, limits: health_mod.Limits) -> Ca
 
   def step_fn(carry):
     st, nb, hl = carry
-    nb = lax.cond(search.needs_rebuild(st.position, nb), vrebuild,
-                  lambda pos, nb: nb, st.position, nb)
+    rebuilt = search.needs_rebuild(st.position, nb)
+    nb = lax.cond(rebuilt, vrebuild, lambda pos, nb: nb, st.position, nb)
     active = jax.vmap(is_active)(st, hl)
     new_st, _, new_hl = vstep(st, nb, hl, physics)
+    new_hl = new_hl.replace(rebuilds=new_hl.rebuilds + rebuilt.astype(jnp.int32))
     keep = lambda new, old: jnp.where(
         active.reshape(active.shape + (1,) * (new.ndim - 1)), new, old)
     return jax.tree.map(keep, new_st, st), nb, jax.tree.map(keep, new_hl, hl)

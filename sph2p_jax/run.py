@@ -27,7 +27,7 @@ from sph2p_jax.state import counts
 # the model, the neighbour search or the layout of the output files.
 RESUMABLE_SECTIONS = ("time", "health")
 RESUMABLE_KEYS = ("output.checkpoint_every",)
-STATS_FIELDS = ("steps", "chunks", "reallocations", "compile_s", "run_s")
+STATS_FIELDS = ("steps", "chunks", "reallocations", "rebuilds", "compile_s", "run_s")
 
 
 class RunDirExists(FileExistsError):
@@ -207,7 +207,9 @@ class _Run:
     st = self.runner.stats
     summary.update({
         "t_end_s": self.t_end, "steps": st.steps, "chunks": st.chunks,
-        "neighbour_reallocations": st.reallocations, "compile_s": st.compile_s,
+        "neighbour_reallocations": st.reallocations, "neighbour_rebuilds": st.rebuilds,
+        "steps_per_rebuild": st.steps / st.rebuilds if st.rebuilds else None,
+        "compile_s": st.compile_s,
         "run_s": st.run_s,
         "wall_s": self.prior["wall_s"] + time.perf_counter() - self.t_wall,
         "particle_steps_per_s": st.particle_steps_per_s(self.scene.state.n),

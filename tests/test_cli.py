@@ -102,6 +102,9 @@ def test_summary(summary):
   cfg = config.load_scene(os.path.join(ROOT, SCENE), OVERRIDES)
   assert n["total"] == config.estimate_particles(cfg)
   assert summary["steps"] > 0 and summary["chunks"] > 0
+  assert 0 < summary["neighbour_rebuilds"] < summary["steps"]
+  assert summary["steps_per_rebuild"] == pytest.approx(
+      summary["steps"] / summary["neighbour_rebuilds"], rel=1e-12)
   assert summary["compile_s"] > 0 and summary["run_s"] > 0
   assert summary["t_end_s"] == 0.05
   assert summary["particle_steps_per_s"] == pytest.approx(

@@ -121,6 +121,28 @@ def test_rollout_is_the_drivers_time_loop():
                              rtol=0, atol=1e-12)
   (short, _, _), _ = run(carry, 5)
   assert int(short.step) == 15 and float(short.time) < 0.03       # 5 steps an instant
+  assert int(hl.rebuilds) == sol.stats.rebuilds
+
+
+def test_rebuilds_are_counted():
+  """Health.rebuilds counts the steps whose list was rebuilt: jax-md's skin test taken
+  on the host before each step gives the same count, and the driver's stats add up the
+  chunks' counts (a thin skin, 0.05 h, so that the first 0.03 s rebuild)."""
+  from sph2p_jax import api, config, integrator
+  sc = api.build(config.validate(tiny_dam_break(
+      0.03, numerics={"precision": "float64", "skin": 0.05})))
+  search = api.make_search(sc)
+  sol = driver.simulate(sc.state, sc.physics, 0.03, search=search, limits=sc.limits,
+                        every=0.01, chunk=16)
+  one = jax.jit(integrator.make_step(sc.physics, search, sc.limits))
+  c = (sc.state, search.allocate(sc.state.position),
+       health.initial(0.03, sc.state.density.dtype))
+  expected = 0
+  for _ in range(sol.stats.steps):
+    expected += bool(search.needs_rebuild(c[0].position, c[1]))
+    c = one(c)
+  assert 3 <= expected < sol.stats.steps // 4
+  assert int(c[2].rebuilds) == int(sol.health.rebuilds) == sol.stats.rebuilds == expected
 
 
 def test_batched_step_runs_each_member_as_alone():

@@ -95,7 +95,8 @@ def test_checkpoint_round_trip(tmp_path, method):
                   time=st.time + 0.125, step=st.step + 17, dt_prev=st.dt_prev + 1e-4)
   search = _small_search(st, method)
   nbrs = search.allocate(st.position, extra_capacity=3)
-  hl = health.initial(0.125, st.density.dtype).replace(dt_first=np.float64(2e-5))
+  hl = health.initial(0.125, st.density.dtype).replace(dt_first=np.float64(2e-5),
+                                                       rebuilds=np.int32(41))
   path = str(tmp_path / "checkpoint.h5")
   size = checkpoint.save(path, state=st, nbrs=nbrs, health=hl, next_output=7, snapshots=3,
                          config_toml="[time]\nt_end = 1.0\n", stats={"steps": 17},
@@ -112,6 +113,12 @@ def test_checkpoint_round_trip(tmp_path, method):
     assert a.dtype == b.dtype and a.shape == b.shape, name
     np.testing.assert_array_equal(a, b, err_msg=name)
   assert float(checkpoint.to_health(ck).dt_first) == 2e-5
+  assert int(checkpoint.to_health(ck).rebuilds) == 41
+  # a checkpoint written before the rebuild counter loads with the counter at 0
+  import h5py
+  with h5py.File(path, "r+") as f:
+    del f["health"]["rebuilds"]
+  assert int(checkpoint.to_health(checkpoint.load(path)).rebuilds) == 0
   nb = checkpoint.to_neighbours(ck, search)
   assert nb.max_occupancy == nbrs.max_occupancy
   assert nb.cell_list_capacity == nbrs.cell_list_capacity
@@ -563,7 +570,8 @@ STRESS = textwrap.dedent("""
       nb = types.SimpleNamespace(idx=np.full((n, 30), k, np.int32), reference_position=a["position"],
           error=types.SimpleNamespace(code=np.uint8(0)), max_occupancy=30, cell_list_capacity=9)
       hl = types.SimpleNamespace(t_target=np.float64(0.005 * k), dt_first=np.float64(1e-4),
-          dt_min=np.float64(1e-4), cause=np.int32(0), bad_step=np.int32(-1), bad_time=np.float64(0))
+          dt_min=np.float64(1e-4), cause=np.int32(0), bad_step=np.int32(-1), bad_time=np.float64(0),
+          rebuilds=np.int32(0))
       checkpoint.save(checkpoint.path_in(d), state=st, nbrs=nb, health=hl, next_output=k,
                       snapshots=k + 1, config_toml="[time]\\n")
       print(k, flush=True)
