@@ -320,25 +320,33 @@ REFINEMENTS = ("gradient", "zoom")     # the second stage of staged_fit
 BOUNDS = {"gas_alpha": (0.0, math.inf), "delta": (1e-6, 1.0 - 1e-6)}
 
 
+ZOOM_SWEEPS = ("grid", "axes")    # how a zoom level covers several parameters
+
+
 def zoom(problem, center: dict, width: dict, levels: int = 4, candidates: int = 5,
-         center_loss: float | None = None, log=print):
+         center_loss: float | None = None, log=print, sweep: str = "grid"):
   """Derivative-free refinement: successive landscapes around the best point so far.
 
-  Each level evaluates, as one ``problem.landscape`` (one vmap), the grid of
-  ``candidates`` points per parameter spanning center +- width (clipped to ``BOUNDS``;
-  the product grid with several parameters, candidates**P points; points evaluated
-  at an earlier level, and the centre when ``center_loss`` is given, are not redone),
-  moves the centre to the lowest finite loss seen so far and divides the width by
-  (candidates - 1) / 2, so the next level's span is this level's spacing. Meant after a
-  coarse landscape, with ``width`` its spacing: where the loss through an impact is
-  rough on scales below that spacing, its gradient does not give the trend
-  (docs/calibration.md, the twin of issue 16), the losses themselves do.
+  Each level evaluates ``candidates`` points per parameter spanning center +- width
+  (clipped to ``BOUNDS``), moves the centre to the lowest finite loss seen so far and
+  divides the width by (candidates - 1) / 2, so the next level's span is this level's
+  spacing. With several parameters, ``sweep`` says how a level covers them:
+  "grid", the product grid (candidates**P points, one ``problem.landscape``, one vmap);
+  "axes", one parameter after the other, each a line of ``candidates`` points through
+  the best point so far (P landscapes of candidates - 1 new points: a coordinate
+  search, 8 runs a level for two parameters where the grid needs 24). Points evaluated
+  before (the centre, when ``center_loss`` is given, and earlier levels' points) are
+  not redone. Meant after a coarse landscape, with ``width`` its spacing: where the
+  loss through an impact is rough on scales below that spacing, its gradient does not
+  give the trend (docs/calibration.md, the twin of issue 16), the losses themselves do.
   Returns (best values, best loss, rows: one per level, {level, the best values so far,
   loss, width_NAME, evaluated, wall_s}).
   """
   names = tuple(problem.params)
   if candidates < 3 or candidates % 2 == 0:
     raise ValueError(f"candidates must be odd and >= 3, got {candidates}")
+  if sweep not in ZOOM_SWEEPS:
+    raise ValueError(f"sweep must be one of {ZOOM_SWEEPS}, got {sweep!r}")
   if set(center) != set(names) or set(width) != set(names):
     raise ValueError(f"center and width need exactly the parameters {names}")
   best = {n: float(center[n]) for n in names}
@@ -346,30 +354,71 @@ def zoom(problem, center: dict, width: dict, levels: int = 4, candidates: int = 
   width = {n: float(width[n]) for n in names}
   rows = []
   seen = [] if center_loss is None else [np.array([best[n] for n in names])]
-  for level in range(1, levels + 1):
-    t0 = time.perf_counter()
-    axes = [np.clip(best[n] + width[n] * np.linspace(-1.0, 1.0, candidates), *BOUNDS[n])
-            for n in names]
-    grid = np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=1)
+
+  def evaluate(grid):
+    """Scores the points of ``grid`` [G, P] not seen before; moves the best point."""
+    nonlocal best, best_loss
     grid = np.unique(grid, axis=0)
-    # points evaluated before (the centre, the previous level's points on this grid)
     new = [not any(np.allclose(g, p, rtol=0, atol=1e-12) for p in seen) for g in grid]
     grid = grid[np.asarray(new, bool)]
     if not len(grid):
-      break
+      return 0
     losses = np.asarray(problem.landscape(grid)[0], float)
     seen.extend(grid)
     finite = np.isfinite(losses)
     if finite.any() and losses[finite].min() < best_loss:
       i = int(np.argmin(np.where(finite, losses, np.inf)))
       best, best_loss = dict(zip(names, map(float, grid[i]))), float(losses[i])
+    return len(grid)
+
+  line = lambda n: np.clip(best[n] + width[n] * np.linspace(-1.0, 1.0, candidates),
+                           *BOUNDS[n])
+  for level in range(1, levels + 1):
+    t0 = time.perf_counter()
+    if sweep == "grid" or len(names) == 1:
+      axes = [line(n) for n in names]
+      evaluated = evaluate(np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")],
+                                    axis=1))
+    else:
+      evaluated = 0
+      for n in names:
+        grid = np.array([[best[m] for m in names]] * candidates, float)
+        grid[:, names.index(n)] = line(n)
+        evaluated += evaluate(grid)
+    if not evaluated:
+      break
     rows.append({"level": level, **{n: best[n] for n in names}, "loss": best_loss,
-                 **{f"width_{n}": width[n] for n in names}, "evaluated": len(grid),
+                 **{f"width_{n}": width[n] for n in names}, "evaluated": evaluated,
                  "wall_s": time.perf_counter() - t0})
-    log(f"zoom level {level}: {len(grid)} candidates within +-{width} -> best {best} "
+    log(f"zoom level {level}: {evaluated} candidates within +-{width} -> best {best} "
         f"loss {best_loss:.6g}")
     width = {n: w * 2.0 / (candidates - 1) for n, w in width.items()}
   return best, best_loss, rows
+
+
+def zoom_widths(names, landscape_values, centre: dict, given: dict | None = None) -> dict:
+  """The first half-widths of a staged zoom: gas_alpha's the landscape's spacing next to
+  the centre (a landscape of one value: half the centre's value, at least 0.1); every
+  other parameter's its centre value, so that the first level spans [0, 2 x] of it
+  (clipped to BOUNDS): a start off by a factor of two either way is inside. ``given``
+  (NAME -> half-width > 0) overrides either."""
+  given = dict(given or {})
+  bad = [n for n in given if n not in names]
+  if bad:
+    raise ValueError(f"zoom widths for {bad}: not among the fitted parameters {tuple(names)}")
+  if any(not (float(w) > 0 and math.isfinite(float(w))) for w in given.values()):
+    raise ValueError(f"zoom widths must be finite and > 0, got {given}")
+  out = {}
+  for n in names:
+    if n in given:
+      out[n] = float(given[n])
+    elif n == "gas_alpha":
+      others = np.abs(np.unique(np.asarray(landscape_values, float)) - centre[n])
+      others = others[others > 1e-12]
+      out[n] = float(others.min()) if len(others) else max(0.5 * centre[n], 0.1)
+    else:
+      out[n] = float(centre[n])
+  return out
 
 
 # Reliability criteria of a fit (docs/calibration.md, "Staged fit and reliability")
@@ -419,30 +468,34 @@ def finite_or_none(x):
 
 def staged_fit(problem, start: dict, iters: int = 20, lr: float = 0.2, landscape=None,
                log=print, tol: float = 0.0, refine: str = "gradient",
-               levels: int = 4) -> Calibration:
+               levels: int = 4, widths: dict | None = None,
+               start_loss: float | None = None) -> Calibration:
   """Coarse to fine: ``fit`` (or ``zoom``) from the better of ``start`` and a landscape's
   best point.
 
   landscape: None or (candidates [C, P] physical values in the order of
   ``problem.params``, losses [C]), as ``Problem.landscape`` gives them. The start is
-  evaluated first (served from the recent results if it was just evaluated); where the
+  evaluated first (``start_loss`` when the caller has it; a gradient run is served from
+  the recent results if it was just evaluated); where the
   landscape's lowest finite loss is below it, or the start is unstable, Adam starts from
   the landscape's best point. The result's ``best`` is the lower of the fit's best
   iterate and the landscape's best point: never worse than what either stage found.
 
   refine: "gradient" (Adam, ``iters`` iterations at ``lr``) or "zoom" (``levels`` levels
-  of ``zoom`` around that point, its first half-width the landscape's spacing next to
-  that point (a landscape of one value: half the point's value, at least 0.1); needs a
-  landscape over gas_alpha alone). The zoom's history rows are
+  of ``zoom`` around that point, its first half-widths ``zoom_widths``, ``widths``
+  overriding them; needs a landscape over gas_alpha; with delta too, each level sweeps
+  one parameter after the other, ``sweep="axes"``). The zoom's history rows are
   its levels (level 0 the centre), their gradients NaN: the reliability then judges
-  the loss range only, and reports the zoom's last half-width (``zoom_width``).
+  the loss range only, and reports the zoom's last half-widths (``zoom_width``).
   """
   names = tuple(problem.params)
   if refine not in REFINEMENTS:
     raise ValueError(f"refine must be one of {REFINEMENTS}, got {refine!r}")
-  if refine == "zoom" and (landscape is None or names != ("gas_alpha",)):
-    raise ValueError("the zoom refines gas_alpha alone from a landscape over it: give a "
-                     "landscape and params ('gas_alpha',)")
+  if refine == "zoom" and (landscape is None or "gas_alpha" not in names):
+    raise ValueError("the zoom refines from a landscape over gas_alpha: give a landscape "
+                     "and gas_alpha among the params")
+  if widths and refine != "zoom":
+    raise ValueError("widths are the zoom's: give them with refine='zoom'")
   dtype = problem.sc.physics.delta.dtype
   land, cand, losses = None, None, None
   if landscape is not None:
@@ -456,8 +509,14 @@ def staged_fit(problem, start: dict, iters: int = 20, lr: float = 0.2, landscape
       land["best"], land["best_loss"] = dict(zip(names, map(float, cand[i]))), float(losses[i])
       land["best_index"] = i
   try:
-    start_loss = problem.value_and_grad(
-        jnp.asarray([to_unconstrained(n, start[n]) for n in names], dtype))[0]
+    # the zoom needs no gradient: its start is a forward run (where that fails, the
+    # gradient's run, which says why)
+    if start_loss is None:
+      start_loss = (float(problem.landscape([[start[n] for n in names]])[0][0])
+                    if refine == "zoom" else math.nan)
+    if not np.isfinite(start_loss):
+      start_loss = problem.value_and_grad(
+          jnp.asarray([to_unconstrained(n, start[n]) for n in names], dtype))[0]
   except health.SimulationUnstable as err:
     if land is None or land["best"] is None:
       raise
@@ -471,18 +530,16 @@ def staged_fit(problem, start: dict, iters: int = 20, lr: float = 0.2, landscape
         f"{'zoom' if refine == 'zoom' else 'gradient stage'} starts there")
   zoom_width = None
   if refine == "zoom":
-    values = np.unique(cand[:, 0])
-    others = np.abs(values - fit_start["gas_alpha"])
-    others = others[others > 1e-12]
-    width = float(others.min()) if len(others) else max(0.5 * fit_start["gas_alpha"], 0.1)
+    width = zoom_widths(names, cand[:, names.index("gas_alpha")], fit_start, widths)
     centre_loss = land["best_loss"] if fit_from == "landscape" else start_loss
-    history = [{"iter": 0, "loss": float(centre_loss), **fit_start,
-                "grad_gas_alpha": math.nan, "wall_s": 0.0}]
-    fit_best, _, rows = zoom(problem, fit_start, {"gas_alpha": width}, levels=levels,
-                             center_loss=centre_loss, log=log)
-    history += [{"iter": r["level"], "loss": r["loss"], "gas_alpha": r["gas_alpha"],
-                 "grad_gas_alpha": math.nan, "wall_s": r["wall_s"]} for r in rows]
-    zoom_width = rows[-1]["width_gas_alpha"] if rows else width
+    no_grad = {f"grad_{n}": math.nan for n in names}
+    history = [{"iter": 0, "loss": float(centre_loss), **fit_start, **no_grad,
+                "wall_s": 0.0}]
+    fit_best, _, rows = zoom(problem, fit_start, width, levels=levels,
+                             center_loss=centre_loss, log=log, sweep="axes")
+    history += [{"iter": r["level"], "loss": r["loss"], **{n: r[n] for n in names},
+                 **no_grad, "wall_s": r["wall_s"]} for r in rows]
+    zoom_width = {n: rows[-1][f"width_{n}"] for n in names} if rows else width
     stage = "zoom"
   else:
     fit_best, history = fit(problem, fit_start, iters, lr, log, tol)
@@ -496,7 +553,7 @@ def staged_fit(problem, start: dict, iters: int = 20, lr: float = 0.2, landscape
     extra.append(([start[n] for n in names], start_loss))
   rel = reliability(history, names, extra, tol=tol)
   if zoom_width is not None:
-    rel["zoom_width"] = {"gas_alpha": zoom_width}
+    rel["zoom_width"] = zoom_width
   return Calibration(names, dict(start), float(start_loss), fit_start, fit_from, history,
                      dict(fit_best), float(fit_best_loss), land, best, best_loss, best_from,
                      rel, refine)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import os
 import signal
 import sys
@@ -198,8 +199,12 @@ def calibrate_main(argv=None) -> int:
   ap.add_argument("--refine", default=REFINEMENTS[0], choices=REFINEMENTS,
                   help="the stage after the landscape: Adam on the gradient (--iters, --lr) "
                        "or zoom: --levels successive landscapes around its best point, each "
-                       "half as wide (gas_alpha alone; docs/calibration.md)")
+                       "half as wide (with delta too: one parameter after the other; "
+                       "docs/calibration.md)")
   ap.add_argument("--levels", type=int, default=4, help="zoom levels (--refine zoom)")
+  ap.add_argument("--zoom-width", metavar="NAME=W,...",
+                  help="the zoom's first half-widths (default: gas_alpha the landscape's "
+                       "spacing at its best point, delta its start value)")
   ap.add_argument("--out", default="runs/calibration")
   args = ap.parse_args(argv)
   try:
@@ -226,12 +231,24 @@ def calibrate_main(argv=None) -> int:
                                      f"values >= 0, got {args.landscape!r}") from None
       if "gas_alpha" not in params:
         raise config_mod.ConfigError("--landscape", "scans gas_alpha: add it to --params")
+    widths = None
     if args.refine == "zoom":
-      if landscape is None or params != ("gas_alpha",):
-        raise config_mod.ConfigError("--refine", "zoom refines gas_alpha from its landscape: "
-                                     "give --landscape A1,A2,... and --params gas_alpha")
+      if landscape is None:
+        raise config_mod.ConfigError("--refine", "zoom refines from a landscape over "
+                                     "gas_alpha: give --landscape A1,A2,...")
       if not 1 <= args.levels <= 50:
         raise config_mod.ConfigError("--levels", f"must be 1 to 50, got {args.levels}")
+    if args.zoom_width:
+      if args.refine != "zoom":
+        raise config_mod.ConfigError("--zoom-width", "is the zoom's: add --refine zoom")
+      try:
+        widths = {k.strip(): float(v) for k, v in
+                  (item.split("=") for item in args.zoom_width.split(","))}
+        assert all(k in params and math.isfinite(v) and v > 0 for k, v in widths.items())
+      except (ValueError, AssertionError):
+        raise config_mod.ConfigError("--zoom-width", f"must read NAME=W,... with NAME among "
+                                     f"--params {list(params)} and W > 0, got "
+                                     f"{args.zoom_width!r}") from None
     t_ref, p_ref = reference(args.data, args.probe)
     if not cfg["scene"]["air"] and "gas_alpha" in params:
       raise config_mod.ConfigError("scene.air", "gas_alpha acts on air: calibrate a two-phase scene")
@@ -249,7 +266,14 @@ def calibrate_main(argv=None) -> int:
     if landscape is not None:
       cand, (losses, series) = _calibration_landscape(problem, start, landscape, args.out)
       lands = (cand, losses)
-    before = problem.value_and_grad(jnp.asarray([to_unconstrained(n, start[n]) for n in params]))
+    before = None
+    if args.refine == "zoom":         # forward only: the zoom takes no gradient
+      loss0, series0, _ = problem.landscape([[start[n] for n in params]])
+      if np.isfinite(loss0[0]):
+        before = (float(loss0[0]), None, series0[0])
+    if before is None:
+      before = problem.value_and_grad(jnp.asarray([to_unconstrained(n, start[n])
+                                                   for n in params]))
   except health.SimulationUnstable as err:
     if lands is None or not np.isfinite(lands[1]).any():
       print(f"unstable: {err}", file=sys.stderr)
@@ -257,7 +281,9 @@ def calibrate_main(argv=None) -> int:
     before = None
   try:
     result = staged_fit(problem, start, args.iters, args.lr, landscape=lands,
-                        refine=args.refine, levels=args.levels)
+                        refine=args.refine, levels=args.levels, widths=widths,
+                        start_loss=None if before is None or args.refine != "zoom"
+                        else before[0])
   except health.SimulationUnstable as err:
     print(f"unstable: {err}", file=sys.stderr)
     return 3
@@ -265,7 +291,7 @@ def calibrate_main(argv=None) -> int:
   if result.best_from == "landscape":
     after = series[result.landscape["best_index"]]
   elif result.best_from == "zoom":              # a forward run, no gradient needed
-    after = problem.landscape([[best["gas_alpha"]]])[1][0]
+    after = problem.landscape([[best[n] for n in params]])[1][0]
   else:
     after = problem.value_and_grad(jnp.asarray([to_unconstrained(n, best[n]) for n in params]))[2]
   plots.calibration_fit(problem.t_ref, problem.p_ref, problem.times,

@@ -259,7 +259,12 @@ def test_cli_fits_writes_its_files_and_refuses_bad_arguments(twin_data, tmp_path
   assert (out / "calibration.png").stat().st_size > 0 and (out / "landscape.png").exists()
   for bad, message in ((["--landscape", "x"], "--landscape"),
                        (["--landscape", "0.2", "--params", "delta"], "scans gas_alpha"),
-                       (["--params", "visc"], "--params"), (["--window", "1,0"], "--window")):
+                       (["--params", "visc"], "--params"), (["--window", "1,0"], "--window"),
+                       (["--zoom-width", "gas_alpha=0.1"], "add --refine zoom"),
+                       (["--landscape", "0.2", "--refine", "zoom", "--zoom-width", "delta=0.1"],
+                        "--zoom-width"),
+                       (["--landscape", "0.2", "--refine", "zoom", "--zoom-width",
+                         "gas_alpha=-1"], "W > 0")):
     assert cli.calibrate_main([str(scene), "--data", str(data), "--out", str(tmp_path / "x")]
                           + bad) == 2
     assert message in capsys.readouterr().err
@@ -442,10 +447,67 @@ def test_staged_fit_with_the_zoom_refines_from_the_landscape():
   assert res.best_loss <= res.landscape["best_loss"]
   assert res.reliability["zoom_width"] == {"gas_alpha": pytest.approx(0.15 / 8)}
   assert res.reliability["noisy"] is None and res.reliability["flat"] is False
-  with pytest.raises(ValueError, match="zoom refines gas_alpha alone"):
+  with pytest.raises(ValueError, match="from a landscape over gas_alpha"):
     calibrate.staged_fit(rough, {"gas_alpha": 0.25}, refine="zoom")
+  with pytest.raises(ValueError, match="widths are the zoom's"):
+    calibrate.staged_fit(rough, {"gas_alpha": 0.25}, widths={"gas_alpha": 0.1})
   with pytest.raises(ValueError, match="refine must be one of"):
     calibrate.staged_fit(rough, {"gas_alpha": 0.25}, refine="bisect")
+
+
+class _StandIn2(_StandIn):
+  """A stand-in over (gas_alpha, delta): f(a, d) -> loss; no gradient (the zoom's)."""
+
+  params = ("gas_alpha", "delta")
+
+  def value_and_grad(self, theta):
+    a, d = (float(calibrate.to_physical(n, t)) for n, t in zip(self.params, theta))
+    self.evaluated.append((a, d))
+    return self.f(a, d), np.zeros(2), np.zeros(1)
+
+  def landscape(self, candidates):
+    out = [self.value_and_grad(_theta(gas_alpha=a, delta=d))[0] for a, d in candidates]
+    return np.array(out), None, "one by one"
+
+
+def _coupled(a, d):
+  """A tilted, rippled bowl with its minimum near (0.5, 0.1): the two parameters trade
+  against each other (the cross term), the ripple's slope is 60x the trend's near it."""
+  return ((a - 0.5) ** 2 + 4.0 * (d - 0.1) ** 2 + 0.8 * (a - 0.5) * (d - 0.1)
+          + 1e-4 * (1 + np.sin(5000 * a)))
+
+
+@pytest.mark.parametrize("delta0", [0.05, 0.2])
+def test_two_parameter_zoom_sweeps_one_axis_after_the_other(delta0):
+  """gas_alpha and delta from a start off by 2x in delta: the landscape over gas_alpha
+  (at the start's delta), then the zoom one parameter after the other (4 + 4 points a
+  level, widths halved), delta's first half-width its start value: both within the
+  issue's bounds (gas_alpha 5 %, delta 10 %) after 4 levels, in 8 runs a level."""
+  bowl = _StandIn2(_coupled)
+  cand = np.array([[a, delta0] for a in (0.0, 0.15, 0.3, 0.45, 0.6, 0.75, 0.9)])
+  res = calibrate.staged_fit(bowl, {"gas_alpha": 0.25, "delta": delta0}, refine="zoom",
+                             landscape=(cand, bowl.landscape(cand)[0]), levels=4,
+                             log=lambda s: None)
+  assert res.fit_start == {"gas_alpha": 0.45, "delta": delta0} and res.best_from == "zoom"
+  assert res.best["gas_alpha"] == pytest.approx(0.5, rel=0.05)
+  assert res.best["delta"] == pytest.approx(0.1, rel=0.10)
+  assert res.reliability["zoom_width"] == {"gas_alpha": pytest.approx(0.15 / 8),
+                                           "delta": pytest.approx(delta0 / 8)}
+  assert [r["iter"] for r in res.history] == [0, 1, 2, 3, 4]
+  assert all(np.isnan(r["grad_delta"]) for r in res.history)
+  zoom_runs = len(bowl.evaluated) - len(cand) - 1          # less the landscape, the start
+  assert zoom_runs <= 4 * 8
+  # the product grid covers the same levels with 24 new points the first level
+  grid = _StandIn2(_coupled)
+  _, _, rows = calibrate.zoom(grid, res.fit_start, {"gas_alpha": 0.15, "delta": delta0},
+                              levels=1, center_loss=_coupled(0.45, delta0),
+                              log=lambda s: None)
+  assert rows[0]["evaluated"] == 24
+  with pytest.raises(ValueError, match="sweep must be"):
+    calibrate.zoom(grid, res.fit_start, {"gas_alpha": 0.1, "delta": 0.1}, sweep="spiral")
+  with pytest.raises(ValueError, match="not among the fitted"):
+    calibrate.staged_fit(bowl, {"gas_alpha": 0.25, "delta": delta0}, refine="zoom",
+                         landscape=(cand, bowl.landscape(cand)[0]), widths={"eta": 0.1})
 
 
 def test_cli_zoom_refines_the_landscape_and_writes_the_same_report(twin_data, tmp_path, capsys):
