@@ -214,8 +214,13 @@ def figure(payload: dict, path: str) -> None:
   import matplotlib
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt
-  fig, axes = plt.subplots(1, 4, figsize=(20, 4.2))
-  ax = axes[0]
+  # one panel for each section on file (a run of some sections draws only theirs)
+  shown = [k for k in ("accuracy", "growth", "levers", "rebuilds") if payload.get(k)]
+  fig, axes = plt.subplots(1, max(len(shown), 1), figsize=(5 * max(len(shown), 1), 4.2),
+                           squeeze=False)
+  panel = dict(zip(shown, axes[0]))
+  spare = axes[0][0]
+  ax = panel.get("accuracy", spare)
   acc = payload.get("accuracy", [])
   for series in sorted({r["series"] for r in acc}):
     rs = [r for r in acc if r["series"] == series and r["rmse_buchner_P1_Pa"] is not None]
@@ -224,27 +229,28 @@ def figure(payload: dict, path: str) -> None:
                 label=series)
       for r in rs:
         ax.annotate(f"dp={r['dp']}", (r["wall_s_per_sim_s"], r["rmse_buchner_P1_Pa"]), fontsize=6)
-  from matplotlib.ticker import NullFormatter
-  ax.xaxis.set_minor_formatter(NullFormatter())   # log axis: major labels only
-  ax.set_xlabel("wall seconds per simulated second")
-  ax.set_ylabel("RMSE of p at P vs Buchner P1 [Pa]")
-  ax.set_title("speed against accuracy (Zhou dam break)")
-  ax.legend(fontsize=7)
-  ax = axes[1]
+  if acc:
+    from matplotlib.ticker import NullFormatter
+    ax.xaxis.set_minor_formatter(NullFormatter())   # log axis: major labels only
+    ax.set_xlabel("wall seconds per simulated second")
+    ax.set_ylabel("RMSE of p at P vs Buchner P1 [Pa]")
+    ax.set_title("speed against accuracy (Zhou dam break)")
+    ax.legend(fontsize=7)
+  ax = panel.get("growth", spare)
   g = payload.get("growth", {}).get("records", [])
   if g:
     ax.loglog([r["particles"]["total"] for r in g], [r["s_per_step"] for r in g], "s-")
     ax.set_title(f"cost growth, slope {payload['growth']['loglog_slope']:.2f}")
-  ax.set_xlabel("particles")
-  ax.set_ylabel("seconds per step")
-  ax = axes[2]
+    ax.set_xlabel("particles")
+    ax.set_ylabel("seconds per step")
+  ax = panel.get("levers", spare)
   lv = payload.get("levers", [])
   if lv:
     ax.barh([r["setting"] for r in lv], [r["particle_steps_per_s"] / 1e6 for r in lv])
     ax.set_xlabel("M particle-steps/s")
     ax.tick_params(labelsize=6)
     ax.set_title("levers (two-phase Zhou)")
-  ax = axes[3]
+  ax = panel.get("rebuilds", spare)
   rb = [r for r in payload.get("rebuilds", []) if r.get("steps_per_rebuild")]
   if rb:
     skins = [r["skin_h"] for r in rb]
