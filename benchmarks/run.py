@@ -165,8 +165,9 @@ def rebuilds(spec) -> list:
               "whole_s_per_step": whole["run_s"] / whole["steps"]}
     whole["whole_over_rest"] = whole["whole_s_per_step"] / rest["s_per_step"]
     out.append(whole)
+    each = whole["steps_per_rebuild"]
     print(f"  skin {skin} h: {whole['steps']} steps, {whole['neighbour_rebuilds']} rebuilds "
-          f"({whole['steps_per_rebuild']:.1f} steps each), "
+          f"({'-' if each is None else f'{each:.1f}'} steps each), "
           f"{whole['whole_s_per_step'] * 1e3:.2f} ms/step whole against "
           f"{rest['s_per_step'] * 1e3:.2f} from rest ({whole['whole_over_rest']:.2f}x)",
           flush=True)

@@ -125,8 +125,9 @@ def load(path: str) -> dict:
                     "cell_list_capacity": None if cap < 0 else cap,
                     "error_code": int(g.attrs["error_code"]),
                     "format": str(g.attrs["format"]), "method": str(g.attrs["method"])}
-      # a checkpoint from before the rebuild counter (2026-12-18) has no "rebuilds"
-      health = {n: f["health"][n][()] for n in HEALTH_FIELDS if n in f["health"]}
+      # a checkpoint from before the rebuild counter (2026-12-18) starts it at 0
+      health = {n: f["health"][n][()] if n in f["health"] else np.int32(0)
+                for n in HEALTH_FIELDS}
       out = {"state": state, "neighbours": neighbours, "health": health,
              "next_output": int(f.attrs["next_output"]),
              "snapshots": int(f.attrs["snapshots"]), "config": str(f.attrs["config"]),
@@ -166,10 +167,7 @@ def to_state(ck: dict):
 def to_health(ck: dict):
   import jax.numpy as jnp
   from sph2p_jax.health import Health
-  fields = {n: jnp.asarray(v) for n, v in ck["health"].items()}
-  # checkpoints written before the rebuild counter (2026-12-18) start it at 0
-  fields.setdefault("rebuilds", jnp.asarray(0, jnp.int32))
-  return Health(**fields)
+  return Health(**{n: jnp.asarray(v) for n, v in ck["health"].items()})
 
 
 def to_neighbours(ck: dict, search):
