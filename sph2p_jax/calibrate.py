@@ -572,8 +572,9 @@ def reliability(history, params, points=(), window: int = NOISE_WINDOW, tol: flo
     gradient's noise exceeds its systematic part. A smooth fit crossing its minimum has
     std > |mean| and sign changes too, and passes this test; not judged with fewer than
     three finite iterates or where the loss changed by less than 1e-6 of itself.
-  - settling: the spread (max - min) / |mean| of the last three iterates of each
-    parameter; settled when <= SETTLED_SPREAD, or when the fit stopped at ``tol``.
+  - settling: the spread (max - min) / |mean| of the last three iterates of finite loss
+    (a zoom's last three levels) of each parameter; settled when <= SETTLED_SPREAD, or
+    when the fit stopped at ``tol``.
   - flatness: over every finite point (iterates and ``points``), flat when the loss range
     is <= max(FLAT_RTOL x the largest loss, FLAT_ATOL) while the points span at least
     FLAT_MIN_SPAN of some parameter (of its largest |value|, at least 0.1); not judged
@@ -625,7 +626,8 @@ def reliability(history, params, points=(), window: int = NOISE_WINDOW, tol: flo
            f"changed by {rms(change):.3g}, an error {ratio:.3g} times the change; {spread}. "
            f"The gradient does not give the loss's trend here: prefer the landscape's best "
            f"point, a shorter --window or a smaller --lr")
-  tail = rows[-3:]
+  # settling is the iterates' own: judged on a zoom's levels too (their gradients NaN)
+  tail = [r for r in history if np.isfinite(r["loss"])][-3:]
   if len(tail) == 3:
     stopped = history[-1]["loss"] <= tol
     out["settled"] = True

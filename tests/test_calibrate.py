@@ -495,6 +495,9 @@ def test_two_parameter_zoom_sweeps_one_axis_after_the_other(delta0):
                                            "delta": pytest.approx(delta0 / 8)}
   assert [r["iter"] for r in res.history] == [0, 1, 2, 3, 4]
   assert all(np.isnan(r["grad_delta"]) for r in res.history)
+  # the zoom's last three levels are judged as iterates: within 5 % of each other
+  assert res.reliability["settled"] is True and not res.reliability["warnings"]
+  assert res.reliability["iterates"]["delta"]["spread"] <= calibrate.SETTLED_SPREAD
   zoom_runs = len(bowl.evaluated) - len(cand) - 1          # less the landscape, the start
   assert zoom_runs <= 4 * 8
   # the product grid covers the same levels with 24 new points the first level
