@@ -486,7 +486,8 @@ def staged_fit(problem, start: dict, iters: int = 20, lr: float = 0.2, landscape
   overriding them; needs a landscape over gas_alpha; with delta too, each level sweeps
   one parameter after the other, ``sweep="axes"``). The zoom's history rows are
   its levels (level 0 the centre), their gradients NaN: the reliability then judges
-  the loss range only, and reports the zoom's last half-widths (``zoom_width``).
+  the loss range and the last three levels' settling, and reports the zoom's last
+  half-widths (``zoom_width``).
   """
   names = tuple(problem.params)
   if refine not in REFINEMENTS:
