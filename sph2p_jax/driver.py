@@ -94,12 +94,9 @@ class Runner:
     return lambda st, nb, h: executable(st, nb, h, physics)
 
   def allocate(self, state, extra: float = 1.0):
-    nbrs = self.search.allocate(state.position)
-    if extra > 1.0:
-      pairs = nbrs.idx.shape[-1]
-      nbrs = self.search.allocate(state.position,
-                                  extra_capacity=int(math.ceil((extra - 1.0) * pairs /
-                                                               max(state.n, 1))) + 1)
+    """A list for ``state`` with ``extra`` times a plain allocation's room
+    (NeighbourSearch.allocate_grown), its cell-list closures shared (below)."""
+    nbrs = self.search.allocate_grown(state.position, extra)
     if neighbours.overflowed(nbrs):
       raise neighbours.NeighbourOverflow("neighbour allocation overflowed at once")
     # jax-md gives every allocation new (equivalent) cell-list closures, and they are
@@ -113,8 +110,10 @@ class Runner:
 
   def run_chunk(self, state, nbrs, hl, physics: Physics | None = None):
     """One chunk of steps (with ``physics``, default the runner's), redone from the same
-    state on a list reallocated 1.5x, 2.25x, ... larger while its list overflows
-    (``retry``, at most MAX_REALLOCATIONS times; the driver and the benchmarks use it).
+    state while its list overflows (``retry``, at most MAX_REALLOCATIONS times; the
+    driver and the benchmarks use it): first on a list allocated afresh for that state
+    (capacity_multiplier times its fullest row or its pairs: rows no longer than the
+    flow needs), then on lists 1.5x, 2.25x, ... as large.
 
     Returns (state, nbrs, hl, run_s, lost_s): run_s the time of the chunk kept, lost_s
     that of the overflowed chunks and the reallocations (their compiles are in
@@ -132,7 +131,7 @@ class Runner:
         return (new_state, new_nbrs, new_hl, elapsed, lost), None
       self.stats.reallocations += 1
       t1 = _time.perf_counter()
-      nbrs = self.allocate(state, extra=1.5 ** (i + 1))
+      nbrs = self.allocate(state, extra=1.5 ** i)
       lost += elapsed + (_time.perf_counter() - t1)
       return None, "the neighbour list overflowed"
 

@@ -11,6 +11,7 @@ for tiny scenes (N below ``ALL_PAIRS_BELOW``) where it is the cheaper choice.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any, Callable
 
 import jax
@@ -55,6 +56,20 @@ class NeighbourSearch:
     position = jnp.asarray(position)
     return self.allocate_fn(position - jnp.asarray(self.origin, position.dtype),
                             extra_capacity=extra_capacity)
+
+  def allocate_grown(self, position, growth: float = 1.0):
+    """A new list for ``position`` with ``growth`` times the room of a plain allocation
+    (which already holds capacity_multiplier times the fullest row, or times the pairs):
+    a dense list's rows, or a sparse list's pair buffer, that much longer. The retry
+    after an overflow (driver.Runner.run_chunk, calibrate.Problem). Not jittable."""
+    nbrs = self.allocate(position)
+    if growth <= 1.0:
+      return nbrs
+    width = nbrs.idx.shape[-1]          # slots of a dense row, or pairs of a sparse buffer
+    # jax-md's extra_capacity is per particle: added to each dense row, N times to a sparse buffer
+    n = max(nbrs.reference_position.shape[0], 1)
+    per_particle = width if self.format == "dense" else width / n
+    return self.allocate(position, extra_capacity=int(math.ceil((growth - 1.0) * per_particle)))
 
   def update(self, position, nbrs):
     """The list for ``position``, rebuilt only if needed (jittable)."""

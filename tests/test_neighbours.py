@@ -128,6 +128,24 @@ def test_overflow_detected_and_recovered():
           == neighbours.brute_force_pairs(squeezed, st.kind, 2 * h))
 
 
+@pytest.mark.parametrize("fmt", ["dense", "ordered_sparse", "sparse"])
+def test_a_grown_list_has_the_room_it_asks_for(fmt):
+  """allocate_grown(x, g): dense rows, or the sparse pair buffer, g times a plain
+  allocation's (jax-md's extra_capacity is per particle: per row dense, x N sparse), the
+  same pairs; g <= 1 is the plain allocation."""
+  st = random_cloud(n=400, seed=5, boundary=False)
+  s = _search(st, 0.03, 0.006, fmt=fmt)
+  plain = s.allocate(st.position)
+  assert s.allocate_grown(st.position, 1.0).idx.shape == plain.idx.shape
+  for g in (1.5, 2.25):
+    grown = s.allocate_grown(st.position, g)
+    w0, w = plain.idx.shape[-1], grown.idx.shape[-1]
+    assert g * w0 <= w <= g * w0 + st.n, (fmt, g, w0, w)
+    assert grown.idx.shape[:-1] == plain.idx.shape[:-1]
+    assert neighbours.pair_set(grown, st.position, 0.06) == neighbours.pair_set(
+        plain, st.position, 0.06)
+
+
 def test_driver_recovers_from_overflow_mid_run():
   """simulate() reallocates and redoes the chunk: same result as a generous list."""
   from sph2p_jax import driver, health
