@@ -1,6 +1,7 @@
 """Shared pieces of the benchmarks: machine facts and a timed run of a scene."""
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import json
 import os
@@ -67,9 +68,11 @@ def timed_steps(overrides, steps: int, warm_chunks: int = 1, order: str = "built
   cfg = config.load_scene(ZHOU_TWO_PHASE, overrides)
   sc = api.build(cfg)
   search = api.make_search(sc)
+  st = reorder(sc.state, order, search.cutoff + search.skin)
+  if order != "built":   # the search masks boundary-boundary pairs by index: the new kinds
+    search = api.make_search(dataclasses.replace(sc, state=st))
   chunk = cfg["time"]["chunk"]
   runner = driver.Runner(sc.physics, search, sc.limits, chunk)
-  st = reorder(sc.state, order, search.cutoff + search.skin)
   nbrs = runner.allocate(st)
   hl = health.initial(1e3, st.density.dtype)   # a target far ahead: every step runs
   runner.compiled(st, nbrs, hl)

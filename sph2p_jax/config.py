@@ -142,8 +142,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                             choices=choices.NEIGHBOUR_FORMATS,
                             doc="pair layout (docs/performance.md measures each)"),
     "neighbour_method": Key("str", "auto", choices=("auto", "cell_list", "all_pairs")),
-    "capacity_multiplier": Key("float", 1.3, lo=1.0, hi=10.0,
-                               doc="neighbour buffer size over the pairs at allocation"),
+    "capacity_multiplier": Key("float", 1.1, lo=1.0, hi=10.0,
+                               doc="neighbour buffer size over the fullest row (dense) or "
+                                   "the pairs at allocation (docs/performance.md)"),
     "max_particles": Key("int", MAX_PARTICLES_DEFAULT, lo=1, hi=10**10,
                          doc="refuse larger scenes"),
   },

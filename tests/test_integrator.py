@@ -127,10 +127,11 @@ def test_rollout_is_the_drivers_time_loop():
 def test_rebuilds_are_counted():
   """Health.rebuilds counts the steps whose list was rebuilt: jax-md's skin test taken
   on the host before each step gives the same count, and the driver's stats add up the
-  chunks' counts (a thin skin, 0.05 h, so that the first 0.03 s rebuild)."""
+  chunks' counts (a thin skin, 0.05 h, so that the first 0.03 s rebuild; rows with room
+  for the flow, so that no list overflows: a reallocated list starts a new schedule)."""
   from sph2p_jax import api, config, integrator
   sc = api.build(config.validate(tiny_dam_break(
-      0.03, numerics={"precision": "float64", "skin": 0.05})))
+      0.03, numerics={"precision": "float64", "skin": 0.05, "capacity_multiplier": 1.5})))
   search = api.make_search(sc)
   sol = driver.simulate(sc.state, sc.physics, 0.03, search=search, limits=sc.limits,
                         every=0.01, chunk=16)
@@ -141,6 +142,7 @@ def test_rebuilds_are_counted():
   for _ in range(sol.stats.steps):
     expected += bool(search.needs_rebuild(c[0].position, c[1]))
     c = one(c)
+  assert sol.stats.reallocations == 0 and not neighbours.overflowed(c[1])
   assert 3 <= expected < sol.stats.steps // 4
   assert int(c[2].rebuilds) == int(sol.health.rebuilds) == sol.stats.rebuilds == expected
 
