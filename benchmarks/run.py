@@ -9,8 +9,9 @@ apart from run time. Sections (docs/performance.md reads them):
   growth    time per step against particle count (log-log slope)
   air       cost and P against the tank height (the extent of air); gas code cost in a
             single-phase scene
-  levers    pair layout, skin, chunk length, precision, h/dp, particle order (memory
-            locality: as built, shuffled, cell-sorted), one at a time
+  levers    pair layout, skin, chunk length, precision, h/dp, the rows' margin
+            (capacity_multiplier; whole runs: benchmarks/capacity.py), particle order
+            (memory locality: as built, shuffled, cell-sorted), one at a time
   rebuilds  whole two-phase Zhou runs over the skin: neighbour-list rebuilds, steps per
             rebuild, and the cost of a step in the whole run against a step from rest
             (issue 13's target: within 1.2x), with the RMSE at P beside each
@@ -20,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import subprocess
 import sys
@@ -33,7 +33,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
 from benchmarks.common import ZHOU_TWO_PHASE, machine, peak_rss_mib, timed_steps, write_result  # noqa: E402
-from sph2p_jax import config, data, metrics, run as run_mod  # noqa: E402
+from sph2p_jax import config, data, run as run_mod  # noqa: E402
 
 SUITES = {
   "quick": {"rebuild_dp": 0.04, "skins": [0.1, 0.2, 0.3], "accuracy_dp": [0.06, 0.04], "float64_dp": [0.06], "growth_dp": [0.06, 0.03, 0.02, 0.01, 0.006],
@@ -137,7 +137,9 @@ def levers(spec) -> list:
               ("skin", "numerics.skin=0.1"), ("skin", "numerics.skin=0.3"), ("skin", "numerics.skin=0.6"),
               ("chunk", "time.chunk=16"), ("chunk", "time.chunk=64"), ("chunk", "time.chunk=256"),
               ("precision", 'numerics.precision="float64"'),
-              ("h_factor", "scene.h_factor=1.25"), ("h_factor", "scene.h_factor=1.5")]
+              ("h_factor", "scene.h_factor=1.25"), ("h_factor", "scene.h_factor=1.5"),
+              ("capacity", "numerics.capacity_multiplier=1.1"),
+              ("capacity", "numerics.capacity_multiplier=1.3")]
   variants += [("order", f"order={o}") for o in ("built", "random", "cell_sorted")]
   out = []
   for lever, ov in variants:
