@@ -61,7 +61,8 @@ class NeighbourSearch:
     """A new list for ``position`` with ``growth`` times the room of a plain allocation
     (which already holds capacity_multiplier times the fullest row, or times the pairs):
     a dense list's rows, or a sparse list's pair buffer, that much longer. The retry
-    after an overflow (driver.Runner.run_chunk, calibrate.Problem). Not jittable."""
+    after an overflow (driver.Runner.run_chunk; calibrate.Problem still sizes its list
+    its own way, for a whole rollout from the initial state). Not jittable."""
     nbrs = self.allocate(position)
     if growth <= 1.0:
       return nbrs
