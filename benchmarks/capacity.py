@@ -15,6 +15,7 @@ docs/performance.md, "Rows and particle order in the flow", reads them.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import subprocess
 import sys
@@ -32,7 +33,6 @@ SCENES = {"two_phase": "zhou1999_two_phase.toml", "single_phase": "zhou1999_sing
 
 def collect(run_dir: str) -> dict:
   """One record of a finished run directory (ValueError naming what is missing)."""
-  import json
   try:
     with open(os.path.join(run_dir, "summary.json")) as f:
       s = json.load(f)
@@ -96,7 +96,11 @@ def main(argv=None) -> int:
   a = ap.parse_args(argv)
   dirs = list(a.runs)
   if a.run:
-    dirs += run_sweep(a.run, a.dp, [float(m) for m in a.multipliers.split(",")])
+    try:
+      multipliers = [float(m) for m in a.multipliers.split(",")]
+    except ValueError:
+      ap.error(f"--multipliers takes numbers separated by commas, got {a.multipliers!r}")
+    dirs += run_sweep(a.run, a.dp, multipliers)
   if not dirs:
     ap.error("give run directories or --run OUT_DIR")
   try:
