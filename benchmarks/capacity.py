@@ -19,7 +19,6 @@ import json
 import os
 import subprocess
 import sys
-import tomllib
 
 import h5py
 
@@ -27,6 +26,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
 from benchmarks.common import ROOT, machine, write_result  # noqa: E402
+from sph2p_jax import config, spec as spec_mod  # noqa: E402
 
 SCENES = {"two_phase": "zhou1999_two_phase.toml", "single_phase": "zhou1999_single_phase.toml"}
 
@@ -36,18 +36,17 @@ def collect(run_dir: str) -> dict:
   try:
     with open(os.path.join(run_dir, "summary.json")) as f:
       s = json.load(f)
-    with open(os.path.join(run_dir, "config.toml"), "rb") as f:
-      cfg = tomllib.load(f)
+    spec = spec_mod.load_stored(os.path.join(run_dir, "config.toml"))
     with h5py.File(os.path.join(run_dir, "checkpoint.h5"), "r") as f:
       width = int(f["neighbours/idx"].shape[-1])
-  except (OSError, KeyError) as err:
+  except (OSError, KeyError, config.ConfigError) as err:
     raise ValueError(f"{run_dir}: not a finished run directory ({err})") from None
   if s.get("status") != "completed":
     raise ValueError(f"{run_dir}: the run did not complete ({s.get('status')})")
   return {"run": os.path.abspath(run_dir),
-          "scene": "two_phase" if cfg["scene"]["air"] else "single_phase",
-          "dp": cfg["scene"]["dp"], "capacity_multiplier": cfg["numerics"]["capacity_multiplier"],
-          "neighbour_format": cfg["numerics"]["neighbour_format"],
+          "scene": "two_phase" if spec.scene.air else "single_phase",
+          "dp": spec.scene.dp, "capacity_multiplier": spec.numerics.capacity_multiplier,
+          "neighbour_format": spec.numerics.neighbour_format,
           "particles": s["particles"]["total"], "steps": s["steps"], "run_s": s["run_s"],
           "wall_s": s["wall_s"], "compile_s": s["compile_s"],
           "ms_per_step": 1e3 * s["run_s"] / s["steps"],

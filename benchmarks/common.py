@@ -65,13 +65,12 @@ def timed_steps(overrides, steps: int, warm_chunks: int = 1, order: str = "built
   (particles in the given ``order``, see ``reorder``). run_s is the time of the steps;
   a chunk whose list overflowed is redone (driver.Runner.run_chunk), and it, the
   reallocation and the recompile are reported apart (reallocations, realloc_s)."""
-  cfg = config.load_scene(ZHOU_TWO_PHASE, overrides)
-  sc = api.build(cfg)
+  sc = api.build(config.load_scene(ZHOU_TWO_PHASE, overrides))
   search = api.make_search(sc)
   st = reorder(sc.state, order, search.cutoff + search.skin)
   if order != "built":   # the search masks boundary-boundary pairs by index: the new kinds
     search = api.make_search(dataclasses.replace(sc, state=st))
-  chunk = cfg["time"]["chunk"]
+  chunk = sc.spec.time.chunk
   runner = driver.Runner(sc.physics, search, sc.limits, chunk)
   nbrs = runner.allocate(st)
   hl = health.initial(1e3, st.density.dtype)   # a target far ahead: every step runs

@@ -134,10 +134,11 @@ def runner_for(search, limits, chunk: int, physics) -> driver.Runner:
 _SEARCHES: dict = {}
 
 
-def search_for(sc, cfg):
+def search_for(sc):
   """One neighbour search per particle set (same dp, phase and precision)."""
-  key = (cfg["scene"]["dp"], cfg["scene"]["air"], cfg["numerics"]["precision"],
-         cfg["numerics"]["neighbour_format"], sc.state.n)
+  spec = sc.spec
+  key = (spec.scene.dp, spec.scene.air, spec.numerics.precision,
+         spec.numerics.neighbour_format, sc.state.n)
   if key not in _SEARCHES:
     _SEARCHES[key] = api.make_search(sc)
   return _SEARCHES[key]
@@ -170,22 +171,21 @@ def density_error(physics, phase):
 def run_one(run: dict, dp: float, t_end: float, every: float) -> dict:
   t_wall = time.perf_counter()
   ov = overrides_for(run, dp, t_end, every)
-  cfg = config.load_scene(common.ZHOU_TWO_PHASE, ov)
-  sc = api.build(cfg)
+  sc = api.build(config.load_scene(common.ZHOU_TWO_PHASE, ov))
   ph = sc.physics
-  scene_probes = probes.from_config(cfg, ph)
+  scene_probes = probes.from_config(sc.spec, ph)
   fns = {"P": scene_probes["P"], "front": scene_probes["front"],
          "rho_err_water": density_error(ph, WATER)}
   if ph.two_phase:
     fns["rho_err_air"] = density_error(ph, AIR)
-  search = search_for(sc, cfg)
+  search = search_for(sc)
   rows, last = [], {"t": 0.0, "state": sc.state}
 
   def on_output(t, state, values):
     rows.append((t, values))
     last["t"], last["state"] = t, state
 
-  runner = runner_for(search, sc.limits, cfg["time"]["chunk"], ph)
+  runner = runner_for(search, sc.limits, sc.spec.time.chunk, ph)
   diag = None
   try:
     api.simulate(sc, t_end, probes=fns, on_output=on_output, runner=runner, search=search)

@@ -7,14 +7,14 @@
     run = read_run("runs/zhou")               # what `python -m sph2p_jax run` wrote
 
 Pure pieces (rhs, integrator, probes) take and return pytrees; this module only wires
-the scene's config to them.
+the scene's run spec (``spec.RunSpec``, ``scene.spec``) to them.
 """
 from __future__ import annotations
 
 from typing import Callable, Mapping
 
 from sph2p_jax import config as config_mod
-from sph2p_jax import neighbours, probes as probes_mod, scene as scene_mod
+from sph2p_jax import neighbours, probes as probes_mod, scene as scene_mod, spec as spec_mod
 from sph2p_jax import driver as simulate_mod
 from sph2p_jax.output import read_run  # noqa: F401
 
@@ -24,26 +24,20 @@ def load_scene(path, overrides=()) -> dict:
   return config_mod.load_scene(path, overrides)
 
 
-def build(cfg: dict) -> scene_mod.Scene:
-  """Particles, physics and domain of a config (raw or validated: it is validated
-  here, which leaves a validated one as it is)."""
-  return scene_mod.build(config_mod.validate(cfg))
-
-
-DEFAULT_SKIN = {True: 0.1, False: 0.3}   # x h; measured: docs/performance.md
+def build(cfg) -> scene_mod.Scene:
+  """Particles, physics and domain of a scene: a config dict (raw or validated: it is
+  validated here, which leaves a validated one as it is) or a ``spec.RunSpec``."""
+  return scene_mod.build(spec_mod.of(cfg))
 
 
 def make_search(scene: scene_mod.Scene) -> neighbours.NeighbourSearch:
-  """The scene's neighbour search. The default skin follows the time step: two-phase
-  steps are 12x shorter, so a thin skin rebuilds as rarely as a thick one single-phase
-  (measured whole runs: two-phase dp=0.04 63.5 s at 0.1 h against 85.1 s at 0.3 h;
-  single-phase dp=0.03 13.5 s at 0.1 h against 7.8 s at 0.3 h)."""
-  nu = scene.config["numerics"]
-  skin = nu["skin"] if nu["skin"] is not None else DEFAULT_SKIN[scene.physics.two_phase]
+  """The scene's neighbour search, as ``numerics`` sets it (the skin's default by
+  whether the scene has air: ``config.DEFAULT_SKIN``)."""
+  nu = scene.spec.numerics
   return neighbours.make_search(
-      scene.state.kind, scene.lo, scene.hi, scene.physics.h, skin * scene.physics.h,
-      fmt=nu["neighbour_format"], capacity_multiplier=nu["capacity_multiplier"],
-      method=nu["neighbour_method"])
+      scene.state.kind, scene.lo, scene.hi, scene.physics.h, nu.skin * scene.physics.h,
+      fmt=nu.neighbour_format, capacity_multiplier=nu.capacity_multiplier,
+      method=nu.neighbour_method)
 
 
 def simulate(scene: scene_mod.Scene, t_end: float | None = None, *,
@@ -54,13 +48,13 @@ def simulate(scene: scene_mod.Scene, t_end: float | None = None, *,
 
   probes defaults to the scene's probes; every to output.every; t_end to time.t_end.
   """
-  cfg = scene.config
+  spec = scene.spec
   physics = physics if physics is not None else scene.physics
   state = state if state is not None else scene.state
-  probes = probes if probes is not None else probes_mod.from_config(cfg, physics)
+  probes = probes if probes is not None else probes_mod.from_config(spec, physics)
   search = search or (runner.search if runner is not None else make_search(scene))
   return simulate_mod.simulate(
-      state, physics, cfg["time"]["t_end"] if t_end is None else t_end,
+      state, physics, spec.time.t_end if t_end is None else t_end,
       search=search, limits=scene.limits,
-      every=every or cfg["output"]["every"], probes=probes, on_output=on_output,
-      chunk=cfg["time"]["chunk"], runner=runner)
+      every=every or spec.output.every, probes=probes, on_output=on_output,
+      chunk=spec.time.chunk, runner=runner)

@@ -40,7 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from sph2p_jax import data as data_mod, driver, health, integrator, neighbours, probes
-from sph2p_jax import scene as scene_mod
+from sph2p_jax import scene as scene_mod, spec as spec_mod
 from sph2p_jax.api import make_search
 
 PARAMS = ("gas_alpha", "delta")
@@ -61,19 +61,20 @@ def to_unconstrained(name, value: float) -> float:
 class Problem:
   """A scene, a probe and a reference series, with a differentiable loss of the params."""
 
-  def __init__(self, cfg: dict, probe: str, t_ref, p_ref, window, params=("gas_alpha",),
+  def __init__(self, cfg, probe: str, t_ref, p_ref, window, params=("gas_alpha",),
                capacity: float = 1.5):
-    self.cfg, self.params = cfg, tuple(params)
-    self.sc = scene_mod.build(cfg)
+    """cfg: the scene, a spec.RunSpec or a config dict (validated)."""
+    self.spec, self.params = spec_mod.of(cfg), tuple(params)
+    self.sc = scene_mod.build(self.spec)
     self.search = make_search(self.sc)
-    fns = probes.from_config(cfg, self.sc.physics)
+    fns = probes.from_config(self.spec, self.sc.physics)
     if probe not in fns:
       raise ValueError(f"probe {probe!r} is not in the scene (probes: {sorted(fns)})")
     self.probe_name = probe
-    every = cfg["output"]["every"]
-    t_end = cfg["time"]["t_end"]
+    every = self.spec.output.every
+    t_end = self.spec.time.t_end
     self.times = np.arange(1, int(round(t_end / every)) + 1) * every
-    self.scale = 1000.0 * 9.81 * max(b["size"][-1] for b in cfg["scene"]["water"])
+    self.scale = 1000.0 * 9.81 * max(b.size[-1] for b in self.spec.scene.water)
     self._recent = []      # (physical values, result) of the last evaluations
     self.set_reference(t_ref, p_ref, window)
     self.capacity = capacity
@@ -144,7 +145,7 @@ class Problem:
   def series(self, physics):
     """Probe values at the output instants, plus (overflowed, cause, final time): one
     ``integrator.rollout`` of K steps an instant, checkpointed for reverse mode."""
-    probe = probes.from_config(self.cfg, physics)[self.probe_name]
+    probe = probes.from_config(self.spec, physics)[self.probe_name]
     st = self.sc.state
     carry = (st, self.nbrs, health.initial(0.0, st.density.dtype))
     (st, nbrs, hl), values = integrator.rollout(
@@ -217,7 +218,7 @@ class Problem:
     one ``integrator.rollout`` of ``integrator.make_batched_step``."""
     C = thetas.shape[0]
     physics = jax.vmap(self.physics_for)(thetas)
-    probe = jax.vmap(lambda st, ph: probes.from_config(self.cfg, ph)[self.probe_name](st))
+    probe = jax.vmap(lambda st, ph: probes.from_config(self.spec, ph)[self.probe_name](st))
     bcast = lambda tree: jax.tree.map(lambda x: jnp.broadcast_to(x, (C,) + jnp.shape(x)), tree)
     st0 = self.sc.state
     init = (bcast(st0), bcast(self.nbrs), bcast(health.initial(0.0, st0.density.dtype)))

@@ -70,7 +70,7 @@ def main(argv=None) -> int:
 
 
 def _run(args) -> int:
-  from sph2p_jax import config
+  from sph2p_jax import config, spec as spec_mod
   if args.resume is not None:
     if args.scene is not None:
       return _error("give a SCENE file or --resume DIR, not both (a resumed run uses "
@@ -91,10 +91,10 @@ def _run(args) -> int:
   from sph2p_jax import health, run
   try:
     if args.resume is not None:
-      cfg, ck = run.prepare_resume(out, args.set)
+      spec, ck = run.prepare_resume(out, args.set)
     else:
-      cfg, ck = config.load_scene(args.scene, args.set, args.fragments), None
-    config.check_memory(cfg)
+      spec, ck = spec_mod.load(args.scene, args.set, args.fragments), None
+    config.check_memory(spec)
   except (run.ResumeError, config.ConfigError) as err:
     return _error(str(err))
   except Exception as err:  # noqa: BLE001 - a scene that crashes the checks is still input
@@ -105,9 +105,9 @@ def _run(args) -> int:
   try:
     with _sigterm_interrupts():
       if ck is not None:
-        summary = run.resume_prepared(out, cfg, ck, progress=not args.no_progress)
+        summary = run.resume_prepared(out, spec, ck, progress=not args.no_progress)
       else:
-        summary = run.run(cfg, out, progress=not args.no_progress, force=args.force)
+        summary = run.run(spec, out, progress=not args.no_progress, force=args.force)
   except (run.RunDirExists, run.ResumeError, config.ConfigError) as err:
     return _error(str(err))
   except health.SimulationUnstable as err:
@@ -179,7 +179,7 @@ def calibrate_main(argv=None) -> int:
   calibration.staged_fit of a scene against a pressure series, its report and figures."""
   import jax.numpy as jnp
   import numpy as np
-  from sph2p_jax import config as config_mod, data as data_mod, health, plots
+  from sph2p_jax import config as config_mod, data as data_mod, health, plots, spec as spec_mod
   from sph2p_jax.calibrate import (PARAMS, REFINEMENTS, Problem, reference, staged_fit,
                                    to_unconstrained)
   ap = argparse.ArgumentParser(prog="python -m sph2p_jax.calibrate",
@@ -208,8 +208,8 @@ def calibrate_main(argv=None) -> int:
   ap.add_argument("--out", default="runs/calibration")
   args = ap.parse_args(argv)
   try:
-    cfg = config_mod.load_scene(args.scene, args.set)
-    config_mod.check_memory(cfg)
+    spec = spec_mod.load(args.scene, args.set)
+    config_mod.check_memory(spec)
     params = tuple(p.strip() for p in args.params.split(",") if p.strip())
     bad = [p for p in params if p not in PARAMS]
     if bad or not params:
@@ -250,17 +250,17 @@ def calibrate_main(argv=None) -> int:
                                      f"--params {list(params)} and W > 0, got "
                                      f"{args.zoom_width!r}") from None
     t_ref, p_ref = reference(args.data, args.probe)
-    if not cfg["scene"]["air"] and "gas_alpha" in params:
+    if not spec.scene.air and "gas_alpha" in params:
       raise config_mod.ConfigError("scene.air", "gas_alpha acts on air: calibrate a two-phase scene")
-    problem = Problem(cfg, args.probe, t_ref, p_ref, window, params)
+    problem = Problem(spec, args.probe, t_ref, p_ref, window, params)
   except (config_mod.ConfigError, data_mod.DataError, ValueError) as err:
     return _error(str(err))
   os.makedirs(args.out, exist_ok=True)
-  start = {n: cfg["physics"][n] for n in params}
+  start = {n: getattr(spec.physics, n) for n in params}
   if "gas_alpha" in start and start["gas_alpha"] <= 0:
     start["gas_alpha"] = 0.5
   print(f"calibrating {params} from {start} against {args.data} ({len(problem.t_ref)} points), "
-        f"{problem.steps_per_interval} steps per {cfg['output']['every']} s interval")
+        f"{problem.steps_per_interval} steps per {spec.output.every} s interval")
   try:
     lands = None
     if landscape is not None:

@@ -2,7 +2,10 @@
 
 Every key, its type, default and range is in ``SCHEMA`` (and docs/configuration.md).
 ``load_scene(path, overrides)`` returns a plain nested dict with every default filled
-in; any problem raises ``ConfigError`` whose message names the key and what to fix.
+in (``resolve_defaults``: those that follow from other keys); any problem raises
+``ConfigError`` whose message names the key and what to fix. ``spec.of`` freezes the
+result into the typed ``spec.RunSpec`` that the rest of the package reads: change a
+scene with overrides (here or ``RunSpec.with_overrides``), not by editing the dict.
 """
 from __future__ import annotations
 
@@ -275,11 +278,31 @@ def validate(raw: dict) -> dict:
       raise ConfigError("time", "section [time] is required (with t_end)")
     cfg[section] = _table(section, raw.get(section, {}), schema)
   _check_geometry(cfg)
-  _resolve_air_rule(cfg["physics"])
+  resolve_defaults(cfg)
   return cfg
 
 
 DEFAULT_C_AIR_RULE = choices.C_AIR_RULES[0]
+DEFAULT_SKIN = {True: 0.1, False: 0.3}   # x h, two-phase / single-phase: docs/performance.md
+
+
+def resolve_defaults(cfg: dict) -> None:
+  """The defaults that follow from other keys, resolved in one place (in cfg):
+  scene.gravity (0, -9.81) or (0, 0, -9.81) by scene.dim; physics.c_air_rule (below);
+  physics.visc_alpha_air = physics.visc_alpha; numerics.skin by whether the scene has
+  air (DEFAULT_SKIN: two-phase steps are about 6x shorter, so a thin skin rebuilds as
+  rarely as a thick one single-phase; measured whole runs: two-phase dp 0.04 63.5 s at
+  0.1 h against 85.1 s at 0.3 h, single-phase dp 0.03 13.5 s at 0.1 h against 7.8 s at
+  0.3 h). physics.u_max stays None when unset: the rule 2 sqrt(g L) is evaluated by
+  params.make_physics in the run's precision. A resolved config resolves to itself."""
+  sc, ph, nu = cfg["scene"], cfg["physics"], cfg["numerics"]
+  if sc["gravity"] is None:
+    sc["gravity"] = [0.0] * (sc["dim"] - 1) + [-9.81]
+  _resolve_air_rule(ph)
+  if ph["visc_alpha_air"] is None:
+    ph["visc_alpha_air"] = ph["visc_alpha"]
+  if nu["skin"] is None:
+    nu["skin"] = DEFAULT_SKIN[sc["air"]]
 
 
 def _resolve_air_rule(ph: dict) -> None:
@@ -306,9 +329,8 @@ def _check_geometry(cfg: dict) -> None:
   sc = cfg["scene"]
   dim, dp = sc["dim"], sc["dp"]
   _check_vector("scene.tank", sc["tank"], dim)
-  if sc["gravity"] is None:
-    sc["gravity"] = [0.0] * (dim - 1) + [-9.81]
-  _check_vector("scene.gravity", sc["gravity"], dim)
+  if sc["gravity"] is not None:
+    _check_vector("scene.gravity", sc["gravity"], dim)
   tank = sc["tank"]
   for i, t in enumerate(tank):
     if t < 3 * dp:
@@ -365,7 +387,9 @@ def check_memory(cfg: dict, available: int | None = None) -> None:
   """Refuses (ConfigError on scene.dp) a validated scene whose particles would take more
   than 80 % of this machine's available memory (``available`` bytes; default: what the
   machine has now). The command lines call it before building a scene; ``validate``
-  does not, so that a config validates the same on every machine."""
+  does not, so that a config validates the same on every machine. cfg: a validated
+  config dict or a spec.RunSpec."""
+  cfg = _as_dict(cfg)
   avail = _available_memory() if available is None else available
   n = estimate_particles(cfg)
   if avail and float(min(n, 10**30)) * BYTES_PER_PARTICLE > 0.8 * avail:
@@ -383,9 +407,15 @@ def _too_large(cfg: dict, n: int, avail: int | None) -> ConfigError:
                                  "raise dp")
 
 
-def estimate_particles(cfg: dict) -> int:
-  """Particles in the scene (fluid lattice plus wall layers), computed without allocating."""
-  sc = cfg["scene"]
+def _as_dict(cfg) -> dict:
+  """A validated config dict, also of a spec.RunSpec (which this module cannot import)."""
+  return cfg.to_config() if hasattr(cfg, "to_config") else cfg
+
+
+def estimate_particles(cfg) -> int:
+  """Particles in the scene (fluid lattice plus wall layers), computed without
+  allocating; cfg a validated config dict or a spec.RunSpec."""
+  sc = _as_dict(cfg)["scene"]
   dp, layers = sc["dp"], sc["boundary_layers"]
   inner = 1
   outer = 1

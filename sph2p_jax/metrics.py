@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from sph2p_jax import data
+from sph2p_jax.spec import RunSpec, of as spec_of
 from sph2p_jax.state import AIR, FLUID
 
 IMPACT_THRESHOLD = 1000.0   # [Pa]
@@ -125,46 +126,48 @@ def reference_rmse(t, p, name: str) -> float | None:
   return rmse_against(ts, np.asarray(p) / scale, rs, ref.value / scale, RMSE_WINDOW)
 
 
-def _impact_wall_probes(cfg: dict) -> dict:
+def _impact_wall_probes(spec: RunSpec) -> dict:
   """Pressure probe name -> height [m] of each probe on the impact wall (x = tank length)
   of a Zhou-like tank, in the scene's order; {} for another tank."""
-  tank = cfg["scene"]["tank"]
+  tank = spec.scene.tank
   if abs(tank[0] - ZHOU_TANK_LENGTH) > 1e-6:
     return {}
-  return {p["name"]: p["point"][-1] for p in cfg["probes"]["pressure"]
-          if abs(p["point"][0] - tank[0]) < 1e-6}
+  return {p.name: p.point[-1] for p in spec.probes.pressure
+          if abs(p.point[0] - tank[0]) < 1e-6}
 
 
-def _probe_at(cfg: dict, height: float) -> str | None:
+def _probe_at(spec: RunSpec, height: float) -> str | None:
   """The first pressure probe on the impact wall at ``height`` (within 1 mm), if any."""
-  return next((n for n, y in _impact_wall_probes(cfg).items() if abs(y - height) < 1e-3),
+  return next((n for n, y in _impact_wall_probes(spec).items() if abs(y - height) < 1e-3),
               None)
 
 
-def zhou_reference_probes(cfg: dict) -> dict:
+def zhou_reference_probes(cfg: RunSpec | dict) -> dict:
   """Pressure probes on the impact wall of a Zhou-like tank at a sensor height of the
-  simulated reference: probe name -> reference data set (``data.REFERENCE_SENSOR_HEIGHT``)."""
-  return {n: ds for n, y in _impact_wall_probes(cfg).items()
+  simulated reference: probe name -> reference data set (``data.REFERENCE_SENSOR_HEIGHT``).
+  cfg: a RunSpec or a config dict (validated), as every scene argument here."""
+  return {n: ds for n, y in _impact_wall_probes(spec_of(cfg)).items()
           for ds, height in data.REFERENCE_SENSOR_HEIGHT.items() if abs(y - height) < 1e-3}
 
 
-def zhou_p2_probe(cfg: dict) -> str | None:
+def zhou_p2_probe(cfg: RunSpec | dict) -> str | None:
   """The pressure probe at Buchner's P2 (on the impact wall, 0.584 m up), if any."""
-  return _probe_at(cfg, BUCHNER_P2_HEIGHT)
+  return _probe_at(spec_of(cfg), BUCHNER_P2_HEIGHT)
 
 
-def zhou_gauges(cfg: dict) -> tuple[str | None, dict]:
+def zhou_gauges(cfg: RunSpec | dict) -> tuple[str | None, dict]:
   """Which probes compare with which Zhou data set (by position), for a Zhou-like tank:
   (the pressure probe at P or None, level probe name -> data set)."""
-  tank = cfg["scene"]["tank"]
+  spec = spec_of(cfg)
+  tank = spec.scene.tank
   if abs(tank[0] - ZHOU_TANK_LENGTH) > 1e-6:
     return None, {}
   gauges = {}
-  for p in cfg["probes"]["level"]:
+  for p in spec.probes.level:
     for ds, dist in data.GAUGE_POSITION.items():
-      if abs(tank[0] - p["x"] - dist) < 1e-3:
-        gauges[p["name"]] = ds
-  return _probe_at(cfg, ZHOU_P_HEIGHT), gauges
+      if abs(tank[0] - p.x - dist) < 1e-3:
+        gauges[p.name] = ds
+  return _probe_at(spec, ZHOU_P_HEIGHT), gauges
 
 
 def zhou_metrics(times, series: dict, pressure_probe: str | None,
@@ -197,13 +200,14 @@ TABLE_COLUMNS = ("run", "impact t*", "1st peak p* (t*)", "plateau p*", "2nd peak
                  "wall s / sim s")
 
 
-def scene_zhou_metrics(cfg: dict, times, series: dict) -> dict:
+def scene_zhou_metrics(cfg: RunSpec | dict, times, series: dict) -> dict:
   """``zhou_metrics`` of a run's series with the scene's own probes (``zhou_gauges``,
   ``zhou_p2_probe``, ``zhou_reference_probes``): what run.py's summary.json and
   ``run_metrics`` both report."""
-  pname, gauges = zhou_gauges(cfg)
-  return zhou_metrics(times, series, pname, gauges, zhou_p2_probe(cfg),
-                      zhou_reference_probes(cfg))
+  spec = spec_of(cfg)
+  pname, gauges = zhou_gauges(spec)
+  return zhou_metrics(times, series, pname, gauges, zhou_p2_probe(spec),
+                      zhou_reference_probes(spec))
 
 
 def run_metrics(run_dir: str) -> dict:
@@ -212,28 +216,28 @@ def run_metrics(run_dir: str) -> dict:
   summary.json (status, wall seconds per simulated second, dp, whether air is modelled)."""
   import json
   import os
-  from sph2p_jax import config, mixing, output
-  cfg = config.load_stored(os.path.join(run_dir, output.CONFIG))
+  from sph2p_jax import mixing, output, spec as spec_mod
+  spec = spec_mod.load_stored(os.path.join(run_dir, output.CONFIG))
+  sc = spec.scene
   probes = output.read_probes(run_dir)
   series = {k: v for k, v in probes.items() if k != "t"}
-  out = {"run": os.path.basename(os.path.normpath(run_dir)), "dp": cfg["scene"]["dp"],
-         "air": cfg["scene"]["air"], "gauges": zhou_gauges(cfg)[1],
-         **scene_zhou_metrics(cfg, probes["t"], series)}
+  out = {"run": os.path.basename(os.path.normpath(run_dir)), "dp": sc.dp,
+         "air": sc.air, "gauges": zhou_gauges(spec)[1],
+         **scene_zhou_metrics(spec, probes["t"], series)}
   area, top = (None, None), (None, None)
   air = {"mach": None, "density_change": None}
   physics = None
-  if cfg["scene"]["air"]:
+  if sc.air:
     from sph2p_jax.scene import physics_of
-    physics = physics_of(cfg)
+    physics = physics_of(spec)
   for _, path in output.snapshot_files(run_dir):
     snap = output.read_snapshot(path)
-    y = highest_water(snap, up=cfg["scene"]["dim"] - 1)
+    y = highest_water(snap, up=sc.up)
     if y is not None and (top[0] is None or y > top[0]):
       top = (y, snap["time"])
     if physics is None:
       continue
-    a = mixing.entrapped_air_area(snap["position"], snap["phase"], snap["kind"],
-                                  cfg["scene"]["dp"])
+    a = mixing.entrapped_air_area(snap["position"], snap["phase"], snap["kind"], sc.dp)
     if area[0] is None or a > area[0]:
       area = (a, snap["time"])
     for key, value in air_compression(snap, physics).items():
@@ -241,7 +245,7 @@ def run_metrics(run_dir: str) -> dict:
         air[key] = value
   out["entrapped_air_max_m2"], out["entrapped_air_max_t_s"] = area
   out["highest_water_m"], out["highest_water_t_s"] = top
-  out["tank_height_m"] = cfg["scene"]["tank"][-1]
+  out["tank_height_m"] = sc.tank[-1]
   out["air_mach_max"], out["air_density_change_max"] = air["mach"], air["density_change"]
   out["status"], out["wall_s_per_sim_s"] = None, None
   summary = os.path.join(run_dir, "summary.json")

@@ -24,19 +24,24 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sph2p_jax import data  # noqa: E402
+from sph2p_jax import config, data  # noqa: E402
 from sph2p_jax.output import read_run  # noqa: E402
 from sph2p_jax.metrics import zhou_gauges, zhou_reference_probes  # noqa: E402
+from sph2p_jax.spec import of as spec_of  # noqa: E402
 
 PROFILE_TIMES = (0.3, 0.6, 0.9, 1.2, 1.5)
 
 
+def _spec(run: dict):
+  """The run spec of a run read back (output.read_run): its config.toml, as stored."""
+  return spec_of(config.stored(tomllib.loads(run["config"])))
+
+
 def _label(run: dict, d: str) -> str:
-  cfg = tomllib.loads(run["config"])
-  sc = cfg["scene"]
-  phase = "two-phase" if sc["air"] else "single-phase"
-  ga = cfg["physics"].get("gas_alpha", 0.0)
-  return f"{os.path.basename(os.path.normpath(d))} ({phase}, dp={sc['dp']:g}, gas_alpha={ga:g})"
+  spec = _spec(run)
+  phase = "two-phase" if spec.scene.air else "single-phase"
+  return (f"{os.path.basename(os.path.normpath(d))} ({phase}, dp={spec.scene.dp:g}, "
+          f"gas_alpha={spec.physics.gas_alpha:g})")
 
 
 def plot_run(run_dir: str, compare: str | None = None) -> list[str]:
@@ -46,16 +51,16 @@ def plot_run(run_dir: str, compare: str | None = None) -> list[str]:
   fig_dir = os.path.join(run_dir, "figures")
   os.makedirs(fig_dir, exist_ok=True)
   files = [profiles(runs, os.path.join(fig_dir, "profiles.png"))]
-  cfg = tomllib.loads(runs[0][1]["config"])
-  pname, gauges = zhou_gauges(cfg)
-  names = [p["name"] for p in cfg.get("probes", {}).get("pressure", [])]
+  spec = _spec(runs[0][1])
+  pname, gauges = zhou_gauges(spec)
+  names = [p.name for p in spec.probes.pressure]
   if pname or names:
     files.append(pressure(runs, pname or names[0], os.path.join(fig_dir, "pressure.png"),
                           zhou=pname is not None))
-  levels = [p["name"] for p in cfg.get("probes", {}).get("level", [])]
+  levels = [p.name for p in spec.probes.level]
   if levels:
     files.append(level(runs, levels, gauges, os.path.join(fig_dir, "levels.png")))
-  refs = zhou_reference_probes(cfg) if cfg.get("probes", {}).get("pressure") else {}
+  refs = zhou_reference_probes(spec)
   if refs:
     files.append(wall_pressure(runs, refs, os.path.join(fig_dir, "wall_pressure.png")))
   return files

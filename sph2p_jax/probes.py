@@ -33,6 +33,7 @@ from sph2p_jax import choices, kernel
 from sph2p_jax.params import Physics
 from sph2p_jax.eos import particle_fields
 from sph2p_jax.scene import built_tank
+from sph2p_jax.spec import RunSpec, of as spec_of
 from sph2p_jax.state import AIR, FLUID, WATER
 
 PRESSURE_METHODS = choices.PRESSURE_METHODS
@@ -184,21 +185,22 @@ def on_built_wall(point, tank, built):
   return p
 
 
-def from_config(cfg: dict, physics: Physics) -> dict:
-  """The probes of a scene config: name -> fn(state), on the tank as it is built."""
-  sc, pr = cfg["scene"], cfg["probes"]
-  tank = np.asarray(sc["tank"], float)
-  built = built_tank(tank, sc["dp"])
+def from_config(cfg: RunSpec | dict, physics: Physics) -> dict:
+  """The probes of a scene (a RunSpec, or a config dict: validated): name -> fn(state),
+  on the tank as it is built."""
+  spec = spec_of(cfg)
+  sc, pr = spec.scene, spec.probes
+  tank = np.asarray(sc.tank, float)
+  built = built_tank(tank, sc.dp)
   out = {}
-  amb = ambient_point(built, physics) if sc["air"] else None
-  for p in pr["pressure"]:
-    method = p["method"]
-    pt = on_built_wall(p["point"], tank, built)
-    if method != "extrapolated":
+  amb = ambient_point(built, physics) if sc.air else None
+  for p in pr.pressure:
+    pt = on_built_wall(p.point, tank, built)
+    if p.method != "extrapolated":
       pt = wall_offset_point(pt, built, physics.h)
-    out[p["name"]] = pressure_probe(pt, physics, amb, method, p["clip_negative"])
-  for p in pr["level"]:
-    out[p["name"]] = level_probe(p["x"], built[-1], sc["dp"], physics)
-  for p in pr["front"]:
-    out[p["name"]] = front_probe(built[0], sc["dp"], p["min_particles"])
+    out[p.name] = pressure_probe(pt, physics, amb, p.method, p.clip_negative)
+  for p in pr.level:
+    out[p.name] = level_probe(p.x, built[-1], sc.dp, physics)
+  for p in pr.front:
+    out[p.name] = front_probe(built[0], sc.dp, p.min_particles)
   return out

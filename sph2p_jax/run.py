@@ -1,6 +1,6 @@
 """One run of a scene to its directory: the work behind `python -m sph2p_jax run`.
 
-``run(cfg, DIR)`` starts a run; ``resume(DIR)`` continues one from DIR/checkpoint.h5
+``run(spec, DIR)`` starts a run (a spec.RunSpec, or a config dict); ``resume(DIR)`` continues one from DIR/checkpoint.h5
 (checkpoint.py) with DIR/config.toml: probes.csv and the snapshot files are cut back to
 the checkpoint's instant and continued (output.RunWriter), summary.json rewritten. A
 checkpoint is written every output.checkpoint_every simulated seconds, and in any case
@@ -19,7 +19,8 @@ import numpy as np
 
 from sph2p_jax import api, checkpoint, config as config_mod, health, metrics, output, probes
 from sph2p_jax import driver as simulate_mod
-from sph2p_jax import scene as scene_mod
+from sph2p_jax import scene as scene_mod, spec as spec_mod
+from sph2p_jax.spec import RunSpec
 from sph2p_jax.state import counts
 
 # What may differ between a checkpoint's config and the resumed run's (DIR/config.toml
@@ -43,18 +44,21 @@ def prepare_dir(out_dir: str, force: bool) -> None:
   os.makedirs(out_dir, exist_ok=True)
 
 
-def run(cfg: dict, out_dir: str, *, progress: bool = True, force: bool = False) -> dict:
-  """Runs a validated scene, writing every output into out_dir; returns the summary.
+def run(cfg: RunSpec | dict, out_dir: str, *, progress: bool = True,
+        force: bool = False) -> dict:
+  """Runs a scene (a RunSpec, or a config dict: validated), writing every output into
+  out_dir; returns the summary.
 
   Raises health.SimulationUnstable (after writing the summary) or KeyboardInterrupt
   (after closing the files); nothing completed before either is lost, and a checkpoint
   of the last output instant reached is left to resume from.
   """
+  spec = spec_mod.of(cfg)                # a bad scene is refused before DIR is touched
   prepare_dir(out_dir, force)
   for stale in (checkpoint.path_in(out_dir), checkpoint.path_in(out_dir) + ".tmp"):
     if os.path.exists(stale):           # --force over an old run: its checkpoint goes
       os.remove(stale)
-  return _execute(cfg, out_dir, progress, None)
+  return _execute(spec, out_dir, progress, None)
 
 
 def resume(out_dir: str, overrides=(), *, progress: bool = True) -> dict:
@@ -64,13 +68,13 @@ def resume(out_dir: str, overrides=(), *, progress: bool = True) -> dict:
   (e.g. time.t_end=2.0 to extend a finished run). Raises ResumeError (no or unusable
   checkpoint, a config that would change the run) or config.ConfigError.
   """
-  cfg, ck = prepare_resume(out_dir, overrides)
-  return _execute(cfg, out_dir, progress, ck)
+  spec, ck = prepare_resume(out_dir, overrides)
+  return _execute(spec, out_dir, progress, ck)
 
 
-def resume_prepared(out_dir: str, cfg: dict, ck: dict, *, progress: bool = True) -> dict:
+def resume_prepared(out_dir: str, spec: RunSpec, ck: dict, *, progress: bool = True) -> dict:
   """resume() with what prepare_resume(out_dir, ...) returned."""
-  return _execute(cfg, out_dir, progress, ck)
+  return _execute(spec, out_dir, progress, ck)
 
 
 def _resumable(path: str) -> bool:
@@ -78,7 +82,7 @@ def _resumable(path: str) -> bool:
 
 
 def _differences(a, b, prefix=""):
-  """Dotted keys where two resolved configs differ."""
+  """Dotted keys where two resolved configs (``RunSpec.to_config()``) differ."""
   if isinstance(a, dict) and isinstance(b, dict):
     out = []
     for k in list(a) + [k for k in b if k not in a]:
@@ -87,8 +91,8 @@ def _differences(a, b, prefix=""):
   return [] if a == b else [prefix]
 
 
-def prepare_resume(out_dir: str, overrides=()) -> tuple[dict, dict]:
-  """The config and the checkpoint (checkpoint.load) of a run to resume; checks both."""
+def prepare_resume(out_dir: str, overrides=()) -> tuple[RunSpec, dict]:
+  """The spec and the checkpoint (checkpoint.load) of a run to resume; checks both."""
   if not os.path.isdir(out_dir):
     raise ResumeError(f"{out_dir} is not a run directory")
   ck_path = checkpoint.path_in(out_dir)
@@ -102,21 +106,21 @@ def prepare_resume(out_dir: str, overrides=()) -> tuple[dict, dict]:
       raise ResumeError(f"--set {'.'.join(key)}: a resumed run may change only "
                         f"{', '.join(s + '.*' for s in RESUMABLE_SECTIONS)} and "
                         f"{', '.join(RESUMABLE_KEYS)}")
-  cfg = config_mod.load_stored(os.path.join(out_dir, "config.toml"), overrides)
+  spec = spec_mod.load_stored(os.path.join(out_dir, output.CONFIG), overrides)
   ck = checkpoint.load(ck_path)
   try:
-    ck_cfg = config_mod.validate(config_mod.stored(tomllib.loads(ck["config"])))
+    ck_spec = spec_mod.of(config_mod.stored(tomllib.loads(ck["config"])))
   except (tomllib.TOMLDecodeError, config_mod.ConfigError) as err:
     raise ResumeError(f"{ck_path}: its config is invalid: {err}") from None
-  bad = [k for k in _differences(ck_cfg, cfg) if not _resumable(k)]
+  bad = [k for k in _differences(ck_spec.to_config(), spec.to_config()) if not _resumable(k)]
   if bad:
     raise ResumeError(f"{out_dir}/config.toml differs from the checkpoint's config in "
                       f"{', '.join(bad)}: resuming would not continue the same run")
-  t_end = cfg["time"]["t_end"]
+  t_end = spec.time.t_end
   if ck["time"] >= t_end - 1e-9 * max(t_end, 1.0):
     raise ResumeError(f"{out_dir} already reached t = {ck['time']:g} s (time.t_end = "
                       f"{t_end:g} s): nothing to resume; extend it with --set time.t_end=...")
-  return cfg, ck
+  return spec, ck
 
 
 class _Run:
@@ -130,14 +134,14 @@ class _Run:
   ``prior`` what the run's earlier parts (before a resume) counted.
   """
 
-  def __init__(self, cfg: dict, toml: str, out_dir: str, scene, search, runner, writer,
-               prior: dict, saved_k, t_start: float, bar, t_wall: float):
-    self.cfg, self.toml, self.dir, self.scene, self.search = cfg, toml, out_dir, scene, search
+  def __init__(self, spec: RunSpec, toml: str, out_dir: str, scene, search, runner,
+               writer, prior: dict, saved_k, t_start: float, bar, t_wall: float):
+    self.spec, self.toml, self.dir, self.scene, self.search = spec, toml, out_dir, scene, search
     self.runner, self.writer, self.prior, self.bar = runner, writer, prior, bar
-    out = cfg["output"]
-    self.t_end = cfg["time"]["t_end"]
-    self.every_snap = max(int(round(out["snapshot_every"] / out["every"])), 1)
-    self.snapshots_on, self.ck_every = out["snapshots"], out["checkpoint_every"]
+    out = spec.output
+    self.t_end = spec.time.t_end
+    self.every_snap = out.snapshot_stride
+    self.snapshots_on, self.ck_every = out.snapshots, out.checkpoint_every
     self.k = saved_k or 0                # output instants completed
     self.saved_k = saved_k
     self.last = None
@@ -219,23 +223,23 @@ class _Run:
       summary["checkpoint"] = {"file": checkpoint.NAME, "next_output": self.saved_k}
     if self.prior["resumes"]:
       summary["resumed_from_t"] = self.prior["resumes"]
-    pname, gauges = metrics.zhou_gauges(self.cfg)
+    pname, gauges = metrics.zhou_gauges(self.spec)
     series = self.writer.series()
     times = series.pop("t")
     if len(times) >= 2 and (pname or gauges):
-      summary["zhou"] = metrics.scene_zhou_metrics(self.cfg, times, series)
+      summary["zhou"] = metrics.scene_zhou_metrics(self.spec, times, series)
     output.write_summary(self.dir, summary)
     return summary
 
 
-def _execute(cfg: dict, out_dir: str, progress: bool, ck: dict | None) -> dict:
+def _execute(spec: RunSpec, out_dir: str, progress: bool, ck: dict | None) -> dict:
   """A run (ck None) or the rest of one (ck: its checkpoint) into out_dir."""
   t_wall = time.perf_counter()
-  scene = api.build(cfg)
+  scene = api.build(spec)
   search = api.make_search(scene)
-  probe_fns = probes.from_config(cfg, scene.physics)
-  toml = config_mod.to_toml(cfg)
-  runner = simulate_mod.Runner(scene.physics, search, scene.limits, cfg["time"]["chunk"])
+  probe_fns = probes.from_config(spec, scene.physics)
+  toml = spec.to_toml()
+  runner = simulate_mod.Runner(scene.physics, search, scene.limits, spec.time.chunk)
   prior = {"wall_s": 0.0, "resumes": [], "checkpoint_s": 0.0, "checkpoints": 0}
   if ck is None:
     state, nbrs, hl, saved_k = scene.state, None, None, None
@@ -253,18 +257,18 @@ def _execute(cfg: dict, out_dir: str, progress: bool, ck: dict | None) -> dict:
                                 resume=(saved_k, ck["snapshots"]))
     except output.RunFilesError as err:
       raise ResumeError(str(err)) from None
-  t_end = cfg["time"]["t_end"]
-  session = _Run(cfg, toml, out_dir, scene, search, runner, writer, prior, saved_k,
+  t_end = spec.time.t_end
+  session = _Run(spec, toml, out_dir, scene, search, runner, writer, prior, saved_k,
                  float(state.time), _progress(t_end, progress, float(state.time)), t_wall)
   summary = {"status": "running", "particles": counts(scene.state),
              "neighbour_method": search.method,
              "tank_built_m": [round(float(v), 12) for v in
-                              scene_mod.built_tank(cfg["scene"]["tank"], cfg["scene"]["dp"])]}
+                              scene_mod.built_tank(spec.scene.tank, spec.scene.dp)]}
   session.start(resumed=ck is not None)
   try:
     simulate_mod.simulate(state, scene.physics, t_end, search=search, limits=scene.limits,
-                          every=cfg["output"]["every"], probes=probe_fns,
-                          on_output=session.on_output, chunk=cfg["time"]["chunk"],
+                          every=spec.output.every, probes=probe_fns,
+                          on_output=session.on_output, chunk=spec.time.chunk,
                           runner=runner, nbrs=nbrs, health=hl)
     summary["status"] = "completed"
   except health.SimulationUnstable as err:

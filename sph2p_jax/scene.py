@@ -1,4 +1,4 @@
-"""Scene building: a validated config -> particles, parameters and domain (host side).
+"""Scene building: a run spec (spec.RunSpec) -> particles, parameters and domain (host side).
 
 Fluid particles sit on the lattice (k + 1/2) dp inside the tank [0, tank]; water fills
 the water blocks, air (when ``scene.air``) the rest. The tank is built on whole spacings
@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sph2p_jax import eos
+from sph2p_jax import eos, spec as spec_mod
 from sph2p_jax.health import Limits
 from sph2p_jax.params import Physics, make_physics
 from sph2p_jax.state import AIR, BOUNDARY, FLUID, WATER, ParticleState, make_state
@@ -28,17 +28,22 @@ from sph2p_jax.state import AIR, BOUNDARY, FLUID, WATER, ParticleState, make_sta
 
 @dataclasses.dataclass(frozen=True)
 class Scene:
-  """Everything a run needs: the initial state, the physics, the domain and the config."""
+  """Everything a run needs: the initial state, the physics, the domain and the spec."""
   state: ParticleState
   physics: Physics
   limits: Limits
   lo: np.ndarray          # domain corners (tank plus wall layers) [m]
   hi: np.ndarray
-  config: dict
+  spec: spec_mod.RunSpec
 
   @property
   def dtype(self):
     return self.state.density.dtype
+
+  @property
+  def config(self) -> dict:
+    """The scene as its TOML-shaped dict (``spec.to_config()``, a fresh copy)."""
+    return self.spec.to_config()
 
 
 def _lattice(counts):
@@ -51,7 +56,7 @@ def _water_top(x, blocks, up: int):
   """S(x): the highest top of the water blocks covering x along the other axes."""
   top = np.zeros(x.shape[0])
   for b in blocks:
-    o, s = np.asarray(b["origin"]), np.asarray(b["size"])
+    o, s = np.asarray(b.origin), np.asarray(b.size)
     inside = np.ones(x.shape[0], bool)
     for i in range(x.shape[1]):
       if i != up:
@@ -70,43 +75,54 @@ def built_tank(tank, dp: float) -> np.ndarray:
   return _spacings(tank, dp) * dp
 
 
-def physics_of(cfg: dict, dtype=jnp.float32) -> Physics:
-  """The Physics of a validated config (``params.make_physics`` with the scene's keys):
-  what ``build`` runs with, also for host-side readers of a run directory that need its
-  coefficients (reference sound speeds, stiffnesses) without building its particles."""
-  sc, ph = cfg["scene"], cfg["physics"]
-  up = sc["dim"] - 1
-  depth = max(b["origin"][up] + b["size"][up] for b in sc["water"])
+def physics_of(cfg, dtype=jnp.float32) -> Physics:
+  """The Physics of a scene (a RunSpec or a config dict; ``params.make_physics`` with the
+  scene's keys): what ``build`` runs with, also for host-side readers of a run directory
+  that need its coefficients (reference sound speeds, stiffnesses) without building its
+  particles."""
+  spec = spec_mod.of(cfg)
+  sc, ph, tm, wl = spec.scene, spec.physics, spec.time, spec.walls
   return make_physics(
-      dim=sc["dim"], dp=sc["dp"], gravity=np.asarray(sc["gravity"], float),
-      water_depth=depth, two_phase=sc["air"],
-      h_factor=sc["h_factor"], u_max=ph["u_max"], c_coef=ph["c_coef"],
-      rho0_water=ph["rho0"], rho0_air=ph["rho0_air"], gamma_water=ph["gamma"],
-      gamma_air=ph["gamma_air"], p_background=ph["p_background"], delta=ph["delta"],
-      gas_alpha=ph["gas_alpha"], visc_alpha=ph["visc_alpha"], visc_beta=ph["visc_beta"],
-      visc_alpha_air=ph["visc_alpha_air"], c_air_ratio=ph["c_air_ratio"],
-      c_air_rule=ph["c_air_rule"], p_atm=ph["p_atm"],
-      cfl=cfg["time"]["cfl"], pressure_form=ph["pressure_form"],
-      verlet_steps=cfg["time"]["verlet_steps"], diffusion=ph["diffusion"],
-      wall_model=cfg["walls"]["model"], wall_slip=cfg["walls"]["slip"],
-      shifting=ph["shifting"], shifting_coef=ph["shifting_coef"],
-      viscosity_form=ph["viscosity_form"], scheme=cfg["time"]["scheme"], dtype=dtype)
+      dim=sc.dim, dp=sc.dp, gravity=np.asarray(sc.gravity, float),
+      water_depth=sc.water_depth, two_phase=sc.air,
+      h_factor=sc.h_factor, u_max=ph.u_max, c_coef=ph.c_coef,
+      rho0_water=ph.rho0, rho0_air=ph.rho0_air, gamma_water=ph.gamma,
+      gamma_air=ph.gamma_air, p_background=ph.p_background, delta=ph.delta,
+      gas_alpha=ph.gas_alpha, visc_alpha=ph.visc_alpha, visc_beta=ph.visc_beta,
+      visc_alpha_air=ph.visc_alpha_air, c_air_ratio=ph.c_air_ratio,
+      c_air_rule=ph.c_air_rule, p_atm=ph.p_atm,
+      cfl=tm.cfl, pressure_form=ph.pressure_form,
+      verlet_steps=tm.verlet_steps, diffusion=ph.diffusion,
+      wall_model=wl.model, wall_slip=wl.slip,
+      shifting=ph.shifting, shifting_coef=ph.shifting_coef,
+      viscosity_form=ph.viscosity_form, scheme=tm.scheme, dtype=dtype)
 
 
-def build(cfg: dict) -> Scene:
-  """Particles, Physics and Limits for a validated config (see config.validate)."""
-  sc, ph = cfg["scene"], cfg["physics"]
-  dim, dp, layers = sc["dim"], sc["dp"], sc["boundary_layers"]
-  tank = np.asarray(sc["tank"], float)
+def precision(numerics: spec_mod.NumericsSpec):
+  """The dtype of ``numerics.precision``. float64 turns on jax's process-wide
+  ``jax_enable_x64`` (jax makes no float64 array without it), and it stays on for the
+  rest of the process: the one global switch, named here because jax offers no other."""
+  if numerics.precision == "float64":
+    jax.config.update("jax_enable_x64", True)
+    return jnp.float64
+  return jnp.float32
+
+
+def build(cfg) -> Scene:
+  """Particles, Physics and Limits of a scene (a RunSpec, or a config dict: validated)."""
+  spec = spec_mod.of(cfg)
+  sc, ph = spec.scene, spec.physics
+  dim, dp, layers = sc.dim, sc.dp, sc.boundary_layers
+  tank = np.asarray(sc.tank, float)
   up = dim - 1
   n_in = _spacings(tank, dp)
   pos_in = (_lattice(n_in) + 0.5) * dp
 
   in_water = np.zeros(pos_in.shape[0], bool)
-  for b in sc["water"]:
-    o, s = np.asarray(b["origin"]), np.asarray(b["size"])
+  for b in sc.water:
+    o, s = np.asarray(b.origin), np.asarray(b.size)
     in_water |= np.all((pos_in > o - 1e-9 * dp) & (pos_in < o + s + 1e-9 * dp), axis=1)
-  fluid_keep = np.ones_like(in_water) if sc["air"] else in_water
+  fluid_keep = np.ones_like(in_water) if sc.air else in_water
   fluid_pos = pos_in[fluid_keep]
   fluid_phase = np.where(in_water[fluid_keep], WATER, AIR)
 
@@ -114,7 +130,7 @@ def build(cfg: dict) -> Scene:
   k = _lattice(n_out) - layers
   wall_pos = (k + 0.5) * dp
   outside = np.any((k < 0) | (k >= n_in), axis=1)
-  if not sc["lid"]:
+  if not sc.lid:
     outside &= k[:, up] < n_in[up]
   wall_pos = wall_pos[outside]
 
@@ -123,31 +139,27 @@ def build(cfg: dict) -> Scene:
   phase = np.concatenate([fluid_phase, np.full(n_w, WATER)]).astype(np.int8)
   kind = np.concatenate([np.full(n_f, FLUID), np.full(n_w, BOUNDARY)]).astype(np.int8)
 
-  g = float(np.linalg.norm(np.asarray(sc["gravity"], float)))
-  if cfg["numerics"]["precision"] == "float64":
-    jax.config.update("jax_enable_x64", True)
-    dtype = jnp.float64
-  else:
-    dtype = jnp.float32
-  physics = physics_of(cfg, dtype)
+  g = float(np.linalg.norm(np.asarray(sc.gravity, float)))
+  dtype = precision(spec.numerics)
+  physics = physics_of(spec, dtype)
 
-  rho_w, rho_a = ph["rho0"], ph["rho0_air"]
+  rho_w, rho_a = ph.rho0, ph.rho0_air
   height = tank[up]
   density = np.full(position.shape[0], rho_w)
   density[:n_f][fluid_phase == AIR] = rho_a
-  if sc["hydrostatic"]:
+  if sc.hydrostatic:
     clipped = np.clip(position, 0.0, tank)
-    top = _water_top(clipped, sc["water"], up)
-    air_above = rho_a * g * (height - top) if sc["air"] else 0.0
+    top = _water_top(clipped, sc.water, up)
+    air_above = rho_a * g * (height - top) if sc.air else 0.0
     p_water = np.maximum(rho_w * g * (top - position[:, up]), 0.0) + air_above
     p_air = rho_a * g * np.maximum(height - position[:, up], 0.0)
     is_air = (kind == FLUID) & (phase == AIR)
     p = np.where(is_air, p_air, p_water)
     rho0 = np.where(is_air, rho_a, rho_w)
-    gamma = np.where(is_air, ph["gamma_air"], ph["gamma"])
+    gamma = np.where(is_air, ph.gamma_air, ph.gamma)
     B = np.where(is_air, float(physics.B_air), float(physics.B))
-    density = np.asarray(eos.density_from_pressure(p + ph["p_background"], rho0, B, gamma,
-                                                   ph["p_background"]))
+    density = np.asarray(eos.density_from_pressure(p + ph.p_background, rho0, B, gamma,
+                                                   ph.p_background))
     # dynamic boundaries start at their hydrostatic density; mirror walls keep rho0
     # (their density is not used, and their volume is mass / rho0)
     wall_rho = np.maximum(density, rho_w) if physics.wall_model == "dbc" else rho_w
@@ -157,11 +169,11 @@ def build(cfg: dict) -> Scene:
 
   lo = np.full(dim, -layers * dp)
   hi = tank + layers * dp
-  if not sc["lid"]:
+  if not sc.lid:
     hi = hi.copy()
     hi[up] = 2.0 * tank[up]
-  hc = cfg["health"]
+  hc = spec.health
   limits = Limits(lo=tuple(lo.tolist()), hi=tuple(hi.tolist()),
-                  water_band=tuple(hc["water_band"]), air_band=tuple(hc["air_band"]),
-                  dt_floor=hc["dt_floor"])
-  return Scene(state, physics, limits, lo, hi, cfg)
+                  water_band=tuple(hc.water_band), air_band=tuple(hc.air_band),
+                  dt_floor=hc.dt_floor)
+  return Scene(state, physics, limits, lo, hi, spec)

@@ -478,7 +478,9 @@ def test_the_previous_defaults_fragment_restores_them_over_a_scene():
   assert (cfg["physics"]["visc_alpha"], cfg["physics"]["viscosity_form"]) == (0.1, "all_pairs")
   changed = {(s, k) for s in base for k in base[s] if base[s][k] != cfg[s][k]}
   assert changed == {("scene", "h_factor"), ("scene", "boundary_layers"), ("walls", "model"),
-                     ("physics", "visc_alpha"), ("physics", "viscosity_form")}
+                     ("physics", "visc_alpha"), ("physics", "viscosity_form"),
+                     ("physics", "visc_alpha_air")}     # unset: it follows visc_alpha
+  assert cfg["physics"]["visc_alpha_air"] == 0.1
 
 
 def test_air_rule_resolved_once_and_conflicts_refused():

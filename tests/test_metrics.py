@@ -109,8 +109,9 @@ def test_the_shipped_scenes_probe_every_height_of_the_simulated_reference(scene)
   assert metrics.zhou_reference_probes(cfg) == {
       "P": "trixi-H400-P160", "P006": "trixi-H400-P006", "P030": "trixi-H400-P030",
       "P060": "trixi-H400-P060"}
-  cfg["scene"]["tank"] = [3.0, 1.0]                        # not the Zhou tank
-  assert metrics.zhou_reference_probes(cfg) == {}
+  other = config.load_scene(os.path.join(ROOT, "configs", scene),
+                            ["scene.tank=[3.5, 1.0]"])     # not the Zhou tank
+  assert metrics.zhou_reference_probes(other) == {}
 
 
 def test_air_compression_reads_the_mach_number_and_density_change_of_the_air():

@@ -398,11 +398,14 @@ def test_force_removes_the_old_checkpoint(tmp_path, monkeypatch):
   (d / "checkpoint.h5").write_bytes(b"old")
   (d / "checkpoint.h5.tmp").write_bytes(b"old")
   (d / "probes.csv").write_text("old")
-  monkeypatch.setattr(run, "_execute", lambda cfg, out_dir, progress, ck: {"ran": True})
+  monkeypatch.setattr(run, "_execute", lambda spec, out_dir, progress, ck: {"ran": True})
   with pytest.raises(run.RunDirExists):
-    run.run({}, str(d))
+    run.run(_cfg(), str(d))
   assert (d / "checkpoint.h5").exists()
-  assert run.run({}, str(d), force=True) == {"ran": True}
+  with pytest.raises(config.ConfigError):            # a bad scene touches nothing,
+    run.run({}, str(d), force=True)                 # even with --force
+  assert (d / "checkpoint.h5").exists()
+  assert run.run(_cfg(), str(d), force=True) == {"ran": True}
   assert sorted(os.listdir(d)) == ["probes.csv"]
 
 

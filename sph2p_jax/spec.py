@@ -1,0 +1,231 @@
+"""The run spec: a validated scene as frozen, typed dataclasses.
+
+``config`` reads and checks a scene file against ``config.SCHEMA`` (types, ranges,
+choices, geometry) and resolves every default once (``config.resolve_defaults``);
+``of(cfg)`` turns the result into a ``RunSpec``, one frozen dataclass a section, whose
+fields are the scene keys (their meaning, default and range: docs/configuration.md,
+generated from the schema). Everything downstream of the files (scene building, probes,
+the driver's settings, metrics, calibration, the run directory) reads the spec, never
+the TOML dict:
+
+    spec = of(load_scene("configs/zhou1999_two_phase.toml", ["scene.dp=0.04"]))
+    spec.scene.dp, spec.physics.delta, spec.probes.pressure[0].point
+    finer = spec.with_overrides(["scene.dp=0.02"])       # validated again
+
+A spec is hashable (vectors are tuples) and compares by value. ``to_config`` gives back
+the TOML-shaped dict (what config.toml holds, ``config.to_toml``); ``of`` of that dict is
+the same spec. Fields that stay None: ``physics.u_max`` (None: the front speed of a dam
+break from the water depth, 2 sqrt(g L), evaluated by ``params.make_physics`` in the
+run's precision) and ``physics.c_air_ratio`` (set exactly when ``c_air_rule`` is
+"ratio").
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Optional
+
+from sph2p_jax import config as config_mod
+
+Vector = tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class WaterBlock:
+  origin: Vector               # lower-left corner [m]
+  size: Vector                 # extent [m]
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+  dim: int
+  dp: float
+  tank: Vector
+  gravity: Vector
+  air: bool
+  lid: bool
+  boundary_layers: int
+  h_factor: float
+  hydrostatic: bool
+  water: tuple[WaterBlock, ...]
+
+  @property
+  def up(self) -> int:
+    """The vertical axis (the last)."""
+    return self.dim - 1
+
+  @property
+  def water_depth(self) -> float:
+    """The highest top of the water blocks [m] (L of the sound-speed rule, eq. 9)."""
+    return max(b.origin[self.up] + b.size[self.up] for b in self.water)
+
+
+@dataclass(frozen=True)
+class WallsSpec:
+  model: str
+  slip: str
+
+
+@dataclass(frozen=True)
+class TimeSpec:
+  t_end: float
+  cfl: float
+  scheme: str
+  verlet_steps: int
+  chunk: int
+
+
+@dataclass(frozen=True)
+class PhysicsSpec:
+  delta: float
+  gas_alpha: float
+  visc_alpha: float
+  visc_alpha_air: float
+  visc_beta: float
+  rho0: float
+  rho0_air: float
+  gamma: float
+  gamma_air: float
+  c_coef: float
+  c_air_rule: str
+  c_air_ratio: Optional[float]
+  p_atm: float
+  u_max: Optional[float]
+  p_background: float
+  pressure_form: str
+  viscosity_form: str
+  diffusion: str
+  shifting: str
+  shifting_coef: float
+
+
+@dataclass(frozen=True)
+class NumericsSpec:
+  precision: str
+  skin: float
+  neighbour_format: str
+  neighbour_method: str
+  capacity_multiplier: float
+  max_particles: int
+
+
+@dataclass(frozen=True)
+class PressureProbe:
+  name: str
+  point: Vector
+  method: str
+  clip_negative: bool
+
+
+@dataclass(frozen=True)
+class LevelProbe:
+  name: str
+  x: float
+
+
+@dataclass(frozen=True)
+class FrontProbe:
+  name: str
+  min_particles: int
+
+
+@dataclass(frozen=True)
+class ProbesSpec:
+  pressure: tuple[PressureProbe, ...]
+  level: tuple[LevelProbe, ...]
+  front: tuple[FrontProbe, ...]
+
+
+@dataclass(frozen=True)
+class OutputSpec:
+  every: float
+  snapshot_every: float
+  snapshots: bool
+  checkpoint_every: float
+
+  @property
+  def snapshot_stride(self) -> int:
+    """Probe rows between snapshots (snapshot_every is a whole multiple of every)."""
+    return max(int(round(self.snapshot_every / self.every)), 1)
+
+
+@dataclass(frozen=True)
+class HealthSpec:
+  water_band: Vector
+  air_band: Vector
+  dt_floor: float
+
+
+# section -> its class, and table-list key -> its item class, in the schema's order
+SECTIONS = {"scene": SceneSpec, "walls": WallsSpec, "time": TimeSpec,
+            "physics": PhysicsSpec, "numerics": NumericsSpec, "probes": ProbesSpec,
+            "output": OutputSpec, "health": HealthSpec}
+ITEMS = {("scene", "water"): WaterBlock, ("probes", "pressure"): PressureProbe,
+         ("probes", "level"): LevelProbe, ("probes", "front"): FrontProbe}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+  """A validated scene, every default resolved: one field a section of the scene file."""
+  scene: SceneSpec
+  walls: WallsSpec
+  time: TimeSpec
+  physics: PhysicsSpec
+  numerics: NumericsSpec
+  probes: ProbesSpec
+  output: OutputSpec
+  health: HealthSpec
+
+  def to_config(self) -> dict:
+    """The TOML-shaped dict of this spec (lists for vectors, lists of tables)."""
+    return {name: _to_plain(getattr(self, name)) for name in SECTIONS}
+
+  def to_toml(self) -> str:
+    """What a run directory's config.toml holds (every key, resolved)."""
+    return config_mod.to_toml(self.to_config())
+
+  def with_overrides(self, overrides) -> "RunSpec":
+    """This spec with ``--set``-style overrides (``["scene.dp=0.02", ...]``), validated."""
+    return of(config_mod.apply_overrides(self.to_config(), overrides))
+
+
+def _to_plain(value):
+  if dataclasses.is_dataclass(value):
+    return {f.name: _to_plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+  if isinstance(value, tuple):
+    return [_to_plain(v) for v in value]
+  return value
+
+
+def _frozen(section: str, key: str, value):
+  item = ITEMS.get((section, key))
+  if item is not None:
+    return tuple(item(**{k: _frozen(section, k, v) for k, v in table.items()})
+                 for table in value)
+  if isinstance(value, list):
+    return tuple(value)
+  return value
+
+
+def _section(name: str, table: dict):
+  return SECTIONS[name](**{k: _frozen(name, k, v) for k, v in table.items()})
+
+
+def of(cfg) -> RunSpec:
+  """The RunSpec of a scene: a RunSpec is returned as it is; a dict (raw, or validated
+  by ``config.validate``, which leaves a validated one as it is) is validated and
+  frozen. Raises config.ConfigError."""
+  if isinstance(cfg, RunSpec):
+    return cfg
+  valid = config_mod.validate(cfg)
+  return RunSpec(**{name: _section(name, valid[name]) for name in SECTIONS})
+
+
+def load(path, overrides=(), fragments=()) -> RunSpec:
+  """``config.load_scene`` as a spec."""
+  return of(config_mod.load_scene(path, overrides, fragments))
+
+
+def load_stored(path, overrides=()) -> RunSpec:
+  """``config.load_stored`` (a run directory's config.toml) as a spec."""
+  return of(config_mod.load_stored(path, overrides))
