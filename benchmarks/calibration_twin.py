@@ -32,7 +32,8 @@ WIDTHS = (0.0, 0.01, 0.02, 0.05, 0.1)
 
 
 def _problem():
-  from sph2p_jax import calibrate, config
+  from sph2p_jax import calibrate
+  from sph2p_jax.io import config
   cfg = config.load_scene("configs/zhou1999_two_phase.toml", SETS)
   pb = calibrate.Problem(cfg, "P", [0.1, 0.2, 1.3], [0.0, 0.0, 0.0], None, ("gas_alpha",))
   _, series, _ = pb.landscape([[TRUTH]])
@@ -116,7 +117,8 @@ def zoom2(delta0, path):
   gas_alpha 0.25 and delta ``delta0``: calibrate.staged_fit with its landscape over
   gas_alpha 0, 0.15, ..., 0.9 at delta0 (one vmap), then the zoom one parameter after
   the other (4 levels, 5 candidates a line; first half-widths 0.15 and delta0)."""
-  from sph2p_jax import calibrate, config
+  from sph2p_jax import calibrate
+  from sph2p_jax.io import config
   t0 = time.time()
   _, truth = _problem()
   cfg = config.load_scene("configs/zhou1999_two_phase.toml", SETS)

@@ -26,7 +26,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
 from benchmarks.common import ROOT, machine, write_result  # noqa: E402
-from sph2p_jax import config, spec as spec_mod  # noqa: E402
+from sph2p_jax.io import config, spec as spec_mod  # noqa: E402
 
 SCENES = {"two_phase": "zhou1999_two_phase.toml", "single_phase": "zhou1999_single_phase.toml"}
 

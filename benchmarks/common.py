@@ -12,8 +12,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sph2p_jax import api, config, driver, health, neighbours
-from sph2p_jax.state import counts
+from sph2p_jax import api
+from sph2p_jax.numerics import driver, health, neighbours
+from sph2p_jax.io import config
+from sph2p_jax.physics.state import counts
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ZHOU_TWO_PHASE = os.path.join(ROOT, "configs", "zhou1999_two_phase.toml")

@@ -28,7 +28,8 @@ SCENE = {"scene": {"dp": 0.04, "tank": [0.8, 0.4], "air": True,
 def one(steps: int) -> dict:
   sys.path.insert(0, ROOT)
   import jax.numpy as jnp
-  from sph2p_jax import calibrate, config
+  from sph2p_jax import calibrate
+  from sph2p_jax.io import config
   # probe every 0.005 s; t_end from the measured dt of this scene (about 6.4e-5 s)
   dt = 6.4e-5
   t_end = round(steps * dt / 0.005) * 0.005 or 0.005

@@ -2,7 +2,8 @@
 single- and two-phase: `python benchmarks/hydrostatic_step.py`."""
 import sys, time, jax
 sys.path.insert(0, "/work/main")
-from sph2p_jax import api, driver, health
+from sph2p_jax import api
+from sph2p_jax.numerics import driver, health
 for dp in (0.02, 0.01):
   for air in (False, True):
     cfg = {"scene": {"dp": dp, "tank": [0.6, 0.4], "air": air, "water": [{"origin": [0, 0], "size": [0.6, 0.3]}]}, "time": {"t_end": 1.0}}

@@ -33,7 +33,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
 from benchmarks.common import ZHOU_TWO_PHASE, machine, peak_rss_mib, timed_steps, write_result  # noqa: E402
-from sph2p_jax import config, data, run as run_mod  # noqa: E402
+from sph2p_jax import run as run_mod  # noqa: E402
+from sph2p_jax.io import config, data
 
 SUITES = {
   "quick": {"rebuild_dp": 0.04, "skins": [0.1, 0.2, 0.3], "accuracy_dp": [0.06, 0.04], "float64_dp": [0.06], "growth_dp": [0.06, 0.03, 0.02, 0.01, 0.006],

@@ -15,7 +15,7 @@ Runs configs/zhou1999_two_phase.toml (with ``--set``-style overrides) over:
 
 For each run: reached t_end or not, and if not when and why (the health diagnostic);
 the pressure noise at P (RMS of P minus its centred moving average over 0.05 s, sampled
-at output.every), over the whole run and from the impact on; the mixing index (sph2p_jax.mixing) at the end, or at the last output
+at output.every), over the whole run and from the impact on; the mixing index (sph2p_jax.measure.mixing) at the end, or at the last output
 instant before a failure; the largest |rho/rho0 - 1| per phase over the output
 instants; steps, compile and wall time. Writes benchmarks/results/stability-<machine>-
 <date>.json (rewritten after every run, so a stopped grid keeps what it finished) and a
@@ -37,8 +37,11 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from benchmarks import common  # noqa: E402
-from sph2p_jax import api, config, driver, health, mixing, probes  # noqa: E402
-from sph2p_jax.state import AIR, FLUID, WATER, counts  # noqa: E402
+from sph2p_jax import api  # noqa: E402
+from sph2p_jax.numerics import driver, health
+from sph2p_jax.measure import mixing, probes
+from sph2p_jax.io import config
+from sph2p_jax.physics.state import AIR, FLUID, WATER, counts  # noqa: E402
 
 CFLS = (0.1, 0.2, 0.4, 0.7, 1.0)
 FORMS = ("interface", "printed")
@@ -146,7 +149,7 @@ def search_for(sc):
 
 def _impact_time(t, p):
   """First output instant with P >= 1 kPa (metrics.IMPACT_THRESHOLD), or None."""
-  from sph2p_jax.metrics import IMPACT_THRESHOLD
+  from sph2p_jax.measure.metrics import IMPACT_THRESHOLD
   above = np.nonzero(np.asarray(p) >= IMPACT_THRESHOLD)[0]
   return float(t[above[0]]) if above.size else None
 

@@ -7,7 +7,7 @@
 
 Every run is the shipped scene (configs/zhou1999_{single,two}_phase.toml) at one dp with
 nothing else changed, so the figure shows the defaults. Writes
-benchmarks/results/validation-<machine>-<date>.json (sph2p_jax.metrics.run_metrics of
+benchmarks/results/validation-<machine>-<date>.json (sph2p_jax.measure.metrics.run_metrics of
 each run) and docs/figures/rmse_vs_dp.png. The two-phase dp = 0.01 run takes about an
 hour on a 2-core CPU.
 """
@@ -23,7 +23,7 @@ ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 
 from benchmarks.common import machine, write_result  # noqa: E402
-from sph2p_jax import metrics  # noqa: E402
+from sph2p_jax.measure import metrics  # noqa: E402
 
 DPS = (0.04, 0.03, 0.02, 0.01)
 SCENES = {False: "configs/zhou1999_single_phase.toml", True: "configs/zhou1999_two_phase.toml"}

@@ -13,10 +13,10 @@ from __future__ import annotations
 
 from typing import Callable, Mapping
 
-from sph2p_jax import config as config_mod
-from sph2p_jax import neighbours, probes as probes_mod, scene as scene_mod, spec as spec_mod
-from sph2p_jax import driver as simulate_mod
-from sph2p_jax.output import read_run  # noqa: F401
+from sph2p_jax.io import config as config_mod, scene as scene_mod, spec as spec_mod
+from sph2p_jax.io.output import read_run  # noqa: F401
+from sph2p_jax.measure import probes as probes_mod
+from sph2p_jax.numerics import driver as simulate_mod, neighbours
 
 
 def load_scene(path, overrides=()) -> dict:

@@ -39,8 +39,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sph2p_jax import data as data_mod, driver, health, integrator, neighbours, probes
-from sph2p_jax import scene as scene_mod, spec as spec_mod
+from sph2p_jax.numerics import driver, health, integrator, neighbours
+from sph2p_jax.measure import probes
+from sph2p_jax.io import data as data_mod
+from sph2p_jax.io import scene as scene_mod, spec as spec_mod
 from sph2p_jax.api import make_search
 
 PARAMS = ("gas_alpha", "delta")

@@ -70,7 +70,7 @@ def main(argv=None) -> int:
 
 
 def _run(args) -> int:
-  from sph2p_jax import config, spec as spec_mod
+  from sph2p_jax.io import config, spec as spec_mod
   if args.resume is not None:
     if args.scene is not None:
       return _error("give a SCENE file or --resume DIR, not both (a resumed run uses "
@@ -88,7 +88,8 @@ def _run(args) -> int:
     return _error("a SCENE file is required (or --resume DIR)")
   else:
     out = args.out or os.path.join("runs", os.path.splitext(os.path.basename(args.scene))[0])
-  from sph2p_jax import health, run
+  from sph2p_jax import run
+  from sph2p_jax.numerics import health
   try:
     if args.resume is not None:
       spec, ck = run.prepare_resume(out, args.set)
@@ -147,7 +148,8 @@ def _sigterm_interrupts():
 
 
 def _plot(args) -> int:
-  from sph2p_jax import output, plots
+  from sph2p_jax import plots
+  from sph2p_jax.io import output
   for d in [args.dir] + ([args.compare] if args.compare else []):
     try:
       output.require_run_dir(d)
@@ -159,7 +161,8 @@ def _plot(args) -> int:
 
 
 def _metrics(args) -> int:
-  from sph2p_jax import config, metrics, output
+  from sph2p_jax.measure import metrics
+  from sph2p_jax.io import config, output
   rows = []
   for d in args.dirs:
     try:
@@ -179,7 +182,9 @@ def calibrate_main(argv=None) -> int:
   calibration.staged_fit of a scene against a pressure series, its report and figures."""
   import jax.numpy as jnp
   import numpy as np
-  from sph2p_jax import config as config_mod, data as data_mod, health, plots, spec as spec_mod
+  from sph2p_jax.numerics import health
+  from sph2p_jax import plots
+  from sph2p_jax.io import config as config_mod, data as data_mod, spec as spec_mod
   from sph2p_jax.calibrate import (PARAMS, REFINEMENTS, Problem, reference, staged_fit,
                                    to_unconstrained)
   ap = argparse.ArgumentParser(prog="python -m sph2p_jax.calibrate",

@@ -24,10 +24,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sph2p_jax import config, data  # noqa: E402
-from sph2p_jax.output import read_run  # noqa: E402
-from sph2p_jax.metrics import zhou_gauges, zhou_reference_probes  # noqa: E402
-from sph2p_jax.spec import of as spec_of  # noqa: E402
+from sph2p_jax.io import config, data  # noqa: E402
+from sph2p_jax.io.output import read_run  # noqa: E402
+from sph2p_jax.measure.metrics import zhou_gauges, zhou_reference_probes  # noqa: E402
+from sph2p_jax.io.spec import of as spec_of  # noqa: E402
 
 PROFILE_TIMES = (0.3, 0.6, 0.9, 1.2, 1.5)
 

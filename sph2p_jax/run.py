@@ -17,11 +17,14 @@ import tomllib
 
 import numpy as np
 
-from sph2p_jax import api, checkpoint, config as config_mod, health, metrics, output, probes
-from sph2p_jax import driver as simulate_mod
-from sph2p_jax import scene as scene_mod, spec as spec_mod
-from sph2p_jax.spec import RunSpec
-from sph2p_jax.state import counts
+from sph2p_jax import api
+from sph2p_jax.numerics import health
+from sph2p_jax.measure import metrics, probes
+from sph2p_jax.io import checkpoint, config as config_mod, output
+from sph2p_jax.numerics import driver as simulate_mod
+from sph2p_jax.io import scene as scene_mod, spec as spec_mod
+from sph2p_jax.io.spec import RunSpec
+from sph2p_jax.physics.state import counts
 
 # What may differ between a checkpoint's config and the resumed run's (DIR/config.toml
 # and --set): stepping and stopping choices. Anything else would change the particles,

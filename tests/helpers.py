@@ -7,8 +7,8 @@ import subprocess
 import jax.numpy as jnp
 import numpy as np
 
-from sph2p_jax.params import make_physics
-from sph2p_jax.state import AIR, BOUNDARY, FLUID, WATER, make_state
+from sph2p_jax.physics.params import make_physics
+from sph2p_jax.physics.state import AIR, BOUNDARY, FLUID, WATER, make_state
 
 
 def random_cloud(n=120, dim=2, seed=0, two_phase=True, boundary=True, dtype=jnp.float64,

@@ -10,9 +10,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sph2p_jax import build, driver, load_scene, probes, simulate
-from sph2p_jax.params import Physics
-from sph2p_jax.state import FLUID, WATER, ParticleState
+from sph2p_jax import build, load_scene, simulate
+from sph2p_jax.numerics import driver
+from sph2p_jax.measure import probes
+from sph2p_jax.physics.params import Physics
+from sph2p_jax.physics.state import FLUID, WATER, ParticleState
 
 from helpers import PROBE_P, tiny_dam_break
 
@@ -143,6 +145,6 @@ def test_load_scene_overrides(tmp_path):
                    ["scene.dp=0.06", "time.t_end=0.01", "numerics.precision=float64"])
   assert cfg["scene"]["dp"] == 0.06 and cfg["time"]["t_end"] == 0.01
   assert cfg["numerics"]["precision"] == "float64" and cfg["scene"]["air"] is False
-  from sph2p_jax.config import ConfigError
+  from sph2p_jax.io.config import ConfigError
   with pytest.raises(ConfigError, match="scene.dpp"):
     load_scene(os.path.join(ROOT, "configs", "zhou1999_single_phase.toml"), ["scene.dpp=1"])

@@ -11,7 +11,8 @@ import numpy as np
 import jax.numpy as jnp
 import pytest
 
-from sph2p_jax import calibrate, cli, config
+from sph2p_jax import calibrate, cli
+from sph2p_jax.io import config
 
 from helpers import tiny_dam_break
 
@@ -180,7 +181,7 @@ class _StandIn:
     self.evaluated = []
 
   def value_and_grad(self, theta):
-    from sph2p_jax import health
+    from sph2p_jax.numerics import health
     a = float(calibrate.to_physical("gas_alpha", jnp.asarray(theta)[0]))
     self.evaluated.append(a)
     if self.unstable_above is not None and a > self.unstable_above:
@@ -225,7 +226,7 @@ def _cli_files(twin_data, tmp_path):
 
 
 def test_cli_fits_writes_its_files_and_refuses_bad_arguments(twin_data, tmp_path, capsys):
-  from sph2p_jax import config as config_mod
+  from sph2p_jax.io import config as config_mod
   scene, data = _cli_files(twin_data, tmp_path)
   out = tmp_path / "fit"
   args = [str(scene), "--data", str(data), "--params", "gas_alpha", "--iters", "3",
@@ -514,7 +515,7 @@ def test_two_parameter_zoom_sweeps_one_axis_after_the_other(delta0):
 
 
 def test_cli_zoom_refines_the_landscape_and_writes_the_same_report(twin_data, tmp_path, capsys):
-  from sph2p_jax import config as config_mod
+  from sph2p_jax.io import config as config_mod
   scene, data = _cli_files(twin_data, tmp_path)
   out = tmp_path / "zoom"
   assert cli.calibrate_main([str(scene), "--data", str(data), "--params", "gas_alpha",

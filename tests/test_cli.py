@@ -15,7 +15,9 @@ import h5py
 import numpy as np
 import pytest
 
-from sph2p_jax import cli, config, metrics, output
+from sph2p_jax import cli
+from sph2p_jax.measure import metrics
+from sph2p_jax.io import config, output
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join("configs", "zhou1999_two_phase.toml")
@@ -274,7 +276,7 @@ def test_paraview_reads_the_finished_run(run_dir, summary):
 def test_metrics_row_of_a_run_that_reads_the_experiment(tmp_path, capsys):
   """`metrics DIR` on a run directory whose probes are the measurements themselves: the
   RMSEs are ~0 and the features are the experiment's (shared definitions, metrics.py)."""
-  from sph2p_jax import data
+  from sph2p_jax.io import data
   cfg = config.load_scene(os.path.join(ROOT, "configs", "zhou1999_two_phase.toml"))
   (tmp_path / "config.toml").write_text(config.to_toml(cfg))
   # every 5 ms and at the simulated reference's own instants (its series is spiky: read

@@ -9,7 +9,7 @@ import tomllib
 
 import pytest
 
-from sph2p_jax import config
+from sph2p_jax.io import config
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ZHOU = os.path.join(ROOT, "configs", "zhou1999_two_phase.toml")

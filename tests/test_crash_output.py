@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 
 from helpers import paraview_check
-from sph2p_jax import checkpoint, config, output
+from sph2p_jax.io import checkpoint, config, output
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join(ROOT, "configs", "zhou1999_single_phase.toml")

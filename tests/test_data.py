@@ -7,14 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from sph2p_jax import data
+from sph2p_jax.io import data
 
 RHO_G_H = data.RHO_WATER * data.G * data.H_COLUMN    # 5886 Pa
 
 
 def _raw_rows(name):
   """The numeric rows of a shipped file, read independently of data._read."""
-  text = (importlib.resources.files("sph2p_jax") / "data" / data.FILES[name]).read_text()
+  text = (importlib.resources.files("sph2p_jax.io") / "data" / data.FILES[name]).read_text()
   rows = [l for l in text.splitlines() if l.strip() and not l.startswith("#")][1:]
   return np.array([[float(c) for c in r.split(",")] for r in rows])
 

@@ -1,6 +1,6 @@
 import os
 
-from sph2p_jax import config
+from sph2p_jax.io import config
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from sph2p_jax import driver, neighbours
+from sph2p_jax.numerics import driver, neighbours
 
 
 def test_retry_redoes_until_the_result_stands_and_is_bounded():

@@ -2,8 +2,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sph2p_jax import eos
-from sph2p_jax.params import make_physics
+from sph2p_jax.physics import eos
+from sph2p_jax.physics.params import make_physics
 
 
 def test_round_trip_both_phases():

@@ -29,7 +29,7 @@ import tracemalloc
 import pytest
 from hypothesis import HealthCheck, event, given, settings, strategies as st
 
-from sph2p_jax import config
+from sph2p_jax.io import config
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join(ROOT, "configs", "zhou1999_two_phase.toml")

@@ -15,8 +15,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sph2p_jax import api, cli, config, driver, health, output
-from sph2p_jax.state import AIR, FLUID, WATER
+from sph2p_jax import api, cli
+from sph2p_jax.numerics import driver, health
+from sph2p_jax.io import config, output
+from sph2p_jax.physics.state import AIR, FLUID, WATER
 
 from helpers import tiny_dam_break
 

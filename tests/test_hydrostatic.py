@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from sph2p_jax import api
-from sph2p_jax.eos import particle_fields
-from sph2p_jax.state import AIR, FLUID, WATER
+from sph2p_jax.physics.eos import particle_fields
+from sph2p_jax.physics.state import AIR, FLUID, WATER
 
 H = 0.3
 

@@ -3,11 +3,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sph2p_jax import driver, health, neighbours
-from sph2p_jax.integrator import (advance, is_euler_step, symplectic_advance,
+from sph2p_jax.numerics import driver, health, neighbours
+from sph2p_jax.numerics.integrator import (advance, is_euler_step, symplectic_advance,
                                   symplectic_half)
-from sph2p_jax.rhs import Derivatives
-from sph2p_jax.state import FLUID, WATER, make_state
+from sph2p_jax.numerics.rhs import Derivatives
+from sph2p_jax.physics.state import FLUID, WATER, make_state
 
 from helpers import physics_for, tiny_dam_break
 
@@ -92,7 +92,8 @@ def test_symplectic_predictor_and_corrector():
 
 
 def _tiny_scene():
-  from sph2p_jax import api, config
+  from sph2p_jax import api
+  from sph2p_jax.io import config
   return api.build(config.validate(tiny_dam_break(0.03, numerics={"precision": "float64"})))
 
 
@@ -100,7 +101,9 @@ def test_rollout_is_the_drivers_time_loop():
   """One rollout of make_step over the output instants gives what the driver's chunks
   give (the same steps, lists and probe), and a bound on the steps an instant too small
   for the run ends it short of its instant instead of overrunning it."""
-  from sph2p_jax import api, integrator, probes
+  from sph2p_jax import api
+  from sph2p_jax.numerics import integrator
+  from sph2p_jax.measure import probes
   sc = _tiny_scene()
   search = api.make_search(sc)
   probe = probes.from_config(sc.config, sc.physics)["P"]
@@ -129,7 +132,9 @@ def test_rebuilds_are_counted():
   on the host before each step gives the same count, and the driver's stats add up the
   chunks' counts (a thin skin, 0.05 h, so that the first 0.03 s rebuild; rows with room
   for the flow, so that no list overflows: a reallocated list starts a new schedule)."""
-  from sph2p_jax import api, config, integrator
+  from sph2p_jax import api
+  from sph2p_jax.numerics import integrator
+  from sph2p_jax.io import config
   sc = api.build(config.validate(tiny_dam_break(
       0.03, numerics={"precision": "float64", "skin": 0.05, "capacity_multiplier": 1.5})))
   search = api.make_search(sc)
@@ -150,7 +155,8 @@ def test_rebuilds_are_counted():
 def test_batched_step_runs_each_member_as_alone():
   """make_batched_step: two members with other coefficients, one rebuild decision, give
   each what its own rollout gives; a member that fails stops while the other goes on."""
-  from sph2p_jax import api, integrator
+  from sph2p_jax import api
+  from sph2p_jax.numerics import integrator
   sc = _tiny_scene()
   search = api.make_search(sc)
   times = np.asarray([0.01, 0.02])

@@ -3,7 +3,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sph2p_jax import kernel
+from sph2p_jax.physics import kernel
 
 
 @pytest.mark.parametrize("dim", [1, 2, 3])

@@ -5,7 +5,8 @@ import os
 import numpy as np
 import pytest
 
-from sph2p_jax import config, data, metrics
+from sph2p_jax.measure import metrics
+from sph2p_jax.io import config, data
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -115,8 +116,8 @@ def test_the_shipped_scenes_probe_every_height_of_the_simulated_reference(scene)
 
 
 def test_air_compression_reads_the_mach_number_and_density_change_of_the_air():
-  from sph2p_jax.scene import physics_of
-  from sph2p_jax.state import AIR, BOUNDARY, FLUID, WATER
+  from sph2p_jax.io.scene import physics_of
+  from sph2p_jax.physics.state import AIR, BOUNDARY, FLUID, WATER
   cfg = config.load_scene(os.path.join(ROOT, "configs", "zhou1999_two_phase.toml"),
                           ["physics.c_air_ratio=4"])
   physics = physics_of(cfg)
@@ -136,7 +137,7 @@ def test_air_compression_reads_the_mach_number_and_density_change_of_the_air():
 
 
 def test_highest_water_is_the_top_water_particle_not_air_nor_wall():
-  from sph2p_jax.state import AIR, BOUNDARY, FLUID, WATER
+  from sph2p_jax.physics.state import AIR, BOUNDARY, FLUID, WATER
   snap = {"kind": np.array([FLUID, FLUID, FLUID, BOUNDARY]),
           "phase": np.array([WATER, WATER, AIR, WATER]),
           "position": np.array([[0.1, 0.3], [2.0, 0.87], [1.0, 0.95], [0.0, 1.01]])}

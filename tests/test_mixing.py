@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from sph2p_jax.mixing import entrapped_air_area
-from sph2p_jax.state import AIR, BOUNDARY, FLUID, WATER
+from sph2p_jax.measure.mixing import entrapped_air_area
+from sph2p_jax.physics.state import AIR, BOUNDARY, FLUID, WATER
 
 
 def _box(dp=0.02, pocket=True, spray=False):

@@ -3,8 +3,9 @@ import jax
 import jax.numpy as jnp
 import pytest
 
-from sph2p_jax import eos, momentum, rhs
-from sph2p_jax.state import AIR, BOUNDARY, FLUID, WATER, make_state
+from sph2p_jax.physics import eos, momentum
+from sph2p_jax.numerics import rhs
+from sph2p_jax.physics.state import AIR, BOUNDARY, FLUID, WATER, make_state
 
 from helpers import physics_for
 

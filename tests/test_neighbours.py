@@ -2,8 +2,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sph2p_jax import neighbours
-from sph2p_jax.state import BOUNDARY, FLUID
+from sph2p_jax.numerics import neighbours
+from sph2p_jax.physics.state import BOUNDARY, FLUID
 
 from helpers import random_cloud
 
@@ -27,7 +27,7 @@ def test_pairs_equal_brute_force_random(method, seed):
 
 
 def test_pairs_lattice_near_walls_and_no_boundary_pairs():
-  from sph2p_jax import config, scene
+  from sph2p_jax.io import config, scene
   cfg = config.validate({"scene": {"dp": 0.02, "tank": [0.3, 0.2], "air": True,
                                     "water": [{"origin": [0, 0], "size": [0.1, 0.1]}]},
                          "time": {"t_end": 0.1}})
@@ -148,7 +148,7 @@ def test_a_grown_list_has_the_room_it_asks_for(fmt):
 
 def test_driver_recovers_from_overflow_mid_run():
   """simulate() reallocates and redoes the chunk: same result as a generous list."""
-  from sph2p_jax import driver, health
+  from sph2p_jax.numerics import driver, health
   from helpers import physics_for
   st = random_cloud(n=200, seed=4, boundary=False, two_phase=False, speed=0.0)
   ph = physics_for(st, gravity=[0.0, 0.0])
@@ -182,7 +182,7 @@ def test_jax_md_loads_only_what_the_search_needs_and_stays_importable():
   from pathlib import Path
   code = (
       "import sys, numpy as np\n"
-      "from sph2p_jax import neighbours\n"
+      "from sph2p_jax.numerics import neighbours\n"
       "s = neighbours.make_search(np.zeros(200, np.int8), [0, 0], [1, 1], 0.05, 0.01)\n"
       "nb = s.allocate(np.random.default_rng(0).random((200, 2)))\n"
       "loaded = sorted(k for k in sys.modules if k.startswith('jax_md'))\n"

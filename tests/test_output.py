@@ -15,7 +15,7 @@ import h5py
 import numpy as np
 import pytest
 
-from sph2p_jax import output
+from sph2p_jax.io import output
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 NAMES = ["P", "H1", "front"]
@@ -167,7 +167,7 @@ def test_a_killed_writer_keeps_completed_rows_and_snapshots(tmp_path):
   d = str(tmp_path / "killed")
   code = textwrap.dedent(f"""
       import os, numpy as np
-      from sph2p_jax import output
+      from sph2p_jax.io import output
       w = output.RunWriter({d!r}, ["P"], "", 2)
       z = np.zeros((5, 2)); s = np.zeros(5); i = np.zeros(5, np.int8)
       arrays = dict(position=z, velocity=z, density=s, pressure=s, phase=i, kind=i)
@@ -222,9 +222,9 @@ def test_write_summary_is_json_with_numpy_numbers(tmp_path, written):
 
 
 def test_snapshot_arrays_are_host_float64_and_int8():
-  from sph2p_jax import eos
-  from sph2p_jax.params import make_physics
-  from sph2p_jax.state import make_state
+  from sph2p_jax.physics import eos
+  from sph2p_jax.physics.params import make_physics
+  from sph2p_jax.physics.state import make_state
   phys = make_physics(dim=2, dp=0.05, gravity=[0.0, -9.81], water_depth=0.5,
                       two_phase=False, h_factor=1.5, wall_model="mirror")
   rho = np.array([1000.0, 1001.0, 999.0, 1002.0])

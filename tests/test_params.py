@@ -4,7 +4,8 @@ import inspect
 
 import numpy as np
 
-from sph2p_jax import config, params, scene
+from sph2p_jax.physics import params
+from sph2p_jax.io import config, scene
 
 
 def test_make_physics_without_keywords_is_the_physics_of_a_scene_without_keys():

@@ -7,9 +7,11 @@ import jax
 import numpy as np
 import pytest
 
-from sph2p_jax import config, eos, probes
-from sph2p_jax.params import make_physics
-from sph2p_jax.state import AIR, FLUID, WATER, make_state
+from sph2p_jax.physics import eos
+from sph2p_jax.measure import probes
+from sph2p_jax.io import config
+from sph2p_jax.physics.params import make_physics
+from sph2p_jax.physics.state import AIR, FLUID, WATER, make_state
 
 DP = 0.02
 W, H, TOP = 0.6, 0.4, 0.6     # water block [0, W] x [0, H]; air (two-phase) up to TOP

@@ -26,7 +26,9 @@ import h5py
 import numpy as np
 import pytest
 
-from sph2p_jax import checkpoint, cli, config, neighbours, output, run
+from sph2p_jax import cli, run
+from sph2p_jax.numerics import neighbours
+from sph2p_jax.io import checkpoint, config, output
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join(ROOT, "configs", "zhou1999_two_phase.toml")
@@ -89,7 +91,7 @@ def _small_search(state, method):
 @pytest.mark.parametrize("method", ["cell_list", "all_pairs"])
 def test_checkpoint_round_trip(tmp_path, method):
   from helpers import random_cloud
-  from sph2p_jax import health
+  from sph2p_jax.numerics import health
   st = random_cloud(n=200, seed=4)
   st = st.replace(velocity_prev=st.velocity * 0.5, density_prev=st.density + 1.0,
                   time=st.time + 0.125, step=st.step + 17, dt_prev=st.dt_prev + 1e-4)
@@ -159,7 +161,7 @@ def _write_run(d, rows, snaps, kill=False):
   """A run directory with `rows` probe rows and snapshots after rows `snaps`."""
   code = textwrap.dedent(f"""
       import os, signal, numpy as np
-      from sph2p_jax import output
+      from sph2p_jax.io import output
       w = output.RunWriter({d!r}, ["P"], "[time]\\n", 2)
       def arr(k):
         z = np.full((5, 2), float(k)); s = np.full(5, float(k)); i = np.zeros(5, np.int8)
@@ -336,7 +338,7 @@ def test_a_failed_run_leaves_a_checkpoint_of_its_last_healthy_instant(tmp_path, 
   """A health check fails at 0.015 s: the checkpoint is of 0.01 s, and resuming from it
   (here without the failure) gives the reference trajectory."""
   import jax.numpy as jnp
-  from sph2p_jax import driver, health
+  from sph2p_jax.numerics import driver, health
   real = driver.Runner.advance_to
 
   def advance_to(self, state, nbrs, hl, t, physics=None):
@@ -552,7 +554,7 @@ def test_a_killed_run_resumes_to_the_reference_trajectory(killed, reference):
 
 STRESS = textwrap.dedent("""
     import sys, types, numpy as np
-    from sph2p_jax import checkpoint, output
+    from sph2p_jax.io import checkpoint, output
     d = sys.argv[1]
     n = 40000
     w = output.RunWriter(d, ["P", "H"], "[time]\\n", 2)

@@ -4,10 +4,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sph2p_jax import continuity, eos, kernel, neighbours
-from sph2p_jax import rhs as rhs_mod
-from sph2p_jax.rhs import rhs
-from sph2p_jax.state import AIR, BOUNDARY, FLUID
+from sph2p_jax.physics import continuity, eos, kernel
+from sph2p_jax.numerics import neighbours
+from sph2p_jax.numerics import rhs as rhs_mod
+from sph2p_jax.numerics.rhs import rhs
+from sph2p_jax.physics.state import AIR, BOUNDARY, FLUID
 
 from helpers import physics_for, random_cloud
 
@@ -175,7 +176,7 @@ def test_momentum_conserved_over_100_steps(two_phase, dtype):
   (the leapfrog amplifying the air's density diffusion, docs/stability.md), which is why
   the test runs one chunk of 100 steps and checks the health record.
   """
-  from sph2p_jax import health, integrator
+  from sph2p_jax.numerics import health, integrator
   st = random_cloud(n=144, seed=7, two_phase=two_phase, boundary=False, dtype=dtype, speed=0.3)
   g = np.asarray([0.0, -9.81])
   ph = physics_for(st, gravity=g.tolist(), gas_alpha=1.0 if two_phase else 0.0)

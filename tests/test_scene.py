@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from sph2p_jax import api
-from sph2p_jax.state import AIR, BOUNDARY, FLUID
+from sph2p_jax.physics.state import AIR, BOUNDARY, FLUID
 
 from helpers import tiny_dam_break
 

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from helpers import physics_for
-from sph2p_jax import integrator, rhs as rhs_mod
-from sph2p_jax.state import AIR, FLUID, WATER, make_state
+from sph2p_jax.numerics import integrator, rhs as rhs_mod
+from sph2p_jax.physics.state import AIR, FLUID, WATER, make_state
 
 DP = 0.02
 
@@ -105,7 +105,7 @@ def test_no_shift_towards_a_wall():
   """A shift carries no velocity, so no pressure resists one towards a wall: near a wall
   the shift keeps only its components along and away from it (tests/test_walls.py:
   water kept inside)."""
-  from sph2p_jax.state import BOUNDARY
+  from sph2p_jax.physics.state import BOUNDARY
   state = _lattice(speed=1.0)
   x = np.asarray(state.position).copy()
   k_near, k_far = 2 * 12 + 6, 8 * 12 + 6

@@ -9,7 +9,7 @@ import tomllib
 
 import pytest
 
-from sph2p_jax import config, spec
+from sph2p_jax.io import config, spec
 from tests.helpers import tiny_dam_break
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

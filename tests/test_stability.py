@@ -1,4 +1,4 @@
-"""The interface mixing index (sph2p_jax/mixing.py), the gas correction's effect on it,
+"""The interface mixing index (sph2p_jax/measure/mixing.py), the gas correction's effect on it,
 and finite gradients through a stable rollout.
 
 The gas-correction scene: a 0.2 m x 0.2 m block of water released at the top left of a
@@ -25,8 +25,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sph2p_jax import api, calibrate, config, driver, health, mixing, neighbours
-from sph2p_jax.state import AIR, BOUNDARY, FLUID, WATER, make_state
+from sph2p_jax import api, calibrate
+from sph2p_jax.numerics import driver, health, neighbours
+from sph2p_jax.measure import mixing
+from sph2p_jax.io import config
+from sph2p_jax.physics.state import AIR, BOUNDARY, FLUID, WATER, make_state
 
 from helpers import physics_for, tiny_dam_break
 

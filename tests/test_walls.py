@@ -5,9 +5,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from sph2p_jax import api, eos, kernel, neighbours, probes, rhs, walls
-from sph2p_jax.scene import built_tank
-from sph2p_jax.state import FLUID, WATER, make_state
+from sph2p_jax import api
+from sph2p_jax.physics import eos, kernel, walls
+from sph2p_jax.numerics import neighbours, rhs
+from sph2p_jax.measure import probes
+from sph2p_jax.io.scene import built_tank
+from sph2p_jax.physics.state import FLUID, WATER, make_state
 
 from helpers import physics_for, random_cloud
 

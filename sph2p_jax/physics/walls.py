@@ -37,7 +37,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from sph2p_jax import choices, kernel, neighbours
+from sph2p_jax.physics import choices, kernel
+from sph2p_jax.numerics import neighbours
 
 MODELS = choices.WALL_MODELS
 SLIPS = choices.WALL_SLIPS

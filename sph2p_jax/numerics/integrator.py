@@ -33,11 +33,11 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from sph2p_jax import health as health_mod
-from sph2p_jax import shifting
-from sph2p_jax.params import Physics
-from sph2p_jax.rhs import Derivatives, rhs
-from sph2p_jax.state import AIR, BOUNDARY, FLUID, ParticleState
+from sph2p_jax.numerics import health as health_mod
+from sph2p_jax.physics import shifting
+from sph2p_jax.physics.params import Physics
+from sph2p_jax.numerics.rhs import Derivatives, rhs
+from sph2p_jax.physics.state import AIR, BOUNDARY, FLUID, ParticleState
 
 
 def is_euler_step(step, verlet_steps: int):

@@ -19,9 +19,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from sph2p_jax import data
-from sph2p_jax.spec import RunSpec, of as spec_of
-from sph2p_jax.state import AIR, FLUID
+from sph2p_jax.io import data
+from sph2p_jax.io.spec import RunSpec, of as spec_of
+from sph2p_jax.physics.state import AIR, FLUID
 
 IMPACT_THRESHOLD = 1000.0   # [Pa]
 RMSE_WINDOW = (2.2, 7.0)    # t sqrt(g/H)
@@ -216,7 +216,8 @@ def run_metrics(run_dir: str) -> dict:
   summary.json (status, wall seconds per simulated second, dp, whether air is modelled)."""
   import json
   import os
-  from sph2p_jax import mixing, output, spec as spec_mod
+  from sph2p_jax.measure import mixing
+  from sph2p_jax.io import output, spec as spec_mod
   spec = spec_mod.load_stored(os.path.join(run_dir, output.CONFIG))
   sc = spec.scene
   probes = output.read_probes(run_dir)
@@ -228,7 +229,7 @@ def run_metrics(run_dir: str) -> dict:
   air = {"mach": None, "density_change": None}
   physics = None
   if sc.air:
-    from sph2p_jax.scene import physics_of
+    from sph2p_jax.io.scene import physics_of
     physics = physics_of(spec)
   for _, path in output.snapshot_files(run_dir):
     snap = output.read_snapshot(path)

@@ -11,7 +11,8 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from sph2p_jax import choices, config, eos, shifting as shifting_mod, walls
+from sph2p_jax.physics import choices, eos, shifting as shifting_mod, walls
+from sph2p_jax.io import config
 
 PRESSURE_FORMS = choices.PRESSURE_FORMS
 DIFFUSION_FORMS = choices.DIFFUSION_FORMS

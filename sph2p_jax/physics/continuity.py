@@ -27,7 +27,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from sph2p_jax import kernel, neighbours
+from sph2p_jax.physics import kernel
+from sph2p_jax.numerics import neighbours
 
 
 def hydrostatic_density_difference(rho0, B, gamma, g_dot_r):

@@ -20,10 +20,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sph2p_jax import eos, spec as spec_mod
-from sph2p_jax.health import Limits
-from sph2p_jax.params import Physics, make_physics
-from sph2p_jax.state import AIR, BOUNDARY, FLUID, WATER, ParticleState, make_state
+from sph2p_jax.physics import eos
+from sph2p_jax.io import spec as spec_mod
+from sph2p_jax.numerics.health import Limits
+from sph2p_jax.physics.params import Physics, make_physics
+from sph2p_jax.physics.state import AIR, BOUNDARY, FLUID, WATER, ParticleState, make_state
 
 
 @dataclasses.dataclass(frozen=True)

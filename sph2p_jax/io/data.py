@@ -60,7 +60,7 @@ class DataError(FileNotFoundError):
 
 def _read(path_or_name: str):
   if path_or_name in FILES:
-    ref = importlib.resources.files("sph2p_jax") / "data" / FILES[path_or_name]
+    ref = importlib.resources.files("sph2p_jax.io") / "data" / FILES[path_or_name]
     try:
       text = ref.read_text()
     except FileNotFoundError:

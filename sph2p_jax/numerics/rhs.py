@@ -28,12 +28,12 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from sph2p_jax import continuity, kernel, momentum, shifting, walls
-from sph2p_jax.eos import particle_fields
-from sph2p_jax.params import Physics
-from sph2p_jax.reductions import max_of, row_sums_and_max
-from sph2p_jax.state import AIR, BOUNDARY, FLUID, ParticleState
-from sph2p_jax.timestep import time_step_limit
+from sph2p_jax.physics import continuity, kernel, momentum, shifting, walls
+from sph2p_jax.physics.eos import particle_fields
+from sph2p_jax.physics.params import Physics
+from sph2p_jax.numerics.reductions import max_of, row_sums_and_max
+from sph2p_jax.physics.state import AIR, BOUNDARY, FLUID, ParticleState
+from sph2p_jax.numerics.timestep import time_step_limit
 
 
 @jax.tree_util.register_dataclass

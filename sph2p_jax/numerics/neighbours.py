@@ -18,8 +18,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sph2p_jax import choices
-from sph2p_jax.state import BOUNDARY
+from sph2p_jax.physics import choices
+from sph2p_jax.physics.state import BOUNDARY
 
 ALL_PAIRS_BELOW = 160   # N below which N^2 candidates cost less than 9 cells x capacity
 FORMATS = choices.NEIGHBOUR_FORMATS

@@ -17,7 +17,7 @@ import tomllib
 from dataclasses import dataclass
 from typing import Any
 
-from sph2p_jax import choices
+from sph2p_jax.physics import choices
 
 MAX_PARTICLES_DEFAULT = 20_000_000
 BYTES_PER_PARTICLE = 2_000   # state, pair buffers (about 25 pairs x 2 int32 x 2 for

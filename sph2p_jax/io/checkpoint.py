@@ -59,7 +59,7 @@ def save(path: str, *, state, nbrs, health, next_output: int, snapshots: int,
   from sph2p_jax import __version__
   host = {f: np.asarray(getattr(state, f)) for f in STATE_FIELDS}
   hl = {f: np.asarray(getattr(health, f)) for f in HEALTH_FIELDS}
-  from sph2p_jax import neighbours
+  from sph2p_jax.numerics import neighbours
   nb = neighbours.saved(nbrs, search)
   tmp = path + ".tmp"
   if os.path.exists(tmp):
@@ -153,7 +153,7 @@ def to_state(ck: dict):
   build enables it for numerics.precision = "float64".
   """
   import jax.numpy as jnp
-  from sph2p_jax.state import ParticleState
+  from sph2p_jax.physics.state import ParticleState
   fields = {}
   for name, arr in ck["state"].items():
     dev = jnp.asarray(arr)
@@ -166,7 +166,7 @@ def to_state(ck: dict):
 
 def to_health(ck: dict):
   import jax.numpy as jnp
-  from sph2p_jax.health import Health
+  from sph2p_jax.numerics.health import Health
   return Health(**{n: jnp.asarray(v) for n, v in ck["health"].items()})
 
 

@@ -24,11 +24,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sph2p_jax import health as health_mod
-from sph2p_jax import neighbours
-from sph2p_jax.integrator import make_chunk
-from sph2p_jax.params import Physics
-from sph2p_jax.state import ParticleState
+from sph2p_jax.numerics import health as health_mod
+from sph2p_jax.numerics import neighbours
+from sph2p_jax.numerics.integrator import make_chunk
+from sph2p_jax.physics.params import Physics
+from sph2p_jax.physics.state import ParticleState
 
 MAX_REALLOCATIONS = 8
 

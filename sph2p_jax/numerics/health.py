@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sph2p_jax.state import AIR, BOUNDARY, FLUID
+from sph2p_jax.physics.state import AIR, BOUNDARY, FLUID
 
 NONFINITE, DENSITY, OUTSIDE, DT_COLLAPSE, NEIGHBOUR_OVERFLOW = 1, 2, 4, 8, 16
 CAUSES = {NONFINITE: "non-finite value (NaN/Inf)", DENSITY: "density outside its band",

@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from sph2p_jax.params import Physics
-from sph2p_jax.reductions import max_of
-from sph2p_jax.state import FLUID
+from sph2p_jax.physics.params import Physics
+from sph2p_jax.numerics.reductions import max_of
+from sph2p_jax.physics.state import FLUID
 
 
 def time_step_limit(state, fields, accel, mu_max, physics: Physics):

@@ -15,7 +15,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from sph2p_jax.state import AIR, BOUNDARY, ParticleState
+from sph2p_jax.physics.state import AIR, BOUNDARY, ParticleState
 
 
 def tait_pressure(density, rho0, B, gamma, p_background=0.0):

@@ -29,12 +29,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sph2p_jax import choices, kernel
-from sph2p_jax.params import Physics
-from sph2p_jax.eos import particle_fields
-from sph2p_jax.scene import built_tank
-from sph2p_jax.spec import RunSpec, of as spec_of
-from sph2p_jax.state import AIR, FLUID, WATER
+from sph2p_jax.physics import choices, kernel
+from sph2p_jax.physics.params import Physics
+from sph2p_jax.physics.eos import particle_fields
+from sph2p_jax.io.scene import built_tank
+from sph2p_jax.io.spec import RunSpec, of as spec_of
+from sph2p_jax.physics.state import AIR, FLUID, WATER
 
 PRESSURE_METHODS = choices.PRESSURE_METHODS
 

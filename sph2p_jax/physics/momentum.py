@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from sph2p_jax import walls
+from sph2p_jax.physics import walls
 
 
 def pressure_term(p_a, p_b, inv_rho_a, inv_rho_b, form: str):

@@ -261,7 +261,7 @@ def _whole_rows(lines, width: int) -> list:
 
 def snapshot_arrays(state, physics) -> dict:
   """Host copies (float64) of what a snapshot holds."""
-  from sph2p_jax.eos import particle_fields
+  from sph2p_jax.physics.eos import particle_fields
   p = particle_fields(state, physics).pressure
   return {"position": np.asarray(state.position, np.float64),
           "velocity": np.asarray(state.velocity, np.float64),

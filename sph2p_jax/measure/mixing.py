@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sph2p_jax.state import AIR, FLUID, WATER
+from sph2p_jax.physics.state import AIR, FLUID, WATER
 
 ALL_PAIRS_MAX = 4096   # N^2 distances: 16.8 M pairs, ~130 MB of float64 at most
 

@@ -25,7 +25,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Optional
 
-from sph2p_jax import config as config_mod
+from sph2p_jax.io import config as config_mod
 
 Vector = tuple[float, ...]
 

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from sph2p_jax import choices, kernel
+from sph2p_jax.physics import choices, kernel
 
 MODES = choices.SHIFTING
 FREE_SURFACE_DIV_R = {2: 1.5, 3: 2.75}
