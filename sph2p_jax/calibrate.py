@@ -39,11 +39,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sph2p_jax.numerics import driver, health, integrator, neighbours
-from sph2p_jax.measure import probes
-from sph2p_jax.io import data as data_mod
-from sph2p_jax.io import scene as scene_mod, spec as spec_mod
 from sph2p_jax.api import make_search
+from sph2p_jax.io import data as data_mod, scene as scene_mod, spec as spec_mod
+from sph2p_jax.measure import probes
+from sph2p_jax.numerics import driver, health, integrator
 
 PARAMS = ("gas_alpha", "delta")
 
@@ -80,8 +79,7 @@ class Problem:
     self._recent = []      # (physical values, result) of the last evaluations
     self.set_reference(t_ref, p_ref, window)
     self.capacity = capacity
-    self.nbrs = self.search.allocate(self.sc.state.position,
-                                     extra_capacity=self._extra(capacity))
+    self.nbrs = self.search.allocate_for_rollout(self.sc.state.position, capacity)
     self.steps_per_interval = self._estimate_steps()
     self._value_and_grad = None
 
@@ -117,11 +115,6 @@ class Problem:
   def _reference(self):
     dtype = self.sc.physics.delta.dtype
     return jnp.asarray(self.t_ref, dtype), jnp.asarray(self.p_ref, dtype)
-
-  def _extra(self, mult):
-    n = self.sc.state.n
-    return max(int(math.ceil((mult - 1.0) * neighbours.pair_count(
-        self.search.allocate(self.sc.state.position)) / n)) + 1, 1)
 
   def _estimate_steps(self) -> int:
     """Steps per output interval: a forward run's largest count, with 25% to spare."""
@@ -257,8 +250,7 @@ class Problem:
       overflow, cause, t_final = aux
       if bool(overflow):
         self.capacity *= 1.5
-        self.nbrs = self.search.allocate(self.sc.state.position,
-                                         extra_capacity=self._extra(self.capacity))
+        self.nbrs = self.search.allocate_for_rollout(self.sc.state.position, self.capacity)
         self._value_and_grad = None
         return None, "the neighbour list overflowed"
       if int(cause):

@@ -146,6 +146,23 @@ def test_a_grown_list_has_the_room_it_asks_for(fmt):
         plain, st.position, 0.06)
 
 
+@pytest.mark.parametrize("fmt", ["dense", "ordered_sparse", "sparse"])
+def test_a_rollout_list_has_room_by_the_mean_pairs(fmt):
+  """allocate_for_rollout(x, c): each particle ceil((c - 1) x mean stored pairs) + 1 more
+  room than a plain allocation (per dense row; x N in a sparse buffer), the same pairs."""
+  st = random_cloud(n=400, seed=5, boundary=False)
+  s = _search(st, 0.03, 0.006, fmt=fmt)
+  plain = s.allocate(st.position)
+  mean = neighbours.pair_count(plain) / st.n
+  for c in (1.0, 1.5, 2.25):
+    roomy = s.allocate_for_rollout(st.position, c)
+    extra = int(np.ceil((c - 1.0) * mean)) + 1
+    w0, w = plain.idx.shape[-1], roomy.idx.shape[-1]
+    assert w == w0 + (extra if fmt == "dense" else extra * st.n), (fmt, c, w0, w)
+    assert neighbours.pair_set(roomy, st.position, 0.06) == neighbours.pair_set(
+        plain, st.position, 0.06)
+
+
 def test_driver_recovers_from_overflow_mid_run():
   """simulate() reallocates and redoes the chunk: same result as a generous list."""
   from sph2p_jax.numerics import driver, health

@@ -61,8 +61,7 @@ class NeighbourSearch:
     """A new list for ``position`` with ``growth`` times the room of a plain allocation
     (which already holds capacity_multiplier times the fullest row, or times the pairs):
     a dense list's rows, or a sparse list's pair buffer, that much longer. The retry
-    after an overflow (driver.Runner.run_chunk; calibrate.Problem still sizes its list
-    its own way, for a whole rollout from the initial state). Not jittable."""
+    after an overflow (driver.Runner.run_chunk). Not jittable."""
     nbrs = self.allocate(position)
     if growth <= 1.0:
       return nbrs
@@ -71,6 +70,19 @@ class NeighbourSearch:
     n = max(nbrs.reference_position.shape[0], 1)
     per_particle = width if self.format == "dense" else width / n
     return self.allocate(position, extra_capacity=int(math.ceil((growth - 1.0) * per_particle)))
+
+  def allocate_for_rollout(self, position, capacity: float):
+    """A list with room for a whole rollout from ``position``, as a differentiated
+    rollout needs (it cannot reallocate inside the gradient; calibrate.Problem, which
+    grows ``capacity`` 1.5x and starts again if the rollout overflows): each particle
+    (capacity - 1) times the mean stored pairs a particle, plus one, more than a plain
+    allocation (dense: rows that much wider; sparse: N times as many more pairs): the
+    calibration's rule since it was written. ``allocate_grown``'s rule (the row width
+    times the factor) would widen its rows (about 86 -> 92 slots at dp 0.02), which the
+    gradient's cost was not measured at. Not jittable."""
+    n = max(int(position.shape[0]), 1)
+    extra = int(math.ceil((capacity - 1.0) * pair_count(self.allocate(position)) / n)) + 1
+    return self.allocate(position, extra_capacity=max(extra, 1))
 
   def update(self, position, nbrs):
     """The list for ``position``, rebuilt only if needed (jittable)."""
