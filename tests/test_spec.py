@@ -21,7 +21,7 @@ def test_sections_and_fields_are_the_schema():
   """Every scene key is a field of its section's class, in the schema's order, and
   nothing else is: a key added to the schema without a field (or the reverse) fails."""
   assert list(spec.SECTIONS) == list(config.SCHEMA)
-  assert [f.name for f in dataclasses.fields(spec.RunSpec)] == list(config.SCHEMA)
+  assert [f.name for f in dataclasses.fields(spec.RunSpec)] == list(config.SCHEMA) + ["source"]
   for section, cls in spec.SECTIONS.items():
     assert [f.name for f in dataclasses.fields(cls)] == list(config.SCHEMA[section]), section
     for key, k in config.SCHEMA[section].items():
@@ -76,6 +76,11 @@ def test_with_overrides_validates():
   finer = s.with_overrides(["scene.dp=0.02", "physics.delta=0.05"])
   assert (finer.scene.dp, finer.physics.delta) == (0.02, 0.05)
   assert (s.scene.dp, s.physics.delta) == (0.04, 0.1)
+  # the defaults that follow other keys follow the overrides (laid over the scene as given)
+  assert s.with_overrides(["physics.visc_alpha=0.05"]).physics.visc_alpha_air == 0.05
+  assert s.with_overrides(["scene.air=false"]).numerics.skin == 0.3
+  kept = spec.of(tiny_dam_break(0.1, physics={"visc_alpha_air": 0.01}))
+  assert kept.with_overrides(["physics.visc_alpha=0.05"]).physics.visc_alpha_air == 0.01
   with pytest.raises(config.ConfigError, match="scene.dpp: unknown key"):
     s.with_overrides(["scene.dpp=0.02"])
   with pytest.raises(config.ConfigError, match="physics.delta: must be at most 1"):

@@ -21,6 +21,7 @@ run's precision) and ``physics.c_air_ratio`` (set exactly when ``c_air_rule`` is
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 from dataclasses import dataclass
 from typing import Optional
@@ -166,7 +167,9 @@ ITEMS = {("scene", "water"): WaterBlock, ("probes", "pressure"): PressureProbe,
 
 @dataclass(frozen=True)
 class RunSpec:
-  """A validated scene, every default resolved: one field a section of the scene file."""
+  """A validated scene, every default resolved: one field a section of the scene file.
+  ``source`` is the scene as it was given (before its defaults were filled in), kept
+  for ``with_overrides``; it takes no part in comparing or hashing specs."""
   scene: SceneSpec
   walls: WallsSpec
   time: TimeSpec
@@ -175,6 +178,7 @@ class RunSpec:
   probes: ProbesSpec
   output: OutputSpec
   health: HealthSpec
+  source: dict = dataclasses.field(default=None, compare=False, hash=False, repr=False)
 
   def to_config(self) -> dict:
     """The TOML-shaped dict of this spec (lists for vectors, lists of tables)."""
@@ -185,8 +189,12 @@ class RunSpec:
     return config_mod.to_toml(self.to_config())
 
   def with_overrides(self, overrides) -> "RunSpec":
-    """This spec with ``--set``-style overrides (``["scene.dp=0.02", ...]``), validated."""
-    return of(config_mod.apply_overrides(self.to_config(), overrides))
+    """This spec with ``--set``-style overrides (``["scene.dp=0.02", ...]``), validated.
+    They are laid over the scene as it was given, so the defaults that follow other
+    keys follow the new values (``physics.visc_alpha=0.05`` moves an unset
+    visc_alpha_air with it; ``scene.air=false`` the skin)."""
+    base = self.source if self.source is not None else self.to_config()
+    return of(config_mod.apply_overrides(base, overrides))
 
 
 def _to_plain(value):
@@ -218,7 +226,8 @@ def of(cfg) -> RunSpec:
   if isinstance(cfg, RunSpec):
     return cfg
   valid = config_mod.validate(cfg)
-  return RunSpec(**{name: _section(name, valid[name]) for name in SECTIONS})
+  return RunSpec(**{name: _section(name, valid[name]) for name in SECTIONS},
+                 source=copy.deepcopy(cfg))
 
 
 def load(path, overrides=(), fragments=()) -> RunSpec:
