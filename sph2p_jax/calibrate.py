@@ -423,6 +423,7 @@ SETTLED_SPREAD = 0.05   # settled: the last three iterates within 5 % of their m
 FLAT_RTOL = 0.05        # flat: the loss range at most 5 % of the largest loss ...
 FLAT_ATOL = 1e-4        # ... or at most 1e-4 (an RMS misfit of 1 % of rho g H)
 FLAT_MIN_SPAN = 0.1     # flatness is judged over points spanning >= 10 % of a parameter
+SCALE_FLOOR = 0.1       # a parameter's scale, for spreads and spans: |value|, at least this
 
 
 @dataclasses.dataclass
@@ -568,12 +569,13 @@ def reliability(history, params, points=(), window: int = NOISE_WINDOW, tol: flo
     gradient's noise exceeds its systematic part. A smooth fit crossing its minimum has
     std > |mean| and sign changes too, and passes this test; not judged with fewer than
     three finite iterates or where the loss changed by less than 1e-6 of itself.
-  - settling: the spread (max - min) / |mean| of the last three iterates of finite loss
-    (a zoom's last three levels) of each parameter; settled when <= SETTLED_SPREAD, or
-    when the fit stopped at ``tol``.
+  - settling: the spread (max - min) / max(|mean|, SCALE_FLOOR) of the last three
+    iterates of finite loss (a zoom's last three levels) of each parameter; settled when
+    <= SETTLED_SPREAD, or when the fit stopped at ``tol`` (the floor: near a bound at 0
+    a spread relative to the mean is large by construction).
   - flatness: over every finite point (iterates and ``points``), flat when the loss range
     is <= max(FLAT_RTOL x the largest loss, FLAT_ATOL) while the points span at least
-    FLAT_MIN_SPAN of some parameter (of its largest |value|, at least 0.1); not judged
+    FLAT_MIN_SPAN of some parameter (of its largest |value|, at least SCALE_FLOOR); not judged
     when they span less.
   Returns a dict of those numbers, the criteria and ``warnings`` (sentences).
   """
@@ -581,7 +583,7 @@ def reliability(history, params, points=(), window: int = NOISE_WINDOW, tol: flo
   rows = [r for r in history if np.isfinite(r["loss"])
           and all(np.isfinite(r[f"grad_{n}"]) for n in params)]
   out = {"criteria": {"noise_window": window, "noise_ratio": NOISE_RATIO,
-                      "settled_spread": SETTLED_SPREAD,
+                      "settled_spread": SETTLED_SPREAD, "scale_floor": SCALE_FLOOR,
                       "flat_rtol": FLAT_RTOL, "flat_atol": FLAT_ATOL,
                       "flat_min_span": FLAT_MIN_SPAN},
          "gradient": {}, "consistency": None, "noisy": None, "iterates": {},
@@ -629,19 +631,20 @@ def reliability(history, params, points=(), window: int = NOISE_WINDOW, tol: flo
     out["settled"] = True
     for n in params:
       v = np.array([r[n] for r in tail])
-      spread = float(np.ptp(v) / max(abs(v.mean()), 1e-12))
+      spread = float(np.ptp(v) / max(abs(v.mean()), SCALE_FLOOR))
       out["iterates"][n] = {"last3": v.tolist(), "spread": spread}
       if spread > SETTLED_SPREAD and not stopped:
         out["settled"] = False
         warn(f"not settled: the last three iterates of {n} ({', '.join(f'{x:.4g}' for x in v)}) "
-             f"spread over {spread:.1%} of their mean (> {SETTLED_SPREAD:.0%})")
+             f"spread over {spread:.1%} of their mean (at least {SCALE_FLOOR:g}; "
+             f"> {SETTLED_SPREAD:.0%})")
   pts = [([r[n] for n in params], r["loss"]) for r in history if np.isfinite(r["loss"])]
   pts += [(list(np.atleast_1d(v)), float(l)) for v, l in points if np.isfinite(l)]
   if len(pts) >= 2:
     vals = np.array([v for v, _ in pts], float)
     loss = np.array([l for _, l in pts], float)
     spans = {n: [float(vals[:, j].min()), float(vals[:, j].max())] for j, n in enumerate(params)}
-    judged = any(np.ptp(vals[:, j]) >= FLAT_MIN_SPAN * max(np.abs(vals[:, j]).max(), 0.1)
+    judged = any(np.ptp(vals[:, j]) >= FLAT_MIN_SPAN * max(np.abs(vals[:, j]).max(), SCALE_FLOOR)
                  for j in range(len(params)))
     lrange = float(loss.max() - loss.min())
     flat = bool(judged and lrange <= max(FLAT_RTOL * loss.max(), FLAT_ATOL))

@@ -1,6 +1,7 @@
 """Gradients through the whole rollout, and a twin experiment that recovers gas_alpha."""
 import csv
 import json
+import math
 import os
 import subprocess
 import sys
@@ -378,6 +379,24 @@ def test_reliability_tells_a_noisy_gradient_from_a_smooth_one(tmp_path):
   rel = calibrate.reliability(history, ("gas_alpha", "delta"))
   assert rel["noisy"] is True and rel["consistency"]["ratio"] > 100
   assert rel["gradient"]["delta"]["sign_changes"] == 3 and rel["settled"] is False
+
+
+def test_settling_is_judged_against_the_scale_floor_near_a_bound():
+  """Iterates near the bound 0 spread over max(|mean|, SCALE_FLOOR): the Buchner zoom's
+  last gas_alpha levels (0, 0, 0.0094) spread 9.4 %, not 300 %, and stay unsettled; a
+  spread of 0.004 there is settled; away from the floor the mean counts."""
+  def rel(values):
+    history = [{"iter": i, "loss": 0.1 + 0.01 * i, "gas_alpha": v,
+                "grad_gas_alpha": math.nan} for i, v in enumerate(values)]
+    return calibrate.reliability(history, ("gas_alpha",), tol=0.0)
+  near = rel([0.0, 0.0, 0.0094])
+  assert near["iterates"]["gas_alpha"]["spread"] == pytest.approx(0.094)
+  assert near["settled"] is False
+  assert any("spread over 9.4% of their mean (at least 0.1" in w for w in near["warnings"])
+  assert rel([0.0, 0.002, 0.004])["settled"] is True
+  far = rel([0.5, 0.52, 0.54])                       # 0.04 / 0.52 = 7.7 %
+  assert far["iterates"]["gas_alpha"]["spread"] == pytest.approx(0.04 / 0.52)
+  assert far["settled"] is False
 
 
 def test_reliability_warns_of_a_flat_loss():
