@@ -81,6 +81,9 @@ def test_with_overrides_validates():
   assert s.with_overrides(["scene.air=false"]).numerics.skin == 0.3
   kept = spec.of(tiny_dam_break(0.1, physics={"visc_alpha_air": 0.01}))
   assert kept.with_overrides(["physics.visc_alpha=0.05"]).physics.visc_alpha_air == 0.01
+  from_file = spec.load(os.path.join(CONFIGS, SCENES[0]))            # as written, too
+  assert from_file.with_overrides(["scene.air=false"]).numerics.skin == 0.3
+  assert from_file == spec.of(config.load_scene(os.path.join(CONFIGS, SCENES[0])))
   with pytest.raises(config.ConfigError, match="scene.dpp: unknown key"):
     s.with_overrides(["scene.dpp=0.02"])
   with pytest.raises(config.ConfigError, match="physics.delta: must be at most 1"):

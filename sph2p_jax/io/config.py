@@ -510,13 +510,18 @@ def merge_fragment(raw: dict, fragment: dict, source: str = "fragment") -> dict:
   return out
 
 
-def load_scene(path, overrides=(), fragments=()) -> dict:
-  """Reads a scene file, lays the fragment files over it, then the overrides, and
-  validates; raises ConfigError."""
+def read_scene(path, overrides=(), fragments=()) -> dict:
+  """Reads a scene file and lays the fragment files over it, then the overrides: the
+  scene as given, not yet validated; raises ConfigError."""
   raw = read_toml(path)
   for frag in fragments or ():
     raw = merge_fragment(raw, read_toml(frag), os.fspath(frag))
-  return validate(apply_overrides(raw, overrides))
+  return apply_overrides(raw, overrides)
+
+
+def load_scene(path, overrides=(), fragments=()) -> dict:
+  """``read_scene``, validated; raises ConfigError."""
+  return validate(read_scene(path, overrides, fragments))
 
 
 def stored(raw: dict) -> dict:

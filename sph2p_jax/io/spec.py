@@ -168,8 +168,10 @@ ITEMS = {("scene", "water"): WaterBlock, ("probes", "pressure"): PressureProbe,
 @dataclass(frozen=True)
 class RunSpec:
   """A validated scene, every default resolved: one field a section of the scene file.
-  ``source`` is the scene as it was given (before its defaults were filled in), kept
-  for ``with_overrides``; it takes no part in comparing or hashing specs."""
+  ``source`` is the scene as ``of`` was given it, kept for ``with_overrides``; it takes
+  no part in comparing or hashing specs. (From ``load`` or a raw dict it is the scene
+  as written; from a validated dict, such as ``config.load_scene``'s, its filled-in
+  defaults count as given.)"""
   scene: SceneSpec
   walls: WallsSpec
   time: TimeSpec
@@ -231,8 +233,8 @@ def of(cfg) -> RunSpec:
 
 
 def load(path, overrides=(), fragments=()) -> RunSpec:
-  """``config.load_scene`` as a spec."""
-  return of(config_mod.load_scene(path, overrides, fragments))
+  """``config.load_scene`` as a spec (kept as written, for ``with_overrides``)."""
+  return of(config_mod.read_scene(path, overrides, fragments))
 
 
 def load_stored(path, overrides=()) -> RunSpec:
