@@ -1,10 +1,11 @@
 """One run of a scene to its directory: the work behind `python -m sph2p_jax run`.
 
-``run(spec, DIR)`` starts a run (a spec.RunSpec, or a config dict); ``resume(DIR)`` continues one from DIR/checkpoint.h5
-(checkpoint.py) with DIR/config.toml: probes.csv and the snapshot files are cut back to
-the checkpoint's instant and continued (output.RunWriter), summary.json rewritten. A
-checkpoint is written every output.checkpoint_every simulated seconds, and in any case
-at the end, on Ctrl-C and on failure (then: the last output instant reached, healthy).
+``run(spec, DIR)`` starts a run (a spec.RunSpec, or a config dict); ``resume(DIR)``
+continues one from DIR/checkpoint.h5 (checkpoint.py) with DIR/config.toml: probes.csv
+and the snapshot files are cut back to the checkpoint's instant and continued
+(output.RunWriter), summary.json rewritten. A checkpoint is written every
+output.checkpoint_every simulated seconds, and in any case at the end, on Ctrl-C and on
+failure (then: the last output instant reached, healthy).
 See docs/robustness.md.
 """
 from __future__ import annotations
