@@ -227,11 +227,16 @@ class _Run:
       summary["checkpoint"] = {"file": checkpoint.NAME, "next_output": self.saved_k}
     if self.prior["resumes"]:
       summary["resumed_from_t"] = self.prior["resumes"]
-    pname, gauges = metrics.zhou_gauges(self.spec)
-    series = self.writer.series()
-    times = series.pop("t")
-    if len(times) >= 2 and (pname or gauges):
-      summary["zhou"] = metrics.scene_zhou_metrics(self.spec, times, series)
+    try:         # the run's own counters are written whatever the metrics meet
+      pname, gauges = metrics.zhou_gauges(self.spec)
+      series = self.writer.series()
+      times = series.pop("t")
+      if len(times) >= 2 and (pname or gauges):
+        summary["zhou"] = metrics.scene_zhou_metrics(self.spec, times, series)
+    except Exception as err:  # noqa: BLE001 - `python -m sph2p_jax metrics DIR` redoes them
+      summary["metrics_error"] = f"{type(err).__name__}: {' '.join(str(err).split())}"
+      print(f"warning: the Zhou metrics of {self.dir} failed ({summary['metrics_error']}); "
+            f"the run's files and summary are written", file=sys.stderr)
     output.write_summary(self.dir, summary)
     return summary
 

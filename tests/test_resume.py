@@ -393,6 +393,28 @@ def test_sigterm_ends_the_run_like_ctrl_c(tmp_path, monkeypatch, capsys):
   assert checkpoint.load(checkpoint.path_in(d))["next_output"] == 1
 
 
+def test_a_failure_of_the_metrics_loses_nothing(tmp_path, monkeypatch, capsys):
+  """The Zhou metrics run after the last checkpoint: if they raise (a shipped data file
+  gone from a broken install, as happened to a run whose package moved under it), the
+  run still ends "completed" with its counters in summary.json, the reason named."""
+  from sph2p_jax import run as run_mod
+  from sph2p_jax.io import data as data_mod
+
+  def broken(*args, **kw):
+    raise data_mod.DataError("shipped data file x.csv is missing from the installed "
+                             "package: reinstall sph2p_jax")
+  monkeypatch.setattr(run_mod.metrics, "zhou_gauges", lambda spec: ("P", {}))
+  monkeypatch.setattr(run_mod.metrics, "scene_zhou_metrics", broken)
+  d = str(tmp_path / "run")
+  summary = run.run(_cfg("time.t_end=0.01"), d, progress=False)
+  on_disk = json.loads(open(os.path.join(d, "summary.json")).read())
+  assert summary["status"] == on_disk["status"] == "completed"
+  assert on_disk["steps"] > 0 and "zhou" not in on_disk
+  assert on_disk["metrics_error"].startswith("DataError: shipped data file x.csv")
+  assert "the Zhou metrics of" in capsys.readouterr().err
+  assert checkpoint.load(os.path.join(d, "checkpoint.h5"))["time"] == pytest.approx(0.01)
+
+
 def test_force_removes_the_old_checkpoint(tmp_path, monkeypatch):
   """A new run over an old one (--force) must not leave the old run's checkpoint."""
   d = tmp_path / "run"
