@@ -80,12 +80,20 @@ def test_two_phase_tank_at_rest(model):
   assert inside
 
 
+# The 3-D code path (kernel normalisation, walls, cell list in 3-D) at h = 1.5 dp with 3
+# wall layers: 2,616 particles, 2.4x fewer pairs a particle than at the default 2 dp with
+# 4 layers (3,968 particles; 2.5x the time: 32 against 13 s alone). Measured 2026-12-18
+# after 0.3 s: h = 1.5 dp mean error 1.2 %, 95th percentile 1.7 %, largest speed 0.006
+# sqrt(gH); h = 2 dp 2.4 % / 3.8 % / 0.019. The default h in 3-D: test_kernel.py (the
+# normalisation) and the 2-D tanks above (the same dim-generic code).
 def test_three_d_box_at_rest():
-  sc, sol, depth = _settle(air=False, dim=3, t_end=0.3, dp=0.025)
+  sc, sol, depth = _settle(air=False, dim=3, t_end=0.3, dp=0.025, h_factor=1.5,
+                           boundary_layers=3)
+  assert sc.state.dim == 3 and sc.state.n == 2616
   err, vmax, inside = _check(sc, sol, depth, 0.025, tol=0.05)
-  assert vmax < 0.02
+  assert vmax < 0.012
   assert inside
-  assert err.mean() < 0.05
+  assert err.mean() < 0.025 and np.percentile(err, 95) < 0.035
 
 
 def test_paper_h_factor_biases_pressure_by_lattice_normalisation():
