@@ -310,7 +310,7 @@ def test_metrics_row_of_a_run_that_reads_the_experiment(tmp_path, capsys):
   assert 0.25 < float(vs_p) < 0.4
   assert all(float(v) < 0.02 for v in low.rstrip(")").split(" / "))
   # no snapshots (entrapped air, the air's Mach number, the highest water), no summary
-  assert len(cells) == len(metrics.TABLE_COLUMNS) and cells[11:] == ["-"] * 4
+  assert len(cells) == len(metrics.TABLE_COLUMNS) and cells[11:] == ["-"] * 5
   assert cli.main(["metrics", str(tmp_path / "missing")]) == 2
 
 
@@ -334,3 +334,5 @@ def test_metrics_of_the_run_read_its_snapshots(run_dir):
   assert 0.0 < m["air_mach_max"] < 0.05 and 0.0 < m["air_density_change_max"] < 0.01
   assert m["highest_water_m"] == pytest.approx(0.6 - 0.03, abs=0.01)
   assert m["entrapped_air_max_m2"] == 0.0 and m["tank_height_m"] == 1.0
+  # nothing has reached a wall's first layer yet (the lattice sits dp / 2 inside)
+  assert 0.0 <= m["into_walls_max_dp"] < 0.5 and m["into_walls_past_first_layer_max"] == 0

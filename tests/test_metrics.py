@@ -143,3 +143,29 @@ def test_highest_water_is_the_top_water_particle_not_air_nor_wall():
           "position": np.array([[0.1, 0.3], [2.0, 0.87], [1.0, 0.95], [0.0, 1.01]])}
   assert metrics.highest_water(snap) == pytest.approx(0.87)
   assert metrics.highest_water(dict(snap, phase=np.array([AIR] * 4))) is None
+
+
+def test_into_walls_measures_how_far_fluid_has_gone_past_the_tank_faces():
+  """A 1 m x 0.5 m tank at dp 0.1: a lattice at rest (half a spacing inside) reads (0, 0);
+  particles moved past the right wall by 0.07 m and into the lid by 0.03 m read the
+  deepest, 0.07 m, and one past dp / 2; without a lid the top does not count; wall
+  particles never count, nor an empty snapshot."""
+  from sph2p_jax.physics.state import BOUNDARY
+  xs, ys = np.meshgrid(np.arange(10) * 0.1 + 0.05, np.arange(5) * 0.1 + 0.05)
+  pos = np.stack([xs.ravel(), ys.ravel()], 1)
+  kind = np.zeros(len(pos), np.int8)
+  walls = np.array([[-0.05, 0.2], [1.05, 0.2], [0.5, 0.55], [0.5, -0.35]])
+  snap = {"position": np.concatenate([pos, walls]), "kind": np.concatenate(
+      [kind, np.full(4, BOUNDARY, np.int8)]), "phase": np.zeros(len(pos) + 4, np.int8)}
+  assert metrics.into_walls(snap, [1.0, 0.5], 0.1) == (0.0, 0)
+  moved = dict(snap, position=snap["position"].copy())
+  moved["position"][9] = [1.07, 0.05]        # past the right wall, beyond dp / 2
+  moved["position"][45] = [0.55, 0.53]      # into the lid, short of dp / 2
+  depth, past = metrics.into_walls(moved, [1.0, 0.5], 0.1)
+  assert depth == pytest.approx(0.07) and past == 1
+  assert metrics.into_walls(moved, [1.0, 0.5], 0.1, lid=False)[0] == pytest.approx(0.07)
+  moved["position"][9] = [0.95, 0.05]
+  assert metrics.into_walls(moved, [1.0, 0.5], 0.1)[0] == pytest.approx(0.03)
+  assert metrics.into_walls(moved, [1.0, 0.5], 0.1, lid=False) == (0.0, 0)
+  empty = {"position": walls, "kind": np.full(4, BOUNDARY, np.int8), "phase": np.zeros(4)}
+  assert metrics.into_walls(empty, [1.0, 0.5], 0.1) == (None, None)

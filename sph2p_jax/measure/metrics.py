@@ -197,6 +197,7 @@ TABLE_COLUMNS = ("run", "impact t*", "1st peak p* (t*)", "plateau p*", "2nd peak
                  "RMSE S1 [m]", "vs SPH H/400: P (6 / 30 / 60 mm)",
                  "max entrapped air [m^2] (t)", "air: max Mach, max density change",
                  "highest water [m] (t)",
+                 "fluid into the walls [dp] (t), past the first layer",
                  "wall s / sim s")
 
 
@@ -231,19 +232,29 @@ def run_metrics(run_dir: str) -> dict:
   if sc.air:
     from sph2p_jax.io.scene import physics_of
     physics = physics_of(spec)
+  from sph2p_jax.io.scene import built_tank
+  built = built_tank(sc.tank, sc.dp)
+  deep, past = (None, None), None
   for _, path in output.snapshot_files(run_dir):
     snap = output.read_snapshot(path)
     y = highest_water(snap, up=sc.up)
     if y is not None and (top[0] is None or y > top[0]):
       top = (y, snap["time"])
-    if physics is None:
-      continue
-    a = mixing.entrapped_air_area(snap["position"], snap["phase"], snap["kind"], sc.dp)
-    if area[0] is None or a > area[0]:
-      area = (a, snap["time"])
-    for key, value in air_compression(snap, physics).items():
-      if value is not None and (air[key] is None or value > air[key]):
-        air[key] = value
+    if physics is not None:
+      a = mixing.entrapped_air_area(snap["position"], snap["phase"], snap["kind"], sc.dp)
+      if area[0] is None or a > area[0]:
+        area = (a, snap["time"])
+      for key, value in air_compression(snap, physics).items():
+        if value is not None and (air[key] is None or value > air[key]):
+          air[key] = value
+    d, n = into_walls(snap, built, sc.dp, sc.lid, up=sc.up)
+    if d is not None and (deep[0] is None or d > deep[0]):
+      deep = (d, snap["time"])
+    if n is not None:
+      past = max(past or 0, n)
+  out["into_walls_max_dp"] = None if deep[0] is None else deep[0] / sc.dp
+  out["into_walls_max_t_s"] = deep[1]
+  out["into_walls_past_first_layer_max"] = past
   out["entrapped_air_max_m2"], out["entrapped_air_max_t_s"] = area
   out["highest_water_m"], out["highest_water_t_s"] = top
   out["tank_height_m"] = sc.tank[-1]
@@ -266,6 +277,25 @@ def highest_water(snap: dict, up: int = -1) -> float | None:
   if not water.any():
     return None
   return float(np.asarray(snap["position"], float)[water, up].max())
+
+
+def into_walls(snap: dict, tank, dp: float, lid: bool = True, up: int = -1):
+  """How far the fluid of a snapshot has gone into the walls: (the largest distance [m]
+  of a fluid particle beyond the tank's inner faces, floored at 0; how many fluid
+  particles lie more than dp / 2 beyond them, among the first layer of wall particles or
+  deeper), (None, None) without fluid. ``tank`` is the tank as built (scene.built_tank);
+  the top counts only with a lid. At rest the lattice sits dp / 2 inside: (0, 0)."""
+  fluid = np.asarray(snap["kind"]) == FLUID
+  if not fluid.any():
+    return None, None
+  x = np.asarray(snap["position"], float)[fluid]
+  tank = np.asarray(tank, float)
+  dim = x.shape[1]
+  up = up % dim
+  beyond = [-x[:, i] for i in range(dim)]
+  beyond += [x[:, i] - tank[i] for i in range(dim) if i != up or lid]
+  depth = np.max(np.stack(beyond), axis=0)
+  return float(max(depth.max(), 0.0)), int(np.sum(depth > 0.5 * dp))
 
 
 def air_compression(snap: dict, physics) -> dict:
@@ -311,4 +341,7 @@ def run_table_row(run_dir: str) -> list[str]:
           "-" if m["air_mach_max"] is None
           else f"{m['air_mach_max']:.2f}, {m['air_density_change_max']:.3f}",
           "-" if m["highest_water_m"] is None
-          else f"{m['highest_water_m']:.2f} ({m['highest_water_t_s']:.2f} s)", cost]
+          else f"{m['highest_water_m']:.2f} ({m['highest_water_t_s']:.2f} s)",
+          "-" if m["into_walls_max_dp"] is None
+          else f"{m['into_walls_max_dp']:.2f} ({m['into_walls_max_t_s']:.2f} s), "
+               f"{m['into_walls_past_first_layer_max']}", cost]
