@@ -229,10 +229,9 @@ def run_metrics(run_dir: str) -> dict:
   area, top = (None, None), (None, None)
   air = {"mach": None, "density_change": None}
   physics = None
+  from sph2p_jax.io.scene import built_tank, physics_of
   if sc.air:
-    from sph2p_jax.io.scene import physics_of
     physics = physics_of(spec)
-  from sph2p_jax.io.scene import built_tank
   built = built_tank(sc.tank, sc.dp)
   deep, past = (None, None), None
   for _, path in output.snapshot_files(run_dir):
@@ -248,9 +247,9 @@ def run_metrics(run_dir: str) -> dict:
         if value is not None and (air[key] is None or value > air[key]):
           air[key] = value
     d, n = into_walls(snap, built, sc.dp, sc.lid, up=sc.up)
-    if d is not None and (deep[0] is None or d > deep[0]):
-      deep = (d, snap["time"])
-    if n is not None:
+    if d is not None:
+      if deep[0] is None or d > deep[0]:
+        deep = (d, snap["time"])
       past = max(past or 0, n)
   out["into_walls_max_dp"] = None if deep[0] is None else deep[0] / sc.dp
   out["into_walls_max_t_s"] = deep[1]
