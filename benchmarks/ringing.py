@@ -7,7 +7,7 @@ at P060 and the frequency of the largest peak of its spectrum (Hann window, abov
 before (1.0-1.42 s) and after (1.43 s to the end) the plunging wave's return; the RMSE of
 p* against Buchner's P1 over t* in [2.2, 5.8] and [5.8, 7], raw and after a moving mean
 of 0.05 s (which removes what rings above about 20 Hz); and, from 1.35 s on, the gauge
-pressure p* of the entrapped air (the air of ``mixing.entrapped_air_area``: water above
+pressure p* of the entrapped air (``mixing.entrapped_air``: water above
 and below it in its column), mean and largest, per snapshot, against the ambient air
 (the median over the air above 0.9 m). docs/validation.md, "What rings at P after t* 5.8",
 reads it.
@@ -23,8 +23,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
 from sph2p_jax.io import data, output, spec as spec_mod  # noqa: E402
-from sph2p_jax.measure import metrics  # noqa: E402
-from sph2p_jax.physics.state import AIR, FLUID, WATER  # noqa: E402
+from sph2p_jax.measure import metrics, mixing  # noqa: E402
+from sph2p_jax.physics.state import AIR, FLUID  # noqa: E402
 
 SCALE = data.RHO_WATER * data.G * data.H_COLUMN          # p* = p / SCALE
 RETURN_S = 1.43                                           # the plunging wave's return at P
@@ -48,18 +48,9 @@ def moving_mean(p, n):
 def entrapped_air_pressure(snap, dp, ambient_above=0.9):
   """(mean, largest) gauge p* of the entrapped air of a snapshot, (nan, nan) if none."""
   x, p = np.asarray(snap["position"], float), np.asarray(snap["pressure"], float)
-  fluid = np.asarray(snap["kind"]) == FLUID
-  air, water = fluid & (np.asarray(snap["phase"]) == AIR), fluid & (np.asarray(snap["phase"]) == WATER)
-  col = np.floor(x[:, 0] / (2 * dp)).astype(int)
-  inside = np.zeros(len(x), bool)
-  for c in np.unique(col[air]):
-    yw = np.sort(x[(col == c) & water, 1])
-    if yw.size < 6:
-      continue
-    ia = np.nonzero((col == c) & air)[0]
-    below = np.searchsorted(yw, x[ia, 1])
-    inside[ia[(below >= 3) & (yw.size - below >= 3)]] = True
-  top = air & (x[:, 1] > ambient_above)
+  inside = mixing.entrapped_air(snap["position"], snap["phase"], snap["kind"], dp)
+  air = (np.asarray(snap["kind"]) == FLUID) & (np.asarray(snap["phase"]) == AIR)
+  top = air & (x[:, -1] > ambient_above)
   amb = float(np.median(p[top])) if top.any() else 0.0
   if not inside.any():
     return float("nan"), float("nan")

@@ -1,4 +1,5 @@
-"""mixing.py: the entrapped-air area on a built configuration with a known pocket."""
+"""mixing.py: the entrapped air (its particles and area) on a built configuration with a
+known pocket."""
 import numpy as np
 import pytest
 
@@ -35,3 +36,12 @@ def test_pocket_area_is_counted_and_free_air_is_not():
 def test_spray_above_free_air_does_not_make_it_entrapped():
   assert entrapped_air_area(*_box(pocket=False, spray=True)) == 0.0
   assert entrapped_air_area(*_box(spray=True)) == pytest.approx(0.12 * 0.12, rel=1e-9)
+
+
+def test_entrapped_air_marks_the_pocket_particles_themselves():
+  from sph2p_jax.measure.mixing import entrapped_air
+  pos, phase, kind, dp = _box()
+  inside = entrapped_air(pos, phase, kind, dp)
+  pocket = (np.abs(pos[:, 0] - 0.2) < 0.06) & (np.abs(pos[:, 1] - 0.2) < 0.06) & (kind == FLUID)
+  np.testing.assert_array_equal(inside, pocket)       # the 36 pocket particles, no other
+  assert inside.sum() == 36

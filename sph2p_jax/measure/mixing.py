@@ -124,15 +124,14 @@ def mixing_index_of(state, physics, search=None) -> MixingIndex:
   return _mixing_listed(state, physics, nbrs.idx, layout=search.format)
 
 
-def entrapped_air_area(position, phase, kind, dp: float, up: int = -1,
-                       min_water: int = 3) -> float:
-  """The area (2-D, m^2; volume in 3-D) of air enclosed by water from above and below.
+def entrapped_air(position, phase, kind, dp: float, up: int = -1,
+                  min_water: int = 3) -> np.ndarray:
+  """[N] bool: the air particles enclosed by water from above and below.
 
   An air particle counts when, in its column of width 2 dp along the other axes, at
   least ``min_water`` water particles lie above it and as many below it: the pocket under
   a plunging wave. Air above the free surface, between water and the lid, or under a
-  few drops of spray does not count. Host side (NumPy), on a snapshot; each particle
-  stands for dp^d.
+  few drops of spray does not count. Host side (NumPy), on a snapshot.
   """
   x = np.asarray(position, float)
   fluid = np.asarray(kind) == FLUID
@@ -145,13 +144,21 @@ def entrapped_air_area(position, phase, kind, dp: float, up: int = -1,
   col = np.floor(x[:, lateral] / (2.0 * dp)).astype(np.int64)
   _, column = np.unique(col, axis=0, return_inverse=True)
   column = column.ravel()
-  count = 0
+  inside = np.zeros(len(x), bool)
   for c in np.unique(column[air]):
     in_col = column == c
     y_water = np.sort(x[in_col & water, up])
     if y_water.size < 2 * min_water:
       continue
-    y_air = x[in_col & air, up]
-    below = np.searchsorted(y_water, y_air)
-    count += int(np.sum((below >= min_water) & (y_water.size - below >= min_water)))
-  return count * dp ** dim
+    ia = np.nonzero(in_col & air)[0]
+    below = np.searchsorted(y_water, x[ia, up])
+    inside[ia[(below >= min_water) & (y_water.size - below >= min_water)]] = True
+  return inside
+
+
+def entrapped_air_area(position, phase, kind, dp: float, up: int = -1,
+                       min_water: int = 3) -> float:
+  """The area (2-D, m^2; volume in 3-D) of air enclosed by water from above and below
+  (``entrapped_air``); each particle stands for dp^d."""
+  inside = entrapped_air(position, phase, kind, dp, up, min_water)
+  return int(inside.sum()) * dp ** np.asarray(position).shape[1]
