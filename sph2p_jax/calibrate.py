@@ -117,7 +117,8 @@ class Problem:
     return jnp.asarray(self.t_ref, dtype), jnp.asarray(self.p_ref, dtype)
 
   def _estimate_steps(self) -> int:
-    """Steps per output interval: a forward run's largest count, with 25% to spare."""
+    """Steps per output interval: a forward run's largest count, with 25% to spare.
+    Raises health.SimulationUnstable where the scene as given (the fit's start) fails."""
     counts = []
     runner = driver.Runner(self.sc.physics, self.search, self.sc.limits, 16)
     st, nb = self.sc.state, runner.allocate(self.sc.state)
@@ -126,9 +127,8 @@ class Problem:
       s0 = int(st.step)
       st, nb, hl = runner.advance_to(st, nb, hl, float(t))
       if int(hl.cause):
-        raise health.SimulationUnstable({"time": float(hl.bad_time), "step": int(hl.bad_step),
-                                         "cause": health.describe(int(hl.cause)),
-                                         "particles": [], "cause_bits": int(hl.cause)})
+        raise health.SimulationUnstable(
+            driver.diagnostic(st, hl, self.sc.limits, self.sc.physics))
       counts.append(int(st.step) - s0)
     return int(math.ceil(1.25 * max(counts))) + 2
 
@@ -256,7 +256,9 @@ class Problem:
       if int(cause):
         raise health.SimulationUnstable({"time": float(t_final), "step": -1,
                                          "cause": health.describe(int(cause)),
-                                         "particles": [], "cause_bits": int(cause)})
+                                         "particles": [], "cause_bits": int(cause),
+                                         "advice": health.advice(int(cause),
+                                                                 self.physics_for(theta))})
       if float(t_final) < self.times[-1] * (1 - 1e-6):
         self.steps_per_interval = int(self.steps_per_interval * 1.5) + 1
         self._value_and_grad = None

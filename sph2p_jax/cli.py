@@ -260,6 +260,12 @@ def calibrate_main(argv=None) -> int:
     problem = Problem(spec, args.probe, t_ref, p_ref, window, params)
   except (config_mod.ConfigError, data_mod.DataError, ValueError) as err:
     return _error(str(err))
+  except health.SimulationUnstable as err:
+    print(f"unstable: the scene as given, the fit's start, fails in the forward run that "
+          f"sizes the calibration's steps: {err}; start from values at which `python -m "
+          f"sph2p_jax run {' '.join([args.scene] + [f'--set {kv}' for kv in args.set])}` "
+          "completes", file=sys.stderr)
+    return 3
   os.makedirs(args.out, exist_ok=True)
   start = {n: getattr(spec.physics, n) for n in params}
   if "gas_alpha" in start and start["gas_alpha"] <= 0:

@@ -533,6 +533,25 @@ def test_two_parameter_zoom_sweeps_one_axis_after_the_other(delta0):
                          landscape=(cand, bowl.landscape(cand)[0]), widths={"eta": 0.1})
 
 
+def test_cli_says_what_to_change_when_the_start_is_unstable(tmp_path, capsys):
+  """A start the scene cannot run (delta 0.3 with Verlet every 40 steps: docs/stability.md)
+  stops before anything is written, with exit 3 and the limit it passed, not a traceback."""
+  raw = tiny_dam_break(0.03, scene={"dp": 0.02}, physics={"delta": 0.3, "gas_alpha": 0.3})
+  scene = tmp_path / "high_delta.toml"
+  scene.write_text(config.to_toml(config.validate(raw)))
+  data = tmp_path / "p.csv"
+  data.write_text("t,P\n0.01,10\n0.02,20\n0.03,15\n")
+  out = tmp_path / "fit"
+  rc = cli.calibrate_main([str(scene), "--data", str(data), "--params", "gas_alpha,delta",
+                           "--landscape", "0.1,0.3", "--refine", "zoom", "--out", str(out),
+                           "--set", "time.t_end=0.03"])
+  err = capsys.readouterr().err
+  assert rc == 3 and "Traceback" not in err and not out.exists()
+  assert err.startswith("unstable: the scene as given, the fit's start, fails") and "density" in err
+  assert "physics.delta = 0.3 is above 0.1" in err and "time.verlet_steps = 10" in err
+  assert err.rstrip().endswith(f"run {scene} --set time.t_end=0.03` completes")
+
+
 def test_cli_zoom_refines_the_landscape_and_writes_the_same_report(twin_data, tmp_path, capsys):
   from sph2p_jax.io import config as config_mod
   scene, data = _cli_files(twin_data, tmp_path)

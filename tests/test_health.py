@@ -23,7 +23,7 @@ from sph2p_jax.physics.state import AIR, FLUID, WATER
 from helpers import tiny_dam_break
 
 RAW = tiny_dam_break(0.02, every=0.0005, snapshot_every=0.001)
-DIAGNOSTIC_KEYS = {"time", "step", "cause", "cause_bits", "particles"}
+DIAGNOSTIC_KEYS = {"time", "step", "cause", "cause_bits", "particles", "advice"}
 
 
 def _cfg(**overrides):
@@ -79,6 +79,27 @@ def test_cfl_3_stops_with_a_named_cause_via_api():
   assert all(t < d["time"] + 1e-9 for t, _ in rows)
 
 
+def test_advice_names_the_measured_limit_that_was_passed():
+  """A failed run says which measured limit of docs/stability.md it passed and what to set;
+  inside the limits (the float32 defaults 0.1 and 0.2 included) it says nothing."""
+  ph = api.build(_cfg()).physics                     # delta 0.1, cfl 0.2, Verlet every 40
+  assert float(ph.delta) != 0.1 and ph.delta.dtype == jnp.float32
+  for bits in (health.DENSITY, health.OUTSIDE, health.NONFINITE | health.DENSITY):
+    assert health.advice(bits, ph) == []
+  high = ph.replace(delta=jnp.float32(0.15))
+  (line,) = health.advice(health.DENSITY, high)
+  assert line.startswith("physics.delta = 0.15 is above 0.1") and "time.verlet_steps = 10" in line
+  assert 'time.scheme = "symplectic"' in line and "every 40 Verlet steps" in line
+  assert health.advice(health.OUTSIDE, high) == []          # not the diffusion's failure
+  assert health.advice(health.DENSITY, high.replace(verlet_steps=10)) == []
+  assert health.advice(health.DENSITY, high.replace(scheme="symplectic")) == []
+  assert health.advice(0, high) == []
+  fast = ph.replace(cfl=jnp.float32(0.3))
+  (line,) = health.advice(health.OUTSIDE, fast)
+  assert line.startswith("time.cfl = 0.3 is above 0.2") and line.endswith("lower time.cfl")
+  assert len(health.advice(health.DENSITY, fast.replace(delta=jnp.float32(0.15)))) == 2
+
+
 def test_cfl_3_via_cli_exits_3_with_one_line_and_readable_outputs(tmp_path, capsys):
   scene_file = tmp_path / "cfl3.toml"
   scene_file.write_text(config.to_toml(_cfg(time__cfl=3.0)))
@@ -92,6 +113,7 @@ def test_cfl_3_via_cli_exits_3_with_one_line_and_readable_outputs(tmp_path, caps
   assert lines[0].startswith("unstable: simulation unstable at t = ")
   assert "(step " in lines[0] and "particles [" in lines[0]
   assert lines[0].endswith(f"outputs up to then are in {out}")
+  assert "; time.cfl = 3 is above 0.2, the largest measured" in lines[0]
   assert "nan" not in lines[0].split("; outputs")[0].lower()
   assert "Traceback" not in captured.err
 
@@ -100,6 +122,7 @@ def test_cfl_3_via_cli_exits_3_with_one_line_and_readable_outputs(tmp_path, caps
   assert summary["status"] == "unstable"
   d = summary["diagnostic"]
   assert DIAGNOSTIC_KEYS <= set(d) and d["cause"] in lines[0]
+  assert len(d["advice"]) == 1 and d["advice"][0] in lines[0]
   assert f"(step {d['step']})" in lines[0] and 0.0 < d["time"] < 0.02
   with open(os.path.join(out, "probes.csv")) as f:
     rows = list(csv.reader(f))

@@ -171,7 +171,8 @@ def diagnostic(state, hl, limits, physics) -> dict:
   cause = int(hl.cause)
   return {"time": float(hl.bad_time), "step": int(hl.bad_step), "cause_bits": cause,
           "cause": health_mod.describe(cause),
-          "particles": health_mod.offending_particles(state, limits, physics)}
+          "particles": health_mod.offending_particles(state, limits, physics),
+          "advice": health_mod.advice(cause, physics)}
 
 
 def output_times(t_start: float, t_end: float, every: float) -> np.ndarray:

@@ -108,6 +108,31 @@ def describe(cause: int) -> str:
   return ", ".join(names) if names else "healthy"
 
 
+# Limits measured on the shipped scenes (docs/stability.md), named by ``advice``
+DELTA_LIMIT_VERLET = 0.1    # the largest delta measured to run with verlet_steps > 10
+CFL_LIMIT = 0.2             # the largest cfl measured to run the Zhou scenes
+
+
+def advice(cause: int, physics) -> list:
+  """What to change after a failed check, from the limits measured in docs/stability.md
+  (host-side, physics unbatched; [] when the run was inside them). cause: the bits."""
+  delta, cfl = float(physics.delta), float(physics.cfl)
+  out = []
+  if (cause & DENSITY and physics.scheme == "verlet" and physics.verlet_steps > 10
+      and delta > DELTA_LIMIT_VERLET * (1 + 1e-6)):   # float32's 0.1 is 0.1000000015
+    out.append(f"physics.delta = {delta:.4g} is above {DELTA_LIMIT_VERLET:g}, the largest "
+               "measured to run with an Euler step every 40 Verlet steps (this run: every "
+               f"{physics.verlet_steps}; every 10 runs 0.25): the leapfrog amplifies the "
+               "density diffusion (docs/stability.md, \"Density diffusion against the "
+               "Euler interval\"); lower physics.delta, or set time.verlet_steps = 10 or "
+               "time.scheme = \"symplectic\"")
+  if cause and cfl > CFL_LIMIT * (1 + 1e-6):
+    out.append(f"time.cfl = {cfl:.4g} is above {CFL_LIMIT:g}, the largest measured to run "
+               "the Zhou scenes (docs/stability.md, \"Where each method fails\"): lower "
+               "time.cfl")
+  return out
+
+
 def offending_particles(state, limits: Limits, physics, max_ids: int = 10) -> list:
   """Ids of the particles that fail a check (host-side)."""
   bits = np.asarray(failing(state, limits, physics))
@@ -122,4 +147,5 @@ class SimulationUnstable(RuntimeError):
     d = diagnostic
     super().__init__(
         f"simulation unstable at t = {d['time']:.6g} s (step {d['step']}): {d['cause']}; "
-        f"particles {d['particles']}")
+        f"particles {d['particles']}"
+        + "".join(f"; {line}" for line in d.get("advice", ())))
