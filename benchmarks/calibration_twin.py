@@ -6,7 +6,8 @@ gas_alpha = 0.5; the loss window 0.4-1.3 s (the coarse impact comes after 0.85 s
     python -m benchmarks.calibration_twin landscape OUT.json     # 21 gas_alpha, one vmap
     python -m benchmarks.calibration_twin fit START OUT.json [LANDSCAPE.json]
     python -m benchmarks.calibration_twin zoom OUT.json LANDSCAPE.json
-    python -m benchmarks.calibration_twin zoom2 DELTA0 OUT.json  # gas_alpha and delta
+    python -m benchmarks.calibration_twin zoom2 DELTA0 OUT.json [ALPHA0 [KEY=VALUE ...]]
+                                                     # gas_alpha and delta
     python -m benchmarks.calibration_twin figure DIR             # DIR/*.json -> DIR/twin.png
 
 `landscape` scores the same 21 series (gas_alpha 0, 0.05, ..., 1) on raw samples and on
@@ -31,10 +32,11 @@ TRUTH, WINDOW = 0.5, (0.4, 1.3)
 WIDTHS = (0.0, 0.01, 0.02, 0.05, 0.1)
 
 
-def _problem():
+def _problem(extra=()):
+  """The scene (SETS, then ``extra`` KEY=VALUE settings) and its truth series."""
   from sph2p_jax import calibrate
   from sph2p_jax.io import config
-  cfg = config.load_scene("configs/zhou1999_two_phase.toml", SETS)
+  cfg = config.load_scene("configs/zhou1999_two_phase.toml", SETS + list(extra))
   pb = calibrate.Problem(cfg, "P", [0.1, 0.2, 1.3], [0.0, 0.0, 0.0], None, ("gas_alpha",))
   _, series, _ = pb.landscape([[TRUTH]])
   return pb, series[0]
@@ -112,26 +114,31 @@ def zoom(path, coarse):
             open(path, "w"), indent=1, default=float)
 
 
-def zoom2(delta0, path):
+def zoom2(delta0, path, alpha0=0.25, extra=()):
   """The two-parameter fit: gas_alpha and delta (truth 0.5 and the default 0.1) from
-  gas_alpha 0.25 and delta ``delta0``: calibrate.staged_fit with its landscape over
+  gas_alpha ``alpha0`` and delta ``delta0``: calibrate.staged_fit with its landscape over
   gas_alpha 0, 0.15, ..., 0.9 at delta0 (one vmap), then the zoom one parameter after
-  the other (4 levels, 5 candidates a line; first half-widths 0.15 and delta0)."""
+  the other (4 levels, 5 candidates a line; first half-widths 0.15 and delta0). ``extra``
+  settings apply to the truth and the fit alike (a start above delta 0.1 needs
+  time.verlet_steps=10: docs/stability.md)."""
   from sph2p_jax import calibrate
   from sph2p_jax.io import config
   t0 = time.time()
-  _, truth = _problem()
-  cfg = config.load_scene("configs/zhou1999_two_phase.toml", SETS)
+  _, truth = _problem(extra)
+  cfg = config.load_scene("configs/zhou1999_two_phase.toml",
+                          SETS + list(extra) + [f"physics.gas_alpha={alpha0}",
+                                                f"physics.delta={delta0}"])
   pb = calibrate.Problem(cfg, "P", [0.1, 0.2, 1.3], [0.0, 0.0, 0.0], None,
                          ("gas_alpha", "delta"))
   pb.set_reference(pb.times, truth, WINDOW)
   cand = np.array([[a, delta0] for a in np.round(np.arange(0.0, 0.9001, 0.15), 3)])
   losses = np.asarray(pb.landscape(cand)[0], float)
   print(f"landscape at delta {delta0}: {dict(zip(cand[:, 0], losses))}", flush=True)
-  res = calibrate.staged_fit(pb, {"gas_alpha": 0.25, "delta": delta0}, refine="zoom",
+  res = calibrate.staged_fit(pb, {"gas_alpha": alpha0, "delta": delta0}, refine="zoom",
                              landscape=(cand, losses), levels=4,
                              log=lambda m: print(m, flush=True))
-  json.dump({"sets": SETS, "truth": {"gas_alpha": TRUTH, "delta": 0.1}, "delta0": delta0,
+  json.dump({"sets": SETS + list(extra), "truth": {"gas_alpha": TRUTH, "delta": 0.1},
+             "delta0": delta0, "alpha0": alpha0,
              "summary": res.summary(), "history": res.history, "wall_s": time.time() - t0},
             open(path, "w"), indent=1, default=float)
 
@@ -178,7 +185,8 @@ if __name__ == "__main__":
   elif mode == "zoom":
     zoom(sys.argv[2], sys.argv[3])
   elif mode == "zoom2":
-    zoom2(float(sys.argv[2]), sys.argv[3])
+    zoom2(float(sys.argv[2]), sys.argv[3], float(sys.argv[4]) if len(sys.argv) > 4 else 0.25,
+          sys.argv[5:])
   elif mode == "figure":
     figure(sys.argv[2])
   else:
