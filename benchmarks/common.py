@@ -31,8 +31,33 @@ def machine() -> dict:
           break
   except OSError:
     pass
-  return {"cpu": cpu, "cores": os.cpu_count(), "device": str(jax.devices()[0]),
+  dev = jax.devices()[0]
+  return {"cpu": cpu, "cores": os.cpu_count(), "device": str(dev),
+          "device_kind": getattr(dev, "device_kind", ""),
           "jax": jax.__version__, "platform": platform.platform()}
+
+
+# Peak memory bandwidth [B/s] by the device_kind jax reports (vendors' data sheets); the
+# first key found in the kind counts. None for a device not listed (the CPU's depends on
+# the host's memory channels: docs/performance.md measured 24 GB/s here).
+PEAK_BANDWIDTH = (("H200", 4.8e12), ("H100 PCIe", 2.0e12), ("H100", 3.35e12),
+                  ("A100-SXM4-80GB", 2.04e12), ("A100", 1.555e12))
+SLOT_BYTES = 60      # bytes a dense pair slot gathers per pass (docs/performance.md)
+
+
+def peak_bandwidth(kind: str):
+  return next((bw for key, bw in PEAK_BANDWIDTH if key in kind), None)
+
+
+def bandwidth_fraction(slots: int, s_per_step: float, kind: str):
+  """(bytes/s, fraction or None): SLOT_BYTES x ``slots`` dense pair slots per measured
+  step, and the fraction of the device's peak bandwidth that is (the time a step would
+  take at the bandwidth bound of one pass that re-reads every gathered field from memory,
+  over the time it took). A step makes more than one pass over its slots, so the
+  fraction is a floor of what the step achieves, an estimate, not a counter reading."""
+  rate = SLOT_BYTES * slots / s_per_step
+  peak = peak_bandwidth(kind)
+  return rate, None if peak is None else rate / peak
 
 
 def peak_rss_mib() -> float:
@@ -99,6 +124,7 @@ def timed_steps(overrides, steps: int, warm_chunks: int = 1, order: str = "built
           "run_s": run_s, "compile_s": compile_s, "s_per_step": run_s / done,
           "particle_steps_per_s": n * done / run_s,
           "stored_pairs": pairs, "pair_layout": search.format,
+          "pair_slots": int(np.prod(nbrs.idx.shape)),
           "dt_s": float(st.dt_prev), "healthy": int(hl.cause) == 0,
           "reallocations": reallocs, "realloc_s": realloc_s,
           "rebuilds": int(hl.rebuilds) - rebuilds_before, "peak_rss_mib": peak_rss_mib()}

@@ -1,0 +1,61 @@
+"""The benchmark suite's budget (benchmarks/run.py): the gpu suite is the one command a lent
+GPU runs (10 minutes a command), so what it measured must be on file when its time is up."""
+from __future__ import annotations
+
+import json
+import os
+import time
+
+import pytest
+
+from benchmarks import common
+from benchmarks import run as bench
+
+
+def test_budget_rings_inside_its_block_and_not_after():
+  budget = bench.Budget(0.3)
+  t0 = time.monotonic()
+  with pytest.raises(bench.Deadline):
+    with budget.armed():
+      while time.monotonic() - t0 < 5.0:
+        time.sleep(0.01)
+  assert 0.25 < time.monotonic() - t0 < 2.0 and budget.spent()
+  time.sleep(0.05)                                  # disarmed: nothing rings later
+  assert bench.NO_BUDGET.left() == float("inf") and not bench.NO_BUDGET.spent()
+  with bench.NO_BUDGET.armed():
+    time.sleep(0.01)
+
+
+def test_a_run_going_at_the_deadline_is_recorded_and_the_rest_skipped(tmp_path, monkeypatch):
+  """The gpu suite's accuracy section on the 2-core CPU with a 6 s budget: the first whole
+  run (two-phase dp 0.1, 1.75 s, 15-20 s here) is stopped and on file as it stands, the
+  second skipped; the figure is drawn from what is on file."""
+  monkeypatch.setattr(common, "ROOT", str(tmp_path))           # results under tmp_path
+  monkeypatch.setitem(bench.SUITES, "gpu", dict(bench.SUITES["gpu"], accuracy_dp=[0.1, 0.08]))
+  assert bench.main(["--suite", "gpu", "--only", "accuracy", "--budget", "6"]) == 0
+  (path,) = [os.path.join(tmp_path, "benchmarks", "results", f)
+             for f in os.listdir(tmp_path / "benchmarks" / "results") if f.endswith(".json")]
+  assert os.path.exists(path.replace(".json", ".png"))
+  first, second = json.load(open(path))["accuracy"]
+  assert first["status"] == "interrupted" and first["dp"] == 0.1, first
+  assert 0.0 <= first["t_reached_s"] < 1.75 and first["steps"] >= 0
+  if first["t_reached_s"] > 0:
+    assert first["wall_s_per_sim_s"] == pytest.approx(first["run_s"] / first["t_reached_s"])
+  assert second["status"] == "skipped" and second["dp"] == 0.08
+
+
+def test_growth_records_each_size_with_its_bandwidth_estimate_and_skips_past_the_budget():
+  out, kept = {}, []
+  bench.growth({"growth_dp": [0.1]}, out, lambda: kept.append(1))
+  (rec,) = out["records"]
+  assert kept == [1] and rec["dp"] == 0.1 and rec["healthy"]
+  assert rec["pair_slots"] >= rec["stored_pairs"] > 0
+  assert rec["slot_bytes_per_s"] == pytest.approx(
+      common.SLOT_BYTES * rec["pair_slots"] / rec["s_per_step"])
+  assert rec["bandwidth_fraction_floor"] is None                 # the CPU has no listed peak
+  assert common.bandwidth_fraction(1000, 1e-6, "NVIDIA H100 80GB HBM3")[1] == pytest.approx(
+      60 * 1000 / 1e-6 / 3.35e12)
+  assert common.peak_bandwidth("NVIDIA H100 PCIe") == 2.0e12
+  assert common.peak_bandwidth("NVIDIA H200") == 4.8e12
+  bench.growth({"growth_dp": [0.1, 0.05]}, out, budget=bench.Budget(0))
+  assert out["skipped_dp"] == [0.1, 0.05] and len(out["records"]) == 1
