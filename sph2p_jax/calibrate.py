@@ -665,6 +665,36 @@ def reliability(history, params, points=(), window: int = NOISE_WINDOW, tol: flo
   return out
 
 
+def note_reproducibility(result: Calibration, loss_alone: float) -> dict:
+  """Adds to ``result.reliability`` how far the best point's loss reproduces: the zoom
+  scored it inside a vmapped batch, ``loss_alone`` is the loss of the same point run on
+  its own (the command's "after" curve). In float32 the two differ by the round-off of
+  another summation order, which after an impact parts the trajectories (the twin of
+  docs/calibration.md: about 1e-3). When the zoom's gain over the landscape's best point
+  is within that spread, the landscape's best point answers as well and a warning says
+  so. Returns the entry ``reproducibility``."""
+  rel = result.reliability
+  in_batch = float(result.best_loss)
+  spread = abs(float(loss_alone) - in_batch) if math.isfinite(loss_alone) else math.inf
+  entry = {"loss_in_batch": in_batch, "loss_alone": float(loss_alone), "spread": spread}
+  land = result.landscape
+  if result.best_from == "zoom" and land is not None and land["best"] is not None:
+    gain = float(land["best_loss"]) - in_batch
+    entry["zoom_gain"] = gain
+    if not math.isfinite(loss_alone):
+      rel["warnings"].append(f"the best point {result.best} failed when run on its own: its "
+                             f"loss in the zoom's batch ({in_batch:.6g}) is not reproduced")
+    elif gain <= spread:
+      rel["warnings"].append(
+          f"the zoom's gain over the landscape's best point {land['best']} ({gain:.3g}, "
+          f"loss {land['best_loss']:.6g} -> {in_batch:.6g}) is within the loss's round-off "
+          f"spread ({spread:.3g}: the best point scores {loss_alone:.6g} run on its own): "
+          f"the landscape's best point answers as well at this resolution, and the zoom's "
+          f"last moves are not a fit")
+  rel["reproducibility"] = entry
+  return entry
+
+
 def reference(source: str, probe: str):
   """(t [s], p [Pa]) of a data source: a shipped name or a CSV with t and a probe column."""
   if source in ("zhou-P", "buchner-P1"):

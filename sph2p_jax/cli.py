@@ -185,8 +185,8 @@ def calibrate_main(argv=None) -> int:
   from sph2p_jax.numerics import health
   from sph2p_jax import plots
   from sph2p_jax.io import config as config_mod, data as data_mod, spec as spec_mod
-  from sph2p_jax.calibrate import (PARAMS, REFINEMENTS, Problem, reference, staged_fit,
-                                   to_unconstrained)
+  from sph2p_jax.calibrate import (PARAMS, REFINEMENTS, Problem, note_reproducibility,
+                                   reference, staged_fit, to_unconstrained)
   ap = argparse.ArgumentParser(prog="python -m sph2p_jax.calibrate",
                                description="Fit gas_alpha (and delta) to a pressure series.")
   ap.add_argument("scene")
@@ -303,6 +303,8 @@ def calibrate_main(argv=None) -> int:
     after = series[result.landscape["best_index"]]
   elif result.best_from == "zoom":              # a forward run, no gradient needed
     after = problem.landscape([[best[n] for n in params]])[1][0]
+    note_reproducibility(result, float(problem.loss_of_series(jnp.asarray(after)))
+                         if np.isfinite(after).all() else math.inf)
   else:
     after = problem.value_and_grad(jnp.asarray([to_unconstrained(n, best[n]) for n in params]))[2]
   plots.calibration_fit(problem.t_ref, problem.p_ref, problem.times,
@@ -370,6 +372,12 @@ def _print_calibration_reliability(result, log=print):
     log(f"reliability: loss {rng['min']:.4g} to {rng['max']:.4g} over {rng['points']} points "
         f"({rng['relative']:.1%} of the largest)"
         + ("" if rng["judged"] else ", too close together to judge flatness"))
+  r = rel.get("reproducibility")
+  if r is not None:
+    log(f"reliability: the best point's loss {r['loss_in_batch']:.6g} in its batch, "
+        f"{r['loss_alone']:.6g} run on its own (spread {r['spread']:.3g}"
+        + (f"; the zoom's gain over the landscape {r['zoom_gain']:.3g})" if "zoom_gain" in r
+           else ")"))
   for line in rel["warnings"]:
     log(f"warning: {line}")
 

@@ -475,6 +475,32 @@ def test_staged_fit_with_the_zoom_refines_from_the_landscape():
     calibrate.staged_fit(rough, {"gas_alpha": 0.25}, refine="bisect")
 
 
+def test_reproducibility_says_when_the_zooms_gain_is_round_off():
+  """The best point run on its own scores another loss than in its batch (float32, another
+  summation order): a zoom gain within that spread gets a warning naming the landscape's
+  best point; a gain beyond it none; a best point failing on its own a warning too."""
+  bowl = _StandIn(lambda a: ((a - 0.5) ** 2 + 0.1, 2 * (a - 0.5)))
+  cand = np.array([[0.0], [0.3], [0.6], [0.9]])
+  fit = lambda: calibrate.staged_fit(bowl, {"gas_alpha": 0.25}, landscape=(
+      cand, bowl.landscape(cand)[0]), refine="zoom", levels=3, log=lambda s: None)
+  res = fit()
+  gain = res.landscape["best_loss"] - res.best_loss          # 0.01 - (best - 0.5)^2
+  assert res.best_from == "zoom" and res.landscape["best"] == {"gas_alpha": 0.6}
+  assert 0.009 < gain < 0.0101
+  entry = calibrate.note_reproducibility(res, res.best_loss + 2 * gain)
+  assert entry == {"loss_in_batch": res.best_loss, "loss_alone": res.best_loss + 2 * gain,
+                   "spread": pytest.approx(2 * gain), "zoom_gain": pytest.approx(gain)}
+  (line,) = [w for w in res.reliability["warnings"] if "round-off" in w]
+  assert "landscape's best point {'gas_alpha': 0.6}" in line and "not a fit" in line
+  res = fit()
+  calibrate.note_reproducibility(res, res.best_loss - 0.1 * gain)
+  assert res.reliability["reproducibility"]["spread"] == pytest.approx(0.1 * gain)
+  assert not [w for w in res.reliability["warnings"] if "round-off" in w or "own" in w]
+  res = fit()
+  calibrate.note_reproducibility(res, math.inf)
+  assert any("failed when run on its own" in w for w in res.reliability["warnings"])
+
+
 class _StandIn2(_StandIn):
   """A stand-in over (gas_alpha, delta): f(a, d) -> loss; no gradient (the zoom's)."""
 
@@ -569,6 +595,10 @@ def test_cli_zoom_refines_the_landscape_and_writes_the_same_report(twin_data, tm
   assert summary["reliability"]["zoom_width"]["gas_alpha"] == pytest.approx(0.075)
   assert abs(summary["best"]["gas_alpha"] - 0.3) <= 0.0375 + 1e-9
   assert "zoom level 2" in printed and "zoom (from the landscape" in printed
+  # the best point run on its own (the "after" curve) reproduces its loss in the batch
+  rep = summary["reliability"]["reproducibility"]
+  assert rep["loss_in_batch"] == summary["best_loss"] and rep["spread"] < rep["zoom_gain"]
+  assert "run on its own (spread" in printed and "round-off" not in printed
   fitted = config_mod.read_toml(out / "calibrated.toml")
   assert fitted["physics"]["gas_alpha"] == summary["best"]["gas_alpha"]
   assert (out / "calibration.png").stat().st_size > 0
