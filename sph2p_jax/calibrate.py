@@ -177,7 +177,7 @@ class Problem:
     to summation order. With several devices (``jax.devices()``) the candidates are
     sharded over them with ``jax.sharding`` (padded to a multiple of the device count).
     A member whose list overflowed or that ran short of steps is evaluated again on its
-    own (``value_and_grad`` resizes and redoes); an unstable one gets loss inf.
+    own, forward only (``_forward`` resizes and redoes); an unstable one gets loss inf.
     Returns (losses [C], series [C, T], a description of how it ran).
     """
     cand = np.atleast_2d(np.asarray(candidates, float))
@@ -197,13 +197,14 @@ class Problem:
         thetas, *self._reference())
     n = len(cand)
     losses, values = np.array(losses)[:n], np.array(values)[:n]
+    failed = np.asarray(cause)[:n] != 0           # a failed member stops where it failed
     redo = (np.asarray(overflow)[:n].astype(bool)
-            | (np.asarray(t_final)[:n] < self.times[-1] * (1 - 1e-6)))
-    unstable = ~redo & (np.asarray(cause)[:n] != 0)
+            | ((np.asarray(t_final)[:n] < self.times[-1] * (1 - 1e-6)) & ~failed))
+    unstable = ~redo & failed
     losses[unstable], values[unstable] = np.inf, np.nan
     for i in np.nonzero(redo)[0]:
       try:
-        losses[i], _, values[i] = self.value_and_grad(jnp.asarray(thetas[i], dtype))
+        losses[i], values[i] = self._forward(jnp.asarray(thetas[i], dtype))
       except health.SimulationUnstable:
         losses[i], values[i] = np.inf, np.nan
     return losses, values, f"jax.vmap over {len(thetas)} candidates on {len(devices)} device(s)"
@@ -224,6 +225,41 @@ class Problem:
     values = values.T                                             # [C, T]
     return (jax.vmap(lambda v: self.loss_of_series(v, t_ref, p_ref))(values), values,
             (nb.did_buffer_overflow, hl.cause, st.time))
+
+  def _forward(self, theta):
+    """(loss, probe series) of one parameter set, forward only: the batched rollout of one
+    member, redone (driver.retry) on a list 1.5x larger while the list overflowed or with
+    1.5x the steps an instant while the run ended short, as ``value_and_grad`` does,
+    without compiling a gradient. Raises health.SimulationUnstable."""
+    def attempt(i):
+      losses, values, (overflow, cause, t_final) = jax.jit(self._batched_losses)(
+          jnp.asarray(theta)[None], *self._reference())
+      redo = self._checked(bool(overflow[0]), int(cause[0]), float(t_final[0]), theta)
+      return (None, redo) if redo else ((float(losses[0]), np.asarray(values[0])), None)
+
+    return driver.retry(attempt)
+
+  def _checked(self, overflowed: bool, cause: int, t_final: float, theta) -> str | None:
+    """After a rollout of ``theta``: where the list overflowed, a larger one (capacity
+    x 1.5); else where a health check failed, health.SimulationUnstable; else where the
+    rollout ended short of the last instant, 1.5x the steps an instant. A resize makes
+    the compiled gradient stale. Returns why the rollout is to be redone (None: it
+    stands)."""
+    if overflowed:
+      self.capacity *= 1.5
+      self.nbrs = self.search.allocate_for_rollout(self.sc.state.position, self.capacity)
+      self._value_and_grad = None
+      return "the neighbour list overflowed"
+    if cause:
+      raise health.SimulationUnstable({"time": t_final, "step": -1,
+                                       "cause": health.describe(cause), "particles": [],
+                                       "cause_bits": cause,
+                                       "advice": health.advice(cause, self.physics_for(theta))})
+    if t_final < self.times[-1] * (1 - 1e-6):
+      self.steps_per_interval = int(self.steps_per_interval * 1.5) + 1
+      self._value_and_grad = None
+      return f"the rollout ended short of {self.times[-1]:.6g} s"
+    return None
 
   def value_and_grad(self, theta):
     """(loss, grad, probe series) with overflow and health checked; host-side driver.
@@ -248,22 +284,8 @@ class Problem:
         self._value_and_grad = jax.jit(jax.value_and_grad(self.loss_fn, has_aux=True))
       (loss, (values, aux)), grad = self._value_and_grad(theta, *self._reference())
       overflow, cause, t_final = aux
-      if bool(overflow):
-        self.capacity *= 1.5
-        self.nbrs = self.search.allocate_for_rollout(self.sc.state.position, self.capacity)
-        self._value_and_grad = None
-        return None, "the neighbour list overflowed"
-      if int(cause):
-        raise health.SimulationUnstable({"time": float(t_final), "step": -1,
-                                         "cause": health.describe(int(cause)),
-                                         "particles": [], "cause_bits": int(cause),
-                                         "advice": health.advice(int(cause),
-                                                                 self.physics_for(theta))})
-      if float(t_final) < self.times[-1] * (1 - 1e-6):
-        self.steps_per_interval = int(self.steps_per_interval * 1.5) + 1
-        self._value_and_grad = None
-        return None, f"the rollout ended short of {self.times[-1]:.6g} s"
-      return (float(loss), np.asarray(grad), np.asarray(values)), None
+      redo = self._checked(bool(overflow), int(cause), float(t_final), theta)
+      return (None, redo) if redo else ((float(loss), np.asarray(grad), np.asarray(values)), None)
 
     return driver.retry(attempt)
 
@@ -321,7 +343,7 @@ ZOOM_SWEEPS = ("grid", "axes")    # how a zoom level covers several parameters
 
 
 def zoom(problem, center: dict, width: dict, levels: int = 4, candidates: int = 5,
-         center_loss: float | None = None, log=print, sweep: str = "grid"):
+         center_loss: float | None = None, log=print, sweep: str = "grid", known=()):
   """Derivative-free refinement: successive landscapes around the best point so far.
 
   Each level evaluates ``candidates`` points per parameter spanning center +- width
@@ -332,8 +354,8 @@ def zoom(problem, center: dict, width: dict, levels: int = 4, candidates: int = 
   "axes", one parameter after the other, each a line of ``candidates`` points through
   the best point so far (P landscapes of candidates - 1 new points: a coordinate
   search, 8 runs a level for two parameters where the grid needs 24). Points evaluated
-  before (the centre, when ``center_loss`` is given, and earlier levels' points) are
-  not redone. Meant after a coarse landscape, with ``width`` its spacing: where the
+  before (the centre, when ``center_loss`` is given, the ``known`` (values [P], loss)
+  pairs, a coarse landscape's, and earlier levels' points) are not redone. Meant after a coarse landscape, with ``width`` its spacing: where the
   loss through an impact is rough on scales below that spacing, its gradient does not
   give the trend (docs/calibration.md, the twin of issue 16), the losses themselves do.
   Returns (best values, best loss, rows: one per level, {level, the best values so far,
@@ -351,6 +373,10 @@ def zoom(problem, center: dict, width: dict, levels: int = 4, candidates: int = 
   width = {n: float(width[n]) for n in names}
   rows = []
   seen = [] if center_loss is None else [np.array([best[n] for n in names])]
+  for values, loss in known:
+    seen.append(np.asarray(values, float).reshape(len(names)))
+    if np.isfinite(loss) and float(loss) < best_loss:
+      best, best_loss = dict(zip(names, map(float, seen[-1]))), float(loss)
 
   def evaluate(grid):
     """Scores the points of ``grid`` [G, P] not seen before; moves the best point."""
@@ -535,7 +561,8 @@ def staged_fit(problem, start: dict, iters: int = 20, lr: float = 0.2, landscape
     history = [{"iter": 0, "loss": float(centre_loss), **fit_start, **no_grad,
                 "wall_s": 0.0}]
     fit_best, _, rows = zoom(problem, fit_start, width, levels=levels,
-                             center_loss=centre_loss, log=log, sweep="axes")
+                             center_loss=centre_loss, log=log, sweep="axes",
+                             known=list(zip(cand, losses)))
     history += [{"iter": r["level"], "loss": r["loss"], **{n: r[n] for n in names},
                  **no_grad, "wall_s": r["wall_s"]} for r in rows]
     zoom_width = {n: rows[-1][f"width_{n}"] for n in names} if rows else width

@@ -437,6 +437,13 @@ def test_zoom_refines_a_rough_loss_from_the_losses_alone():
   assert [r["evaluated"] for r in rows] == [4, 2, 2, 2]
   assert len(rough.evaluated) == 10 and 0.45 not in rough.evaluated
   assert rows[0]["gas_alpha"] == pytest.approx(0.525) and rows[-1]["loss"] == loss
+  # points a coarse landscape scored are not redone, and its best counts from the start
+  rough.evaluated.clear()
+  best, loss, rows = calibrate.zoom(rough, {"gas_alpha": 0.45}, {"gas_alpha": 0.15},
+                                    center_loss=start_loss, log=lambda s: None, levels=1,
+                                    known=[([0.3], 1.0), ([0.6], rough.f(0.6)[0])])
+  assert sorted(rough.evaluated) == pytest.approx([0.375, 0.525])
+  assert rows[0]["evaluated"] == 2 and best["gas_alpha"] == pytest.approx(0.525)
 
 
 def test_zoom_keeps_to_the_bounds_and_steps_over_unstable_candidates():
@@ -473,6 +480,20 @@ def test_staged_fit_with_the_zoom_refines_from_the_landscape():
     calibrate.staged_fit(rough, {"gas_alpha": 0.25}, widths={"gas_alpha": 0.1})
   with pytest.raises(ValueError, match="refine must be one of"):
     calibrate.staged_fit(rough, {"gas_alpha": 0.25}, refine="bisect")
+
+
+def test_landscape_redoes_a_member_short_of_steps_forward_only(twin):
+  """A member that ran short of steps is run again on its own with 1.5x the steps an
+  instant, forward only (no gradient is compiled for it), and scores as without the redo."""
+  cand = [[0.3], [0.45]]
+  want, want_series, _ = twin.landscape(cand)
+  short = twin.with_params(("gas_alpha",))
+  short.steps_per_interval = twin.steps_per_interval // 2
+  losses, series, _ = short.landscape(cand)
+  assert short.steps_per_interval > twin.steps_per_interval // 2
+  assert short._value_and_grad is None                     # no gradient was compiled
+  np.testing.assert_allclose(losses, want, rtol=1e-3, atol=1e-7)
+  np.testing.assert_allclose(series, want_series, rtol=1e-3, atol=1e-3 * np.abs(want_series).max())
 
 
 def test_reproducibility_says_when_the_zooms_gain_is_round_off():
