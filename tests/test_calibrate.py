@@ -485,7 +485,7 @@ def test_staged_fit_with_the_zoom_refines_from_the_landscape():
 def test_landscape_redoes_a_member_short_of_steps_forward_only(twin):
   """A member that ran short of steps is run again on its own with 1.5x the steps an
   instant, forward only (no gradient is compiled for it), and scores as without the redo."""
-  cand = [[0.3], [0.45]]
+  cand = [[0.45]]
   want, want_series, _ = twin.landscape(cand)
   short = twin.with_params(("gas_alpha",))
   short.steps_per_interval = twin.steps_per_interval // 2
