@@ -711,7 +711,7 @@ def note_reproducibility(result: Calibration, loss_alone: float) -> dict:
     if not math.isfinite(loss_alone):
       rel["warnings"].append(f"the best point {result.best} failed when run on its own: its "
                              f"loss in the zoom's batch ({in_batch:.6g}) is not reproduced")
-    elif gain <= spread:
+    elif 0 < gain <= spread:        # the zoom moved, by no more than round-off
       rel["warnings"].append(
           f"the zoom's gain over the landscape's best point {land['best']} ({gain:.3g}, "
           f"loss {land['best_loss']:.6g} -> {in_batch:.6g}) is within the loss's round-off "

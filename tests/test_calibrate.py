@@ -1,5 +1,6 @@
 """Gradients through the whole rollout, and a twin experiment that recovers gas_alpha."""
 import csv
+import dataclasses
 import json
 import math
 import os
@@ -520,6 +521,12 @@ def test_reproducibility_says_when_the_zooms_gain_is_round_off():
   res = fit()
   calibrate.note_reproducibility(res, math.inf)
   assert any("failed when run on its own" in w for w in res.reliability["warnings"])
+  # a zoom that kept the landscape's point (gain 0) has moved by nothing: no warning
+  res = fit()
+  res = dataclasses.replace(res, best=res.landscape["best"], best_loss=res.landscape["best_loss"],
+                            reliability={"warnings": []})
+  assert calibrate.note_reproducibility(res, res.best_loss + 1e-3)["zoom_gain"] == 0
+  assert res.reliability["warnings"] == []
 
 
 class _StandIn2(_StandIn):
