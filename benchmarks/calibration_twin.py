@@ -8,6 +8,8 @@ gas_alpha = 0.5; the loss window 0.4-1.3 s (the coarse impact comes after 0.85 s
     python -m benchmarks.calibration_twin zoom OUT.json LANDSCAPE.json
     python -m benchmarks.calibration_twin zoom2 DELTA0 OUT.json [ALPHA0 [KEY=VALUE ...]]
                                                      # gas_alpha and delta
+    python -m benchmarks.calibration_twin ensemble OUT.json [A1,A2,... [MEMBERS [SIGMA]]]
+                                                     # the gradient over perturbed starts
     python -m benchmarks.calibration_twin figure DIR             # DIR/*.json -> DIR/twin.png
 
 `landscape` scores the same 21 series (gas_alpha 0, 0.05, ..., 1) on raw samples and on
@@ -143,6 +145,65 @@ def zoom2(delta0, path, alpha0=0.25, extra=()):
             open(path, "w"), indent=1, default=float)
 
 
+def ensemble(path, points=(0.45, 0.55), members=4, sigma=1e-3):
+  """Issue 16's ensemble remedy, measured where the single gradient misleads: d loss /
+  d theta (theta unconstrained, as history.csv) at each gas_alpha of ``points`` for
+  ``members`` starts, the first the scene's own and the others its fluid particles moved
+  by ``sigma`` dp of Gaussian noise per component (seeded), each a checkpointed gradient
+  of one compiled function of (theta, initial positions), members one after the other
+  (under a vmap jax-md's rebuild test is a select and every member would rebuild every
+  step). The truth is gas_alpha 0.5, so the loss falls towards it where d L / d theta < 0
+  below 0.5 and > 0 above."""
+  import jax
+  import jax.numpy as jnp
+  from sph2p_jax import calibrate
+  from sph2p_jax.measure import probes
+  from sph2p_jax.numerics import health, integrator
+  from sph2p_jax.physics.state import FLUID
+  t0 = time.time()
+  pb, truth = _problem()
+  pb.set_reference(pb.times, truth, WINDOW)
+  st0 = pb.sc.state
+  dtype = st0.density.dtype
+  times = jnp.asarray(pb.times, dtype)
+
+  def loss(theta, pos0):
+    physics = pb.physics_for(theta)
+    probe = probes.from_config(pb.spec, physics)[pb.probe_name]
+    st = st0.replace(position=pos0)
+    carry = (st, pb.nbrs, health.initial(0.0, dtype))
+    (st, nb, hl), values = integrator.rollout(
+        integrator.make_step(physics, pb.search, pb.sc.limits), carry, times,
+        pb.steps_per_interval, save=lambda c: probe(c[0]), checkpoint=True)
+    return pb.loss_of_series(values), (nb.did_buffer_overflow, hl.cause, st.time)
+
+  vg = jax.jit(jax.value_and_grad(loss, has_aux=True))
+  fluid = (np.asarray(st0.kind) == FLUID)[:, None]
+  dp = pb.spec.scene.dp
+  rng = np.random.default_rng(0)
+  noise = [np.zeros(st0.position.shape)] + [rng.normal(size=st0.position.shape)
+                                            for _ in range(members - 1)]
+  out = {"sets": SETS, "truth": TRUTH, "sigma_dp": sigma, "members": members, "points": []}
+  for a in points:
+    theta = jnp.asarray([calibrate.to_unconstrained("gas_alpha", a)], dtype)
+    rows = []
+    for k in range(members):
+      t1 = time.time()
+      pos = jnp.asarray(np.asarray(st0.position) + sigma * dp * noise[k] * fluid, dtype)
+      (l, (ov, cause, t_end)), g = vg(theta, pos)
+      rows.append({"member": k, "loss": float(l), "grad": float(g[0]),
+                   "overflow": bool(ov), "cause": int(cause), "t_end": float(t_end),
+                   "wall_s": time.time() - t1})
+      print(f"gas_alpha {a} member {k}: loss {float(l):.6g} d L/d theta {float(g[0]):.6g} "
+            f"({rows[-1]['wall_s']:.0f} s){' overflow' if ov else ''}"
+            f"{' unstable' if int(cause) else ''}", flush=True)
+    g = np.array([r["grad"] for r in rows])
+    out["points"].append({"gas_alpha": a, "members": rows, "grad_mean": float(g.mean()),
+                          "grad_std": float(g.std(ddof=1)) if len(g) > 1 else None,
+                          "towards_truth": int(np.sum(np.sign(g) == np.sign(a - TRUTH)))})
+    json.dump(out | {"wall_s": time.time() - t0}, open(path, "w"), indent=1)
+
+
 def figure(folder):
   import matplotlib
   matplotlib.use("Agg")
@@ -187,6 +248,10 @@ if __name__ == "__main__":
   elif mode == "zoom2":
     zoom2(float(sys.argv[2]), sys.argv[3], float(sys.argv[4]) if len(sys.argv) > 4 else 0.25,
           sys.argv[5:])
+  elif mode == "ensemble":
+    pts = tuple(float(v) for v in sys.argv[3].split(",")) if len(sys.argv) > 3 else (0.45, 0.55)
+    ensemble(sys.argv[2], pts, int(sys.argv[4]) if len(sys.argv) > 4 else 4,
+             float(sys.argv[5]) if len(sys.argv) > 5 else 1e-3)
   elif mode == "figure":
     figure(sys.argv[2])
   else:
