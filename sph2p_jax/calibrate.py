@@ -355,7 +355,9 @@ def zoom(problem, center: dict, width: dict, levels: int = 4, candidates: int = 
   the best point so far (P landscapes of candidates - 1 new points: a coordinate
   search, 8 runs a level for two parameters where the grid needs 24). Points evaluated
   before (the centre, when ``center_loss`` is given, the ``known`` (values [P], loss)
-  pairs, a coarse landscape's, and earlier levels' points) are not redone. Meant after a coarse landscape, with ``width`` its spacing: where the
+  pairs, a coarse landscape's, and earlier levels' points) are not redone; a known
+  point better than the centre becomes the best so far. Meant after a coarse
+  landscape, with ``width`` its spacing: where the
   loss through an impact is rough on scales below that spacing, its gradient does not
   give the trend (docs/calibration.md, the twin of issue 16), the losses themselves do.
   Returns (best values, best loss, rows: one per level, {level, the best values so far,
