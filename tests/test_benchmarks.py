@@ -27,9 +27,14 @@ def test_budget_rings_inside_its_block_and_not_after():
 
 
 def test_a_run_going_at_the_deadline_is_recorded_and_the_rest_skipped(tmp_path, monkeypatch):
-  """The gpu suite's accuracy section on the 2-core CPU with a 6 s budget: the first whole
-  run (two-phase dp 0.1, 1.75 s, 15-20 s here) is stopped and on file as it stands, the
-  second skipped; the figure is drawn from what is on file."""
+  """The gpu suite's accuracy section with a 6 s budget on the Zhou scene run to t = 30 s
+  (a minute and more at dp 0.1 on the 2-core CPU; at 1.75 s a run with a warm compile
+  cache finished inside 6 s): the first whole run is stopped and on file as it stands,
+  the second skipped; the figure is drawn from what is on file."""
+  from sph2p_jax.io import config
+  long_scene = tmp_path / "zhou_30s.toml"
+  long_scene.write_text(config.to_toml(config.load_scene(bench.ZHOU_TWO_PHASE, ["time.t_end=30"])))
+  monkeypatch.setattr(bench, "ZHOU_TWO_PHASE", str(long_scene))
   monkeypatch.setattr(common, "ROOT", str(tmp_path))           # results under tmp_path
   monkeypatch.setitem(bench.SUITES, "gpu", dict(bench.SUITES["gpu"], accuracy_dp=[0.1, 0.08]))
   assert bench.main(["--suite", "gpu", "--only", "accuracy", "--budget", "6"]) == 0
@@ -38,7 +43,7 @@ def test_a_run_going_at_the_deadline_is_recorded_and_the_rest_skipped(tmp_path, 
   assert os.path.exists(path.replace(".json", ".png"))
   first, second = json.load(open(path))["accuracy"]
   assert first["status"] == "interrupted" and first["dp"] == 0.1, first
-  assert 0.0 <= first["t_reached_s"] < 1.75 and first["steps"] >= 0
+  assert 0.0 <= first["t_reached_s"] < 30.0 and first["steps"] >= 0
   if first["t_reached_s"] > 0:
     assert first["wall_s_per_sim_s"] == pytest.approx(first["run_s"] / first["t_reached_s"])
   assert second["status"] == "skipped" and second["dp"] == 0.08
