@@ -169,7 +169,8 @@ def accuracy(spec, out: list | None = None, keep=lambda: None,
 def growth(spec, out: dict | None = None, keep=lambda: None,
            budget: Budget = NO_BUDGET) -> dict:
   """Time per step against particle count; each size recorded in ``out`` as measured
-  (``keep()`` after it); sizes that would start after the budget's deadline skipped."""
+  (``keep()`` after it); a size going at the budget's deadline is stopped
+  (``interrupted_dp``), sizes that would start after it skipped (``skipped_dp``)."""
   out = {"records": [], "loglog_slope": None} if out is None else out
   recs = out.setdefault("records", [])
   for dp in spec["growth_dp"]:
@@ -177,7 +178,14 @@ def growth(spec, out: dict | None = None, keep=lambda: None,
       out.setdefault("skipped_dp", []).append(dp)
       print(f"  growth dp={dp}: skipped (the budget is spent)", flush=True)
       continue
-    r = timed_steps([f"scene.dp={dp}"], steps=128 if dp >= 0.01 else 64)
+    try:
+      with budget.armed():
+        r = timed_steps([f"scene.dp={dp}"], steps=128 if dp >= 0.01 else 64)
+    except Deadline:
+      out.setdefault("interrupted_dp", []).append(dp)
+      print(f"  growth dp={dp}: stopped at the budget's deadline", flush=True)
+      keep()
+      continue
     r["dp"] = dp
     r["slot_bytes_per_s"], r["bandwidth_fraction_floor"] = bandwidth_fraction(
         r["pair_slots"], r["s_per_step"], machine()["device_kind"])

@@ -64,3 +64,5 @@ def test_growth_records_each_size_with_its_bandwidth_estimate_and_skips_past_the
   assert common.peak_bandwidth("NVIDIA H200") == 4.8e12
   bench.growth({"growth_dp": [0.1, 0.05]}, out, budget=bench.Budget(0))
   assert out["skipped_dp"] == [0.1, 0.05] and len(out["records"]) == 1
+  bench.growth({"growth_dp": [0.01]}, out, budget=bench.Budget(0.5))   # 35,640 particles
+  assert out["interrupted_dp"] == [0.01] and len(out["records"]) == 1
