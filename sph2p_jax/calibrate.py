@@ -251,10 +251,8 @@ class Problem:
       self._value_and_grad = None
       return "the neighbour list overflowed"
     if cause:
-      raise health.SimulationUnstable({"time": t_final, "step": -1,
-                                       "cause": health.describe(cause), "particles": [],
-                                       "cause_bits": cause,
-                                       "advice": health.advice(cause, self.physics_for(theta))})
+      raise health.SimulationUnstable(
+          driver.failure(t_final, -1, cause, [], self.physics_for(theta)))
     if t_final < self.times[-1] * (1 - 1e-6):
       self.steps_per_interval = int(self.steps_per_interval * 1.5) + 1
       self._value_and_grad = None

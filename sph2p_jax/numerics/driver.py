@@ -168,10 +168,16 @@ def retry(attempt: Callable, limit: int = MAX_REALLOCATIONS, error=RuntimeError)
 
 
 def diagnostic(state, hl, limits, physics) -> dict:
-  cause = int(hl.cause)
-  return {"time": float(hl.bad_time), "step": int(hl.bad_step), "cause_bits": cause,
-          "cause": health_mod.describe(cause),
-          "particles": health_mod.offending_particles(state, limits, physics),
+  return failure(float(hl.bad_time), int(hl.bad_step), int(hl.cause),
+                 health_mod.offending_particles(state, limits, physics), physics)
+
+
+def failure(time: float, step: int, cause: int, particles: list, physics) -> dict:
+  """The diagnostic of a failed run (health.SimulationUnstable's): time, step (-1 where
+  not known), the cause's bits and words, the first failing particles, and the advice
+  of the measured limits the run passed (health.advice)."""
+  return {"time": time, "step": step, "cause_bits": cause,
+          "cause": health_mod.describe(cause), "particles": particles,
           "advice": health_mod.advice(cause, physics)}
 
 
