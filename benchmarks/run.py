@@ -69,7 +69,14 @@ class Deadline(KeyboardInterrupt):
 
 class Budget:
   """The suite's wall-clock budget: ``left()`` seconds, and a deadline armed around a
-  whole run (SIGALRM raises Deadline in the main thread between two chunks)."""
+  whole run (SIGALRM raises Deadline in the main thread between two chunks).
+
+  A Deadline raised while Python runs a finaliser or a weakref callback is printed and
+  dropped ("Exception ignored in ...": seen on a growth size, which then ran to its end),
+  so the alarm rings again every ``RERING_S`` until one is on its way out; while a
+  Deadline is being handled (the run closing its files) it does not ring."""
+
+  RERING_S = 0.5
 
   def __init__(self, seconds: float | None):
     self.end = None if seconds is None else time.monotonic() + float(seconds)
@@ -86,6 +93,9 @@ class Budget:
       yield
       return
     def ring(signum, frame):
+      if isinstance(sys.exc_info()[1], Deadline):
+        return                                  # on its way out: let the files close
+      signal.setitimer(signal.ITIMER_REAL, self.RERING_S)
       raise Deadline()
     old = signal.signal(signal.SIGALRM, ring)
     signal.setitimer(signal.ITIMER_REAL, max(self.left(), 1e-3))

@@ -26,6 +26,33 @@ def test_budget_rings_inside_its_block_and_not_after():
     time.sleep(0.01)
 
 
+def test_a_dropped_deadline_rings_again_and_none_rings_while_one_is_handled():
+  """A Deadline raised inside a weakref callback is dropped by Python (the growth size
+  that ran to its end): the alarm rings again RERING_S later; a run closing its files
+  after the first (a finally clause) is not cut short by a second."""
+  t0, dropped, closed = time.monotonic(), [], []
+  with pytest.raises(bench.Deadline):
+    with bench.Budget(0.2).armed():
+      while time.monotonic() - t0 < 5.0:
+        try:
+          time.sleep(0.01)
+        except bench.Deadline:                     # what "Exception ignored in" does
+          if dropped:
+            raise
+          dropped.append(time.monotonic() - t0)
+  assert 0.15 < dropped[0] < 0.6 and 0.15 + bench.Budget.RERING_S < time.monotonic() - t0 < 2.5
+  t0 = time.monotonic()
+  with pytest.raises(bench.Deadline):
+    with bench.Budget(0.1).armed():
+      try:
+        while time.monotonic() - t0 < 5.0:
+          time.sleep(0.01)
+      finally:
+        time.sleep(1.2)                            # longer than RERING_S: no second ring
+        closed.append(time.monotonic() - t0)
+  assert closed and closed[0] > 1.2
+
+
 def test_a_run_going_at_the_deadline_is_recorded_and_the_rest_skipped(tmp_path, monkeypatch):
   """The gpu suite's accuracy section with a 6 s budget on the Zhou scene run to t = 30 s
   (a minute and more at dp 0.1 on the 2-core CPU; at 1.75 s a run with a warm compile

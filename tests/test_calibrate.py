@@ -75,15 +75,31 @@ def problem(twin):
   return twin.with_params(("gas_alpha", "delta"))
 
 
-def test_gradients_match_central_differences(problem):
-  theta = jnp.asarray([calibrate.to_unconstrained("gas_alpha", 0.22),
-                       calibrate.to_unconstrained("delta", 0.08)])
+# central differences at (gas_alpha, delta) = (0.22, 0.08), in the unconstrained theta
+FD_AT, FD_EPS = (0.22, 0.08), 1e-4
+
+
+def _fd_rows():
+  """The four points theta +- eps e_i of the central differences, as physical values
+  (the landscape's candidates: one vmapped forward run with the landscape's own)."""
+  theta = np.array([calibrate.to_unconstrained(n, v) for n, v in zip(("gas_alpha", "delta"), FD_AT)])
+  rows = []
+  for i in range(2):
+    for sign in (1, -1):
+      th = theta.copy()
+      th[i] += sign * FD_EPS
+      rows.append([float(calibrate.to_physical(n, jnp.asarray(th[j])))
+                   for j, n in enumerate(("gas_alpha", "delta"))])
+  return np.array(rows)
+
+
+def test_gradients_match_central_differences(problem, landscape):
+  theta = jnp.asarray([calibrate.to_unconstrained(n, v) for n, v in zip(problem.params, FD_AT)])
   loss, grad, values = problem.value_and_grad(theta)
   assert np.all(np.isfinite(grad)) and np.all(np.isfinite(values)) and loss > 0
+  plus_minus = landscape[0][len(LANDSCAPE):]          # forward only, the landscape's vmap
   for i in range(2):
-    eps = 1e-4
-    e = jnp.zeros(2).at[i].set(eps)
-    fd = (problem.value_and_grad(theta + e)[0] - problem.value_and_grad(theta - e)[0]) / (2 * eps)
+    fd = (plus_minus[2 * i] - plus_minus[2 * i + 1]) / (2 * FD_EPS)
     assert grad[i] == pytest.approx(fd, rel=0.05), (i, grad[i], fd)
 
 
@@ -115,12 +131,14 @@ LANDSCAPE = np.array([[0.1, 0.08], [0.3, 0.1], [0.6, 0.05]])
 
 @pytest.fixture(scope="module")
 def landscape(problem):
-  return problem.landscape(LANDSCAPE)
+  """LANDSCAPE's three points and the central differences' four, one vmap."""
+  return problem.landscape(np.vstack([LANDSCAPE, _fd_rows()]))
 
 
 def test_landscape_is_one_vmap_that_equals_single_runs(problem, landscape):
   losses, series, how = landscape
-  assert "jax.vmap over 3 candidates" in how and series.shape == (3, len(problem.times))
+  assert "jax.vmap over 7 candidates" in how and series.shape == (7, len(problem.times))
+  losses, series = losses[:len(LANDSCAPE)], series[:len(LANDSCAPE)]
   for row, loss, values in zip(LANDSCAPE, losses, series):
     theta = jnp.asarray([calibrate.to_unconstrained(n, v) for n, v in zip(problem.params, row)])
     single_loss, _, single = problem.value_and_grad(theta)
@@ -154,7 +172,7 @@ def test_landscape_shards_over_devices(landscape, twin_data, tmp_path):
   assert out.returncode == 0, out.stderr[-2000:]
   got = json.loads(out.stdout.strip().splitlines()[-1])
   assert got["devices"] == 2 and "on 2 device(s)" in got["how"]
-  np.testing.assert_allclose(got["losses"], landscape[0], rtol=1e-6, atol=1e-12)
+  np.testing.assert_allclose(got["losses"], landscape[0][:len(LANDSCAPE)], rtol=1e-6, atol=1e-12)
 
 
 def test_repeated_evaluation_is_served_from_the_recent_results(problem, monkeypatch):
