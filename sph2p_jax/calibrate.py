@@ -81,7 +81,7 @@ class Problem:
     self.capacity = capacity
     self.nbrs = self.search.allocate_for_rollout(self.sc.state.position, capacity)
     self.steps_per_interval = self._estimate_steps()
-    self._value_and_grad = None
+    self._value_and_grad = self._batched = None
 
   def set_reference(self, t_ref, p_ref, window=None):
     """Point the loss at other data (the points inside ``window``), keeping the compiled code.
@@ -109,7 +109,8 @@ class Problem:
     if bad or not params:
       raise ValueError(f"params: choose from {list(PARAMS)}, got {params!r}")
     other = copy.copy(self)
-    other.params, other._value_and_grad, other._recent = tuple(params), None, []
+    other.params, other._value_and_grad, other._batched, other._recent = (
+        tuple(params), None, None, [])
     return other
 
   def _reference(self):
@@ -193,8 +194,7 @@ class Problem:
       from jax.sharding import Mesh, NamedSharding, PartitionSpec
       mesh = Mesh(np.asarray(devices), ("candidates",))
       thetas = jax.device_put(thetas, NamedSharding(mesh, PartitionSpec("candidates")))
-    losses, values, (overflow, cause, t_final) = jax.jit(self._batched_losses)(
-        thetas, *self._reference())
+    losses, values, (overflow, cause, t_final) = self._batched_fn()(thetas, *self._reference())
     n = len(cand)
     losses, values = np.array(losses)[:n], np.array(values)[:n]
     failed = np.asarray(cause)[:n] != 0           # a failed member stops where it failed
@@ -226,13 +226,21 @@ class Problem:
     return (jax.vmap(lambda v: self.loss_of_series(v, t_ref, p_ref))(values), values,
             (nb.did_buffer_overflow, hl.cause, st.time))
 
+  def _batched_fn(self):
+    """The compiled ``_batched_losses``, kept while the list and the step count stand
+    (a zoom's levels call the landscape again and again with as many candidates: one
+    compile for all of them); a resize (``_checked``) makes it stale."""
+    if self._batched is None:
+      self._batched = jax.jit(self._batched_losses)
+    return self._batched
+
   def _forward(self, theta):
     """(loss, probe series) of one parameter set, forward only: the batched rollout of one
     member, redone (driver.retry) on a list 1.5x larger while the list overflowed or with
     1.5x the steps an instant while the run ended short, as ``value_and_grad`` does,
     without compiling a gradient. Raises health.SimulationUnstable."""
     def attempt(i):
-      losses, values, (overflow, cause, t_final) = jax.jit(self._batched_losses)(
+      losses, values, (overflow, cause, t_final) = self._batched_fn()(
           jnp.asarray(theta)[None], *self._reference())
       redo = self._checked(bool(overflow[0]), int(cause[0]), float(t_final[0]), theta)
       return (None, redo) if redo else ((float(losses[0]), np.asarray(values[0])), None)
@@ -248,14 +256,14 @@ class Problem:
     if overflowed:
       self.capacity *= 1.5
       self.nbrs = self.search.allocate_for_rollout(self.sc.state.position, self.capacity)
-      self._value_and_grad = None
+      self._value_and_grad = self._batched = None
       return "the neighbour list overflowed"
     if cause:
       raise health.SimulationUnstable(
           driver.failure(t_final, -1, cause, [], self.physics_for(theta)))
     if t_final < self.times[-1] * (1 - 1e-6):
       self.steps_per_interval = int(self.steps_per_interval * 1.5) + 1
-      self._value_and_grad = None
+      self._value_and_grad = self._batched = None
       return f"the rollout ended short of {self.times[-1]:.6g} s"
     return None
 

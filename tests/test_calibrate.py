@@ -503,7 +503,8 @@ def test_staged_fit_with_the_zoom_refines_from_the_landscape():
 
 def test_landscape_redoes_a_member_short_of_steps_forward_only(twin):
   """A member that ran short of steps is run again on its own with 1.5x the steps an
-  instant, forward only (no gradient is compiled for it), and scores as without the redo."""
+  instant, forward only (no gradient is compiled for it), and scores as without the redo;
+  a second landscape of as many candidates reuses the compiled program."""
   cand = [[0.45]]
   want, want_series, _ = twin.landscape(cand)
   short = twin.with_params(("gas_alpha",))
@@ -513,6 +514,11 @@ def test_landscape_redoes_a_member_short_of_steps_forward_only(twin):
   assert short._value_and_grad is None                     # no gradient was compiled
   np.testing.assert_allclose(losses, want, rtol=1e-3, atol=1e-7)
   np.testing.assert_allclose(series, want_series, rtol=1e-3, atol=1e-3 * np.abs(want_series).max())
+  # a zoom's levels call the landscape again with as many candidates: one compile
+  compiled = twin._batched
+  assert np.isfinite(twin.landscape([[0.35]])[0]).all()
+  assert twin._batched is compiled and compiled._cache_size() == 1
+  assert short._batched is not compiled                     # its own steps: its own program
 
 
 def test_reproducibility_says_when_the_zooms_gain_is_round_off():

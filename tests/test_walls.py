@@ -58,14 +58,17 @@ def _dam_break(model: str, air: bool, dp=0.02, t_end=0.35):
           "time": {"t_end": t_end}}
 
 
-# two-phase only: the water meets the walls there as single-phase, the air besides
-@pytest.mark.parametrize("model,air", [("mirror", True), ("adami", True)])
-def test_wall_keeps_fluid_inside_without_a_gap(model, air):
+# two-phase only: the water meets the walls there as single-phase, the air besides.
+# adami at dp 0.025 (1,120 particles, half the time of 0.02): its front passes the
+# impact wall's surface by 0.15 dp there (0.38 dp at 0.02); the mirror wall's by 0.501 dp
+# at 0.025, onto the first wall layer, so it is checked at 0.02 (0.36 dp; measured
+# 2026-12-18, code ab64595).
+@pytest.mark.parametrize("model,air,dp", [("mirror", True, 0.02), ("adami", True, 0.025)])
+def test_wall_keeps_fluid_inside_without_a_gap(model, air, dp):
   """A dam-break segment that reaches the far wall: every fluid particle stays inside the
   tank (short of the first wall layer, 0.5 dp outside), and the water on the floor and at
   the impact wall stays within 0.8 dp of them
   (at rest the lattice sits at 0.5 dp; DBC walls hold water about 1.5 h = 2.25 dp off)."""
-  dp = 0.02
   sc = api.build(_dam_break(model, air, dp))
   sol = api.simulate(sc, probes={}, every=0.05)
   assert int(sol.health.cause) == 0 and sol.times[-1] == pytest.approx(0.35)
@@ -75,8 +78,8 @@ def test_wall_keeps_fluid_inside_without_a_gap(model, air):
   fluid = kind == FLUID
   water = fluid & (phase == WATER)
   # none reaches the first wall layer (0.5 dp outside the tank), onto which an impact
-  # presses the water: at h = 2 dp the front passes the impact wall's surface by 0.32 dp
-  # under adami, 0.46 dp under mirror (at h = 1.5 dp: under 0.25 dp)
+  # presses the water (at h = 2 dp the front passes the impact wall's surface by the
+  # amounts above; at h = 1.5 dp under 0.25 dp)
   assert np.all(x[fluid] > -0.5 * dp)
   assert np.all(x[fluid, 0] < 0.8 + 0.5 * dp) and np.all(x[fluid, 1] < 0.5 + 0.5 * dp)
   floor_gap = x[water, 1].min()
