@@ -15,16 +15,22 @@ from sph2p_jax.physics.state import FLUID, WATER, make_state
 from helpers import physics_for, random_cloud
 
 DEPTH, P_HEIGHT = 0.6, 0.16
+# The still tank is 0.3 m wide: at rest the width does not enter rho g (H - y_P), and
+# 630 particles (two-phase) instead of 980 at 0.6 m cost a quarter less. Measured
+# 2026-12-18 (code 29c7394), P / P_interpolated against P_REF after 0.4 s, two-phase
+# dbc / mirror / adami: 0.3 m +0.8 / +0.7 / +0.1 %, 0.6 m +0.9 / +0.0 / +0.2 %;
+# single-phase 0.3 m +0.6 / +0.3 / +0.6 %, 0.6 m +0.5 / +0.4 / +0.5 % (P).
+WIDTH = 0.3
 P_REF = 1000.0 * 9.81 * (DEPTH - P_HEIGHT)       # 4,316 Pa
 
 
 def _still_tank(air: bool, model: str, method: str, dp=0.03):
-  return {"scene": {"dp": dp, "tank": [0.6, 0.8], "air": air,
-                    "water": [{"origin": [0.0, 0.0], "size": [0.6, DEPTH]}]},
+  return {"scene": {"dp": dp, "tank": [WIDTH, 0.8], "air": air,
+                    "water": [{"origin": [0.0, 0.0], "size": [WIDTH, DEPTH]}]},
           "walls": {"model": model},
           "physics": {"c_air_ratio": 4.0} if air else {},
           "time": {"t_end": 0.4},
-          "probes": {"pressure": [{"name": "P", "point": [0.6, P_HEIGHT],
+          "probes": {"pressure": [{"name": "P", "point": [WIDTH, P_HEIGHT],
                                    "method": method}]}}
 
 
@@ -35,8 +41,8 @@ def test_still_water_wall_sensor_reads_hydrostatic_pressure(model, air):
   reading, for every wall model, single- and two-phase."""
   sc = api.build(_still_tank(air, model, "extrapolated"))
   fns = probes.from_config(sc.config, sc.physics)
-  pt = probes.wall_offset_point([0.6, P_HEIGHT], [0.6, 0.8], sc.physics.h)
-  amb = probes.ambient_point([0.6, 0.8], sc.physics) if air else None
+  pt = probes.wall_offset_point([WIDTH, P_HEIGHT], [WIDTH, 0.8], sc.physics.h)
+  amb = probes.ambient_point([WIDTH, 0.8], sc.physics) if air else None
   fns["P_interpolated"] = probes.pressure_probe(pt, sc.physics, amb, "interpolated")
   # the column rings at about 20 Hz (+-1 % at 0.4 s with alpha 0.02): sampled every
   # 0.025 s, the last 8 samples span four periods (every 0.05 s read one phase: +2.3 %)
@@ -161,6 +167,7 @@ def test_sensor_on_a_tank_wall_follows_the_wall_that_is_built():
       pytest.approx([2.0, 0.99])
   cfg = _still_tank(False, "mirror", "extrapolated")
   cfg["scene"]["tank"] = [0.61, 0.8]
+  cfg["scene"]["water"][0]["size"] = [0.61, DEPTH]
   cfg["probes"]["pressure"][0]["point"] = [0.61, P_HEIGHT]
   sc = api.build(cfg)
   rng = np.random.default_rng(0)
