@@ -296,6 +296,44 @@ class Problem:
     return driver.retry(attempt)
 
 
+class Remembered:
+  """A Problem whose forward evaluations (``landscape``) are kept on file
+  (io.evaluations: DIR/evaluations.csv): points on file are not run again, new ones are
+  appended as each batch ends. Everything else (``value_and_grad``, ``times``, ...) is
+  the Problem's; ``problem`` itself runs a point again whatever the file holds (the
+  zoom's best point re-run alone, ``note_reproducibility``)."""
+
+  def __init__(self, problem: Problem, out_dir: str):
+    from sph2p_jax.io import evaluations, output
+    code = output.provenance()
+    key = evaluations.fingerprint(
+        scene=problem.spec.to_toml(), probe=problem.probe_name, t_ref=problem.t_ref,
+        p_ref=problem.p_ref, times=problem.times, params=problem.params,
+        code=[code["version"], code["git_commit"]])
+    self.problem = problem
+    self.file = evaluations.EvaluationFile(out_dir, key, problem.params, problem.times)
+
+  def __getattr__(self, name):
+    return getattr(self.problem, name)
+
+  def landscape(self, candidates):
+    """``Problem.landscape`` of the candidates not on file; the rest read back."""
+    cand = np.atleast_2d(np.asarray(candidates, float))
+    held = [self.file.find(c) for c in cand]
+    new = [i for i, h in enumerate(held) if h is None]
+    losses, series = np.empty(len(cand)), np.full((len(cand), len(self.problem.times)), np.nan)
+    how = f"{len(cand) - len(new)} of {len(cand)} from {self.file.path}"
+    if new:
+      got, got_series, ran = self.problem.landscape(cand[new])
+      self.file.append(cand[new], got, got_series)
+      losses[new], series[new] = got, got_series
+      how = ran if len(new) == len(cand) else f"{ran}; {how}"
+    for i, h in enumerate(held):
+      if h is not None:
+        losses[i], series[i] = h
+    return losses, series, how
+
+
 def fit(problem: Problem, start: dict, iters: int = 30, lr: float = 0.1, log=print,
         tol: float = 0.0):
   """Adam in the unconstrained space; returns (best params, history rows).
@@ -517,7 +555,8 @@ def staged_fit(problem, start: dict, iters: int = 20, lr: float = 0.2, landscape
   of ``zoom`` around that point, its first half-widths ``zoom_widths``, ``widths``
   overriding them; needs a landscape over gas_alpha; with delta too, each level sweeps
   one parameter after the other, ``sweep="axes"``). The zoom's history rows are
-  its levels (level 0 the centre), their gradients NaN: the reliability then judges
+  its levels (level 0 the centre; ``evaluated`` the points a level scored), their
+  gradients NaN: the reliability then judges
   the loss range and the last three levels' settling, and reports the zoom's last
   half-widths (``zoom_width``).
   """
@@ -567,12 +606,13 @@ def staged_fit(problem, start: dict, iters: int = 20, lr: float = 0.2, landscape
     centre_loss = land["best_loss"] if fit_from == "landscape" else start_loss
     no_grad = {f"grad_{n}": math.nan for n in names}
     history = [{"iter": 0, "loss": float(centre_loss), **fit_start, **no_grad,
-                "wall_s": 0.0}]
+                "evaluated": 0, "wall_s": 0.0}]
     fit_best, _, rows = zoom(problem, fit_start, width, levels=levels,
                              center_loss=centre_loss, log=log, sweep="axes",
                              known=list(zip(cand, losses)))
     history += [{"iter": r["level"], "loss": r["loss"], **{n: r[n] for n in names},
-                 **no_grad, "wall_s": r["wall_s"]} for r in rows]
+                 **no_grad, "evaluated": r["evaluated"], "wall_s": r["wall_s"]}
+                for r in rows]
     zoom_width = {n: rows[-1][f"width_{n}"] for n in names} if rows else width
     stage = "zoom"
   else:

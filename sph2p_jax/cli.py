@@ -185,8 +185,10 @@ def calibrate_main(argv=None) -> int:
   from sph2p_jax.numerics import health
   from sph2p_jax import plots
   from sph2p_jax.io import config as config_mod, data as data_mod, spec as spec_mod
-  from sph2p_jax.calibrate import (PARAMS, REFINEMENTS, Problem, note_reproducibility,
-                                   reference, staged_fit, to_unconstrained)
+  from sph2p_jax.calibrate import (PARAMS, REFINEMENTS, Problem, Remembered,
+                                   note_reproducibility, reference, staged_fit,
+                                   to_unconstrained)
+  from sph2p_jax.io.evaluations import EvaluationsError
   ap = argparse.ArgumentParser(prog="python -m sph2p_jax.calibrate",
                                description="Fit gas_alpha (and delta) to a pressure series.")
   ap.add_argument("scene")
@@ -210,7 +212,10 @@ def calibrate_main(argv=None) -> int:
   ap.add_argument("--zoom-width", metavar="NAME=W,...",
                   help="the zoom's first half-widths (default: gas_alpha the landscape's "
                        "spacing at its best point, delta its start value)")
-  ap.add_argument("--out", default="runs/calibration")
+  ap.add_argument("--out", default="runs/calibration",
+                  help="the report, figures and evaluations.csv: every forward run, kept "
+                       "as it ends; the same calibration started again with this --out "
+                       "(after a kill, or with more --levels) does not run them again")
   args = ap.parse_args(argv)
   try:
     spec = spec_mod.load(args.scene, args.set)
@@ -267,6 +272,13 @@ def calibrate_main(argv=None) -> int:
           "completes", file=sys.stderr)
     return 3
   os.makedirs(args.out, exist_ok=True)
+  try:      # forward runs on file in DIR (a calibration started again) are not run again
+    remembered = Remembered(problem, args.out)
+  except EvaluationsError as err:
+    return _error(str(err))
+  if remembered.file.known:
+    print(f"{len(remembered.file.known)} forward runs on file in {remembered.file.path}: "
+          "not run again")
   start = {n: getattr(spec.physics, n) for n in params}
   if "gas_alpha" in start and start["gas_alpha"] <= 0:
     start["gas_alpha"] = 0.5
@@ -275,11 +287,11 @@ def calibrate_main(argv=None) -> int:
   try:
     lands = None
     if landscape is not None:
-      cand, (losses, series) = _calibration_landscape(problem, start, landscape, args.out)
+      cand, (losses, series) = _calibration_landscape(remembered, start, landscape, args.out)
       lands = (cand, losses)
     before = None
     if args.refine == "zoom":         # forward only: the zoom takes no gradient
-      loss0, series0, _ = problem.landscape([[start[n] for n in params]])
+      loss0, series0, _ = remembered.landscape([[start[n] for n in params]])
       if np.isfinite(loss0[0]):
         before = (float(loss0[0]), None, series0[0])
     if before is None:
@@ -291,7 +303,7 @@ def calibrate_main(argv=None) -> int:
       return 3
     before = None
   try:
-    result = staged_fit(problem, start, args.iters, args.lr, landscape=lands,
+    result = staged_fit(remembered, start, args.iters, args.lr, landscape=lands,
                         refine=args.refine, levels=args.levels, widths=widths,
                         start_loss=None if before is None or args.refine != "zoom"
                         else before[0])

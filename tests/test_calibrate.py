@@ -659,3 +659,44 @@ def test_cli_zoom_refines_the_landscape_and_writes_the_same_report(twin_data, tm
     assert cli.calibrate_main([str(scene), "--data", str(data), "--out", str(tmp_path / "x")]
                               + bad) == 2
     assert message in capsys.readouterr().err
+  # every forward run is on file: the landscape's 3, the start, the zoom's new points
+  rows = list(csv.DictReader(open(out / "evaluations.csv")))
+  ran = 4 + sum(int(r["evaluated"]) for r in history[1:] if r.get("evaluated"))
+  assert len(rows) == ran, (len(rows), ran)
+  at = {float(r["gas_alpha"]): float(r["loss"]) for r in rows}
+  assert at[summary["best"]["gas_alpha"]] == summary["best_loss"]
+  # the same command with one level more runs only the new level's points
+  argv = [str(scene), "--data", str(data), "--params", "gas_alpha", "--landscape",
+          "0.1,0.25,0.6", "--refine", "zoom", "--levels", "3", "--out", str(out)]
+  assert cli.calibrate_main(argv) == 0
+  printed = capsys.readouterr().out
+  assert f"{len(rows)} forward runs on file" in printed
+  again = json.loads((out / "summary.json").read_text())
+  new_rows = list(csv.DictReader(open(out / "evaluations.csv")))
+  level3 = list(csv.DictReader(open(out / "history.csv")))[3]
+  assert len(new_rows) == len(rows) + int(level3["evaluated"]) and int(level3["evaluated"]) > 0
+  assert again["best_loss"] <= summary["best_loss"]
+  # another calibration into the same DIR is refused, its files kept
+  kept = (out / "evaluations.csv").read_text()
+  assert cli.calibrate_main(argv[:-2] + ["--window", "0.02,0.06", "--out", str(out)]) == 2
+  assert "holds the evaluations of another calibration" in capsys.readouterr().err
+  assert (out / "evaluations.csv").read_text() == kept
+
+
+def test_evaluation_file_reads_back_whole_rows_and_drops_a_cut_one(tmp_path):
+  from sph2p_jax.io import evaluations
+  times = [0.01, 0.02]
+  f = evaluations.EvaluationFile(str(tmp_path), "key", ("gas_alpha", "delta"), times)
+  f.append([[0.1, 0.05], [0.2, 0.05]], [1.5e-3, np.inf], [[1.0, 2.0], [np.nan, np.nan]])
+  with open(tmp_path / "evaluations.csv", "a") as out:
+    out.write("0.3,0.05,2.2e-3,1.0")                  # a kill in the middle of a row
+  back = evaluations.EvaluationFile(str(tmp_path), "key", ("gas_alpha", "delta"), times)
+  assert len(back.known) == 2 and back.find([0.3, 0.05]) is None
+  loss, series = back.find([0.1, 0.05])
+  assert loss == 1.5e-3 and list(series) == [1.0, 2.0]
+  assert back.find([0.2, 0.05])[0] == np.inf and np.isnan(back.find([0.2, 0.05])[1]).all()
+  assert (tmp_path / "evaluations.csv").read_text().endswith("nan\n")   # the cut row gone
+  with pytest.raises(evaluations.EvaluationsError, match="another calibration"):
+    evaluations.EvaluationFile(str(tmp_path), "other", ("gas_alpha", "delta"), times)
+  with pytest.raises(evaluations.EvaluationsError, match="another calibration"):
+    evaluations.EvaluationFile(str(tmp_path), "key", ("gas_alpha",), times)
