@@ -700,3 +700,7 @@ def test_evaluation_file_reads_back_whole_rows_and_drops_a_cut_one(tmp_path):
     evaluations.EvaluationFile(str(tmp_path), "other", ("gas_alpha", "delta"), times)
   with pytest.raises(evaluations.EvaluationsError, match="another calibration"):
     evaluations.EvaluationFile(str(tmp_path), "key", ("gas_alpha",), times)
+  with open(tmp_path / "evaluations.csv", "a") as out:
+    out.write("0.3,0.05,x,1.0,2.0\n")                 # edited by hand
+  with pytest.raises(evaluations.EvaluationsError, match="not numbers"):
+    evaluations.EvaluationFile(str(tmp_path), "key", ("gas_alpha", "delta"), times)

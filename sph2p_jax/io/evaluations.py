@@ -66,7 +66,11 @@ class EvaluationFile:
       if len(cells) != len(self.columns):
         raise EvaluationsError(f"{self.path}: a row of {len(cells)} cells where the header "
                                f"has {len(self.columns)}: remove the file to start again")
-      vals = np.array([float(c) for c in cells])
+      try:
+        vals = np.array([float(c) for c in cells])
+      except ValueError:
+        raise EvaluationsError(f"{self.path}: a row that is not numbers ({line[:60]!r}...): "
+                               "remove the file to start again") from None
       p = len(self.params)
       rows.append((vals[:p], float(vals[p]), vals[p + 1:]))
     if lines and lines[-1]:              # the kill's partial row: cut it off
