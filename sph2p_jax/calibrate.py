@@ -82,6 +82,9 @@ class Problem:
     self.nbrs = self.search.allocate_for_rollout(self.sc.state.position, capacity)
     self.steps_per_interval = self._estimate_steps()
     self._value_and_grad = self._batched = None
+    # progress(t): called with the simulated time of the forward runs (landscape,
+    # _forward) at each output instant; set before their first call (it is compiled in)
+    self.progress = None
 
   def set_reference(self, t_ref, p_ref, window=None):
     """Point the loss at other data (the points inside ``window``), keeping the compiled code.
@@ -218,10 +221,16 @@ class Problem:
     bcast = lambda tree: jax.tree.map(lambda x: jnp.broadcast_to(x, (C,) + jnp.shape(x)), tree)
     st0 = self.sc.state
     init = (bcast(st0), bcast(self.nbrs), bcast(health.initial(0.0, st0.density.dtype)))
+    progress = self.progress
+
+    def save(c):
+      if progress is not None:            # the batch's time at each output instant
+        jax.debug.callback(progress, jnp.min(c[0].time))
+      return probe(c[0], physics)
+
     (st, nb, hl), values = integrator.rollout(
         integrator.make_batched_step(physics, self.search, self.sc.limits), init,
-        jnp.asarray(self.times, st0.density.dtype), self.steps_per_interval,
-        save=lambda c: probe(c[0], physics))
+        jnp.asarray(self.times, st0.density.dtype), self.steps_per_interval, save=save)
     values = values.T                                             # [C, T]
     return (jax.vmap(lambda v: self.loss_of_series(v, t_ref, p_ref))(values), values,
             (nb.did_buffer_overflow, hl.cause, st.time))

@@ -52,6 +52,27 @@ def _one_line(message: str) -> str:
   return "".join(c if c.isprintable() or c == " " else repr(c)[1:-1] for c in message)
 
 
+class _ForwardProgress:
+  """calibrate.Problem.progress for the command line: the forward runs' simulated time,
+  printed at most every ``every`` seconds of wall time (a landscape at dp 0.04 is one
+  call of 15-25 minutes)."""
+
+  def __init__(self, t_end: float, every: float = 60.0, log=print):
+    self.t_end, self.every, self.log = float(t_end), float(every), log
+    self.last_t, self.t0, self.shown = math.inf, 0.0, 0.0
+
+  def __call__(self, t):
+    import time
+    t, now = float(t), time.monotonic()
+    if t < self.last_t:                                   # a new batch starts
+      self.t0 = self.shown = now
+    self.last_t = t
+    if now - self.shown >= self.every:
+      self.shown = now
+      self.log(f"  forward runs at t = {t:.4g} of {self.t_end:.4g} s "
+               f"({t / self.t_end:.0%}) after {(now - self.t0) / 60:.1f} min")
+
+
 def _error(message: str) -> int:
   print(f"error: {_one_line(message)}", file=sys.stderr)
   return 2
@@ -276,6 +297,7 @@ def calibrate_main(argv=None) -> int:
     remembered = Remembered(problem, args.out)
   except EvaluationsError as err:
     return _error(str(err))
+  problem.progress = _ForwardProgress(problem.times[-1], log=lambda m: print(m, flush=True))
   if remembered.file.known:
     print(f"{len(remembered.file.known)} forward runs on file in {remembered.file.path}: "
           "not run again")

@@ -509,7 +509,11 @@ def test_landscape_redoes_a_member_short_of_steps_forward_only(twin):
   want, want_series, _ = twin.landscape(cand)
   short = twin.with_params(("gas_alpha",))
   short.steps_per_interval = twin.steps_per_interval // 2
+  seen = []
+  short.progress = seen.append
   losses, series, _ = short.landscape(cand)
+  # the batch's time at each instant, reaching the last one in the redo
+  assert len(seen) >= len(twin.times) and float(max(seen)) == pytest.approx(twin.times[-1])
   assert short.steps_per_interval > twin.steps_per_interval // 2
   assert short._value_and_grad is None                     # no gradient was compiled
   np.testing.assert_allclose(losses, want, rtol=1e-3, atol=1e-7)
@@ -681,6 +685,18 @@ def test_cli_zoom_refines_the_landscape_and_writes_the_same_report(twin_data, tm
   assert cli.calibrate_main(argv[:-2] + ["--window", "0.02,0.06", "--out", str(out)]) == 2
   assert "holds the evaluations of another calibration" in capsys.readouterr().err
   assert (out / "evaluations.csv").read_text() == kept
+
+
+def test_the_command_line_prints_the_forward_runs_progress_at_most_every_interval(monkeypatch):
+  import time
+  clock = iter([0.0, 10.0, 70.0, 90.0, 200.0, 201.0])
+  monkeypatch.setattr(time, "monotonic", lambda: next(clock))
+  lines = []
+  progress = cli._ForwardProgress(1.3, every=60.0, log=lines.append)
+  for t in (0.005, 0.1, 0.5, 0.6, 1.2, 0.005):       # the last: a new batch
+    progress(t)
+  assert lines == ["  forward runs at t = 0.5 of 1.3 s (38%) after 1.2 min",
+                   "  forward runs at t = 1.2 of 1.3 s (92%) after 3.3 min"]
 
 
 def test_evaluation_file_reads_back_whole_rows_and_drops_a_cut_one(tmp_path):
