@@ -157,25 +157,16 @@ def ensemble(path, points=(0.45, 0.55), members=4, sigma=1e-3):
   import jax
   import jax.numpy as jnp
   from sph2p_jax import calibrate
-  from sph2p_jax.measure import probes
-  from sph2p_jax.numerics import health, integrator
   from sph2p_jax.physics.state import FLUID
   t0 = time.time()
   pb, truth = _problem()
   pb.set_reference(pb.times, truth, WINDOW)
   st0 = pb.sc.state
   dtype = st0.density.dtype
-  times = jnp.asarray(pb.times, dtype)
 
   def loss(theta, pos0):
-    physics = pb.physics_for(theta)
-    probe = probes.from_config(pb.spec, physics)[pb.probe_name]
-    st = st0.replace(position=pos0)
-    carry = (st, pb.nbrs, health.initial(0.0, dtype))
-    (st, nb, hl), values = integrator.rollout(
-        integrator.make_step(physics, pb.search, pb.sc.limits), carry, times,
-        pb.steps_per_interval, save=lambda c: probe(c[0]), checkpoint=True)
-    return pb.loss_of_series(values), (nb.did_buffer_overflow, hl.cause, st.time)
+    values, aux = pb.series(pb.physics_for(theta), st0.replace(position=pos0))
+    return pb.loss_of_series(values), aux
 
   vg = jax.jit(jax.value_and_grad(loss, has_aux=True))
   fluid = (np.asarray(st0.kind) == FLUID)[:, None]

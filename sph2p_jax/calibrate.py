@@ -141,11 +141,12 @@ class Problem:
     return ph.replace(**{n: to_physical(n, theta[i]).astype(ph.delta.dtype)
                          for i, n in enumerate(self.params)})
 
-  def series(self, physics):
+  def series(self, physics, state=None):
     """Probe values at the output instants, plus (overflowed, cause, final time): one
-    ``integrator.rollout`` of K steps an instant, checkpointed for reverse mode."""
+    ``integrator.rollout`` of K steps an instant, checkpointed for reverse mode, from
+    ``state`` (default the scene's; benchmarks/calibration_twin.py perturbs it)."""
     probe = probes.from_config(self.spec, physics)[self.probe_name]
-    st = self.sc.state
+    st = self.sc.state if state is None else state
     carry = (st, self.nbrs, health.initial(0.0, st.density.dtype))
     (st, nbrs, hl), values = integrator.rollout(
         integrator.make_step(physics, self.search, self.sc.limits), carry,
