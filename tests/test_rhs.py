@@ -81,7 +81,12 @@ def numpy_rhs(st, ph):
       else:
         rho_b, m_b, v_b, p_b, c_b, air_b = rho[b], m[b], v[b], p[b], c0[b], air[b]
       u = v[a] - v_b
-      drho[a] += rho[a] * m_b / rho_b * u @ gradW
+      # "impedance": across phases the density follows u_a - u* (u* the interface
+      # velocity of the linearised Riemann problem), the momentum the interface pressure
+      across = ph.two_phase and ph.pressure_form == "impedance" and air[a] != air_b
+      z_a, z_b = rho[a] * c0[a], rho_b * c_b
+      w_a = 2 * z_b / (z_a + z_b) if across else 1.0
+      drho[a] += w_a * rho[a] * m_b / rho_b * u @ gradW
       if kind[a] == FLUID and kind[b] == FLUID and phase[a] == phase[b]:
         if ph.diffusion == "fourtakas":
           rh = rho0[a] ** 2 * (g @ r) / (gam[a] * B[a])
@@ -93,7 +98,9 @@ def numpy_rhs(st, ph):
         drho[a] += 2 * float(ph.delta) * h * m[b] * cb * ((rho[a] - rho[b] - rh) / rho[b]) * (r @ gradW) / (r @ r + eta2)
       if kind[a] == BOUNDARY:
         continue
-      if ph.pressure_form == "interface":
+      if across:
+        P = 2 * (z_a * p_b + z_b * p[a]) / (z_a + z_b) / (rho[a] * rho_b)
+      elif ph.pressure_form in ("interface", "impedance"):
         P = (p[a] + p_b) / (rho[a] * rho_b)
       else:
         P = p[a] / rho[a] ** 2 + p_b / rho_b ** 2
@@ -132,7 +139,9 @@ def _pairs(st, ph, fmt="ordered_sparse"):
          visc_alpha_air=0.01),
     dict(wall_model="adami"), dict(wall_model="adami", two_phase=False),
     dict(diffusion="antuono"), dict(diffusion="antuono", wall_model="adami",
-                                    two_phase=False)])
+                                    two_phase=False),
+    dict(pressure_form="impedance"), dict(pressure_form="impedance", wall_model="dbc"),
+    dict(pressure_form="impedance", wall_model="adami", c_air_ratio=1.0, gas_alpha=2.0)])
 def test_matches_numpy_double_loop(opts):
   st = random_cloud(n=90, seed=5)
   if opts.get("two_phase") is False:
@@ -286,3 +295,30 @@ def test_antuono_diffusion_leaves_a_linear_density_field_alone_at_a_cut_support(
   scale = np.abs(rates["molteni"]).max()
   assert scale > 1.0                             # kg/m^3/s at the block's edges
   assert np.abs(rates["antuono"]).max() < 1e-9 * scale
+
+
+@pytest.mark.parametrize("form,conserved", [("interface", True), ("impedance", True),
+                                            ("printed", False)])
+def test_pressure_work_balances_internal_energy(form, conserved):
+  """Without walls, viscosity, diffusion and gas correction, the pair pressure forces
+  and eq. 3 exchange energy exactly: d/dt (kinetic + internal) = sum_a m_a (u_a . a_a +
+  p_a / rho_a^2 drho_a/dt) = 0 (gravity left out), for the "interface" form with the
+  volume form of eq. 3 and for the "impedance" form with its interface weights
+  (continuity.interface_weights); the paper's printed form is not conjugate to eq. 3's
+  volume form and must show the imbalance. Two-phase cloud with real-air and water
+  particles side by side, float64."""
+  st = random_cloud(n=144, seed=11, two_phase=True, boundary=False, speed=0.5)
+  ph = physics_for(st, gravity=[0.0, 0.0], pressure_form=form, visc_alpha=0.0,
+                   delta=0.0, gas_alpha=0.0)
+  pairs, once = _pairs(st, ph)
+  d = jax.jit(rhs, static_argnums=3)(st, pairs, ph, once)
+  p = np.asarray(eos.particle_fields(st, ph).pressure)
+  m, rho = np.asarray(st.mass), np.asarray(st.density)
+  kinetic = np.sum(m * np.sum(np.asarray(st.velocity) * np.asarray(d.accel), axis=1))
+  internal = np.sum(m * p / rho**2 * np.asarray(d.drho_dt))
+  scale = np.sum(np.abs(m * p / rho**2 * np.asarray(d.drho_dt)))
+  imbalance = abs(kinetic + internal) / scale
+  if conserved:
+    assert imbalance < 1e-12
+  else:
+    assert imbalance > 1e-3

@@ -123,7 +123,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                      "of a dam break from the water depth L"),
     "p_background": Key("float", 0.0, lo=-1e7, hi=1e7, doc="background pressure [Pa]"),
     "pressure_form": Key("str", "interface", choices=choices.PRESSURE_FORMS,
-                         doc="pressure term of eq. 5"),
+                         doc="pressure term of eq. 5; impedance: across phases the "
+                             "acoustic-impedance-weighted interface pressure, and eq. 3 "
+                             "the matching interface velocity (docs/model.md)"),
     "viscosity_form": Key("str", "monaghan", choices=choices.VISCOSITY_FORMS,
                           doc="artificial viscosity (eq. 7) on approaching pairs only, "
                               "or on all pairs (the viscous term of delta-SPH)"),

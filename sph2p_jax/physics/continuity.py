@@ -64,25 +64,47 @@ def pair_rates(A: dict, B: dict, F, ur, r: tuple, r2, inv_d, cbar, g_dot_r, phys
   elif physics.diffusion == "antuono":
     rho_hydro = linear_density_difference(A["grad_rho"], B["grad_rho"], r)
     rho_hydro_ba = -rho_hydro
+  w_a = w_b = 1.0
+  if physics.two_phase and physics.pressure_form == "impedance":
+    w_a, w_b = interface_weights(A["rho"] * A["c0"], B["rho"] * B["c0"],
+                                 A["air"] != B["air"])
   return pair_terms(
       rho_a=A["rho"], rho_b=B["rho"], vol_a=A["vol"], vol_b=B["vol"], F=F, ur=ur, r2=r2,
       inv_d=inv_d, cbar=cbar, diffuse=diffuse, delta=physics.delta, h=physics.h,
-      rho_hydro=rho_hydro, rho_hydro_ba=rho_hydro_ba)
+      rho_hydro=rho_hydro, rho_hydro_ba=rho_hydro_ba, w_a=w_a, w_b=w_b)
+
+
+def interface_weights(z_a, z_b, across):
+  """(w_a, w_b): eq. 3's weights of pair (a, b) under the "impedance" pressure form
+  (momentum.py). Across phases each side's density follows its velocity relative to
+  the interface velocity of the linearised Riemann problem, u* = (Z_a u_a + Z_b u_b) /
+  (Z_a + Z_b) along the pair, so rho_a V_b (u_a - u_b) . grad W takes w_a = 2 Z_b / (Z_a
+  + Z_b) and b's w_b = 2 Z_a / (Z_a + Z_b): water beside air keeps its density as at a
+  free surface (w about 0.003 for real air), the air is compressed by the water's
+  approach (w about 2). With the momentum form's p* = (Z_b p_a + Z_a p_b) / (Z_a + Z_b)
+  the pair's pressure work equals its internal-energy change, as the "interface" form's
+  does: p_a w_a + p_b w_b = 2 p*. Within a phase both are 1."""
+  z_sum = z_a + z_b
+  return (jnp.where(across, 2.0 * z_b / z_sum, 1.0),
+          jnp.where(across, 2.0 * z_a / z_sum, 1.0))
 
 
 def pair_terms(*, rho_a, rho_b, vol_a, vol_b, F, ur, r2, inv_d, cbar, diffuse, delta, h,
-               rho_hydro=0.0, rho_hydro_ba=0.0):
+               rho_hydro=0.0, rho_hydro_ba=0.0, w_a=1.0, w_b=1.0):
   """Density rates that pair (a, b) adds to a and to b [kg/m^3/s].
 
   F: (dW/dr)/r of the pair; ur = u_ab . r_ab; r2 = |r_ab|^2; inv_d = 1 / (r2 + eta^2)
   (shared with the viscosity, so the pair divides once); diffuse: 1 where eq. 4 applies;
   rho_hydro: the hydrostatic part of rho_a - rho_b, removed from the diffused difference
   (0 for the paper's Molteni-Colagrossi form; see hydrostatic_density_difference), and
-  rho_hydro_ba that of rho_b - rho_a.
+  rho_hydro_ba that of rho_b - rho_a; w_a, w_b: eq. 3's weights (``interface_weights``;
+  1 but under the "impedance" pressure form across phases).
   """
   s = F * ur                                   # u_ab . grad_a W_ab
   to_a = rho_a * vol_b * s                     # eq. 3, and its mirror for b
   to_b = rho_b * vol_a * s
+  if not (isinstance(w_a, float) and w_a == 1.0 and w_b == 1.0):
+    to_a, to_b = to_a * w_a, to_b * w_b
   k = 2.0 * delta * h * cbar * F * r2 * inv_d * diffuse          # eq. 4
   return (to_a + vol_b * k * (rho_a - rho_b - rho_hydro),
           to_b + vol_a * k * (rho_b - rho_a - rho_hydro_ba))

@@ -2,10 +2,23 @@
 
 du_a/dt = - sum_b m_b (P_ab + Pi_ab) grad_a W_ab + g                      (eq. 5)
 
-Pressure term P_ab, two forms:
+Pressure term P_ab, three forms:
   "interface" (default): (p_a + p_b) / (rho_a rho_b)  (DualSPHysics LiquidGas; bounded
                           for an air particle beside water)
   "printed":             p_a / rho_a^2 + p_b / rho_b^2 (the paper's text)
+  "impedance":           2 p*_ab / (rho_a rho_b), with, across phases, the interface
+                          pressure of the linearised Riemann problem between the two
+                          sides, p*_ab = (Z_a p_b + Z_b p_a) / (Z_a + Z_b), Z = rho c0
+                          (the acoustic impedance; SPHinXsys' multiphase Riemann solver
+                          without its dissipation term, which the artificial viscosity
+                          gives here); within a phase p*_ab = (p_a + p_b) / 2, the
+                          "interface" form. Water beside air then meets the air's
+                          pressure (Z_water / Z_air = 113 for real air, 775 at equal
+                          sound speeds), as at a free surface, and the air meets the
+                          water's pressure only through what the water's motion does to
+                          the air's density: the air is not blasted by the water's
+                          hydrostatic pressure, which a soft air (c_air near c_water)
+                          cannot carry under the arithmetic mean.
 
 Gas correction (eq. 6, the momentum form of the cohesion pressure of eq. 11): between two
 gas particles the pressure term uses p - p_coh on both sides, which adds
@@ -43,12 +56,18 @@ import jax.numpy as jnp
 from sph2p_jax.physics import walls
 
 
-def pressure_term(p_a, p_b, inv_rho_a, inv_rho_b, form: str):
-  """P_ab of eq. 5 [m^5 / (kg s^2)] in the chosen form, from 1/rho of each side."""
+def pressure_term(p_a, p_b, inv_rho_a, inv_rho_b, form: str, z_a=None, z_b=None,
+                  across=None):
+  """P_ab of eq. 5 [m^5 / (kg s^2)] in the chosen form, from 1/rho of each side; the
+  "impedance" form also takes each side's acoustic impedance z = rho c0 and where the
+  pair is across phases (``across``; elsewhere it is the "interface" form)."""
   if form == "interface":
     return (p_a + p_b) * (inv_rho_a * inv_rho_b)
   if form == "printed":
     return p_a * inv_rho_a**2 + p_b * inv_rho_b**2
+  if form == "impedance":
+    p_star = jnp.where(across, 2.0 * (z_a * p_b + z_b * p_a) / (z_a + z_b), p_a + p_b)
+    return p_star * (inv_rho_a * inv_rho_b)
   raise ValueError(f"unknown pressure form {form!r}")
 
 
@@ -65,7 +84,12 @@ def pair_factor(A: dict, B: dict, ur, inv_d, cbar, physics):
   bd_a, bd_b = A["bd"], B["bd"]
   inv_a, inv_b = A["inv_rho"], B["inv_rho"]
   rho_a, rho_b = A["rho"], B["rho"]
-  x = pressure_term(A["p"], B["p"], inv_a, inv_b, physics.pressure_form)
+  if physics.pressure_form == "impedance":
+    across = (A["air"] != B["air"]) if physics.two_phase else False
+    x = pressure_term(A["p"], B["p"], inv_a, inv_b, "impedance", rho_a * A["c0"],
+                      rho_b * B["c0"], across)
+  else:
+    x = pressure_term(A["p"], B["p"], inv_a, inv_b, physics.pressure_form)
   if physics.two_phase:
     alpha_a = jnp.where(A["air"], physics.visc_alpha_air, physics.visc_alpha)
     alpha_b = jnp.where(B["air"], physics.visc_alpha_air, physics.visc_alpha)
