@@ -212,3 +212,34 @@ def test_symplectic_scheme_runs_delta_where_verlet_fails():
   at twice that delta."""
   ok = _delta_run(0.3, 40, scheme="symplectic")
   assert len(ok.times) == 3 and int(ok.health.cause) == 0
+
+
+# --- a soft air (c_air = c_water) and the interface pressure ---------------------------
+
+def _soft_air_run(form, t_end):
+  raw = tiny_dam_break(t_end, every=0.05, scene={"dp": 0.02}, probes={},
+                       physics={"c_air_ratio": 1.0, "pressure_form": form})
+  return api.simulate(api.build(config.validate(raw)), t_end, every=0.05)
+
+
+def test_soft_air_runs_with_the_impedance_form_and_not_with_the_mean():
+  """With c_air = c_water (B_air = 2.2 kPa, SPHinXsys' and TrixiParticles' choice) the
+  arithmetic-mean pressure term drives the air at the column's face with half the
+  water's hydrostatic pressure: the tiny dam break leaves the air's density band within
+  0.005 s (the Zhou scene at dp 0.03 in 130 steps, docs/validation.md). With the
+  impedance form (momentum.py, continuity.interface_weights) it runs past the impact on
+  the far wall, the air's density within 10 % of rho0 and the water's within 1 %."""
+  with pytest.raises(health.SimulationUnstable) as err:
+    _soft_air_run("interface", 0.3)
+  assert err.value.diagnostic["time"] < 0.005 and "density" in err.value.diagnostic["cause"]
+  ok = _soft_air_run("impedance", 0.3)
+  assert len(ok.times) == 6 and int(ok.health.cause) == 0
+  st = ok.state
+  fluid = np.asarray(st.kind) == FLUID
+  air = fluid & (np.asarray(st.phase) == AIR)
+  water = fluid & ~air
+  x, rho = np.asarray(st.position), np.asarray(st.density)
+  assert x[water, 0].max() > 0.44          # the front has reached the wall at 0.48 m
+  # measured 2.2 % and 0.36 % at 0.3 s
+  assert np.all(np.abs(rho[air] / 1.29 - 1) < 0.1), np.abs(rho[air] / 1.29 - 1).max()
+  assert np.all(np.abs(rho[water] / 1000.0 - 1) < 0.01)
