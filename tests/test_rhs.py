@@ -322,3 +322,64 @@ def test_pressure_work_balances_internal_energy(form, conserved):
     assert imbalance < 1e-12
   else:
     assert imbalance > 1e-3
+
+
+@pytest.mark.parametrize("opts", [
+    dict(wall_model="adami", diffusion="antuono", shifting="air"),
+    dict(wall_model="mirror", pressure_form="impedance", c_air_ratio=1.0),
+    dict(wall_model="dbc")])
+def test_fluid_rows_alone_give_the_same_rates(opts):
+  """A scene's particles are the fluid first, then the walls (scene.build): the dense
+  pair loop over the fluid rows alone and the adami pass over the wall rows alone give
+  the rates of the whole list to round-off (DBC walls keep every row: their density
+  evolves). float64: in float32 XLA fuses the two programs differently and the sums
+  part in their last bits (1e-4 relative measured)."""
+  from sph2p_jax import api
+  from sph2p_jax.io import config
+  from helpers import tiny_dam_break
+  phys = {"pressure_form": opts.get("pressure_form", "interface"),
+          "diffusion": opts.get("diffusion", "fourtakas"),
+          "shifting": opts.get("shifting", "none")}
+  if "c_air_ratio" in opts:
+    phys["c_air_ratio"] = opts["c_air_ratio"]
+  raw = tiny_dam_break(0.01, scene={"dp": 0.02}, physics=phys,
+                       walls={"model": opts["wall_model"]},
+                       numerics={"precision": "float64"})
+  sc = api.build(config.validate(raw))
+  search = api.make_search(sc)
+  nf = int(np.sum(np.asarray(sc.state.kind) == FLUID))
+  assert search.format == "dense" and search.fluid_rows == nf < sc.state.n
+  st = sc.state.replace(velocity=sc.state.velocity + 0.3 * jnp.sin(
+      7.0 * sc.state.position[:, ::-1]) * (sc.state.kind == FLUID)[:, None])
+  pairs = search.allocate(st.position).idx
+  f = jax.jit(rhs, static_argnums=(3, 4))
+  whole = f(st, pairs, sc.physics, "dense", None)
+  rows = f(st, pairs, sc.physics, "dense", nf)
+  for a, b in ((whole.drho_dt, rows.drho_dt), (whole.accel, rows.accel),
+               (whole.dt_max, rows.dt_max)):
+    a, b = np.asarray(a), np.asarray(b)
+    assert a.dtype == np.float64
+    np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12 * np.max(np.abs(a)))
+  assert float(jnp.max(jnp.abs(whole.accel))) > 1.0
+  assert float(jnp.max(jnp.abs(whole.drho_dt))) > 1.0
+
+
+def test_fluid_rows_of_and_a_reordered_state():
+  from sph2p_jax.numerics import driver, health
+  assert neighbours.fluid_rows_of(np.array([FLUID, FLUID, BOUNDARY])) == 2
+  assert neighbours.fluid_rows_of(np.array([FLUID, BOUNDARY, FLUID])) is None
+  assert neighbours.fluid_rows_of(np.array([FLUID, FLUID])) is None
+  st = random_cloud(n=200, seed=3)          # kinds interleaved: the whole list is used
+  ph = physics_for(st)
+  x = np.asarray(st.position)
+  s = neighbours.make_search(st.kind, x.min(0), x.max(0), ph.h, 0.1 * ph.h, fmt="dense")
+  assert s.fluid_rows is None
+  order = np.argsort(np.asarray(st.kind) == BOUNDARY, kind="stable")
+  sorted_st = jax.tree.map(lambda v: v[order] if getattr(v, "ndim", 0) else v, st)
+  s2 = neighbours.make_search(sorted_st.kind, x.min(0), x.max(0), ph.h, 0.1 * ph.h,
+                              fmt="dense")
+  assert s2.fluid_rows == int(np.sum(np.asarray(st.kind) == FLUID))
+  runner = driver.Runner(ph, s2, health.Limits(lo=(-5.0, -5.0), hi=(5.0, 5.0)))
+  with pytest.raises(ValueError, match="another order"):
+    runner.allocate(st)
+  runner.allocate(sorted_st)

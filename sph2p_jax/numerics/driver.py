@@ -96,6 +96,7 @@ class Runner:
   def allocate(self, state, extra: float = 1.0):
     """A list for ``state`` with ``extra`` times a plain allocation's room
     (NeighbourSearch.allocate_grown), its cell-list closures shared (below)."""
+    neighbours.check_rows(self.search, state.kind)
     nbrs = self.search.allocate_grown(state.position, extra)
     if neighbours.overflowed(nbrs):
       raise neighbours.NeighbourOverflow("neighbour allocation overflowed at once")

@@ -117,14 +117,14 @@ def step(state: ParticleState, nbrs, hl, physics: Physics, search,
   if update_lists:
     rebuilt = search.needs_rebuild(state.position, nbrs)   # jax-md's own test, counted
     nbrs = search.update(state.position, nbrs)
-  d = rhs(state, nbrs.idx, physics, search.format)
+  d = rhs(state, nbrs.idx, physics, search.format, search.fluid_rows)
   dt_cfl = lax.stop_gradient(physics.cfl * d.dt_max)
   dt = jnp.minimum(dt_cfl, lax.stop_gradient(hl.t_target - state.time))
   if physics.scheme == "symplectic":
     # the half step uses the lists of t^n: it moves particles by dt v / 2, well inside
     # the skin that the next step's update checks
     half = symplectic_half(state, d, dt, physics)
-    new = symplectic_advance(state, half, rhs(half, nbrs.idx, physics, search.format),
+    new = symplectic_advance(state, half, rhs(half, nbrs.idx, physics, search.format, search.fluid_rows),
                              dt, physics)
   else:
     new = advance(state, d, dt, physics)

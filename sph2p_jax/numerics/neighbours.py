@@ -36,6 +36,9 @@ class NeighbourSearch:
   origin [d]: world coordinates of the box corner; box [d]: box size given to jax-md;
   cutoff: 2h + skin [m]; method: "cell_list" or "all_pairs"; format: "ordered_sparse"
   (each pair once, [2, P]), "sparse" (both orders, [2, P]) or "dense" ([N, K]).
+  fluid_rows: for a dense list whose particles are the fluid first and then the walls
+  (as scenes build them), the number of fluid particles: the rows the right-hand side
+  needs (``fluid_rows_of``); else None.
   """
   allocate_fn: Callable[..., Any]
   update_fn: Callable[..., Any]
@@ -46,6 +49,7 @@ class NeighbourSearch:
   method: str
   format: str
   capacity_multiplier: float
+  fluid_rows: int | None = None
 
   @property
   def each_pair_once(self) -> bool:
@@ -238,7 +242,45 @@ def make_search(kind, lo, hi, h: float, skin: float, *, fmt: str = "ordered_spar
       disable_cell_list=(method == "all_pairs"),
       custom_mask_function=mask_boundary_pairs)
   return NeighbourSearch(fns.allocate, fns.update, origin, box, cutoff, skin, method,
-                         fmt, capacity_multiplier)
+                         fmt, capacity_multiplier,
+                         fluid_rows_of(kind) if fmt == "dense" else None)
+
+
+def rows_into(values, rows: slice, n: int):
+  """values of the rows ``rows`` (a slice of 0..n) as an [n, ...] array, 0 elsewhere."""
+  start, stop, _ = rows.indices(n)
+  if start == 0 and stop == n:
+    return values
+  pad = [(start, n - stop)] + [(0, 0)] * (values.ndim - 1)
+  return jnp.pad(values, pad)
+
+
+def check_rows(search: NeighbourSearch, kind) -> None:
+  """Raises ValueError where ``kind`` [N] (or [B, N]) is not the order the search's
+  ``fluid_rows`` was made for (a state reordered after its search was made: make the
+  search from the reordered kinds)."""
+  if search.fluid_rows is None:
+    return
+  kind = np.asarray(kind)
+  if kind.ndim > 1:
+    kind = kind.reshape(-1, kind.shape[-1])[0]
+  if fluid_rows_of(kind) != search.fluid_rows:
+    raise ValueError(f"the neighbour search was made for {search.fluid_rows} fluid "
+                     "particles followed by the walls; this state's particles are in "
+                     "another order: make the search from this state's kinds")
+
+
+def fluid_rows_of(kind) -> int | None:
+  """The number of fluid particles if ``kind`` lists every fluid particle before every
+  wall particle (scene.build's order), else None. A dense list's first that many rows
+  are then the fluid's: the wall rows' rates, which a wall other than DBC does not
+  use, need not be computed (rhs.pair_sums), and the wall-pressure pass needs only the
+  wall rows."""
+  kind = np.asarray(kind)
+  nf = int(np.sum(kind != BOUNDARY))
+  if nf == kind.size or not np.all(kind[nf:] == BOUNDARY):
+    return None
+  return nf
 
 
 def brute_force_pairs(position, kind, cutoff: float) -> set:
@@ -263,20 +305,25 @@ def pair_set(nbrs, position=None, cutoff: float | None = None) -> set:
   return set(zip(np.minimum(a, b).tolist(), np.maximum(a, b).tolist()))
 
 
-def reduce_pairs(per: dict, pairs, layout: str, n: int, fn: Callable) -> list:
+def reduce_pairs(per: dict, pairs, layout: str, n: int, fn: Callable,
+                 rows: slice | None = None) -> list:
   """Per-particle sums over the listed pairs, in any of the three layouts.
 
   per: per-particle fields (arrays [N] or tuples of [N] components); fn(A, B, valid)
   -> a list of arrays, what side B adds to side A, where A and B hold the gathered
   fields of the two sides (any leading shape) and valid masks padding. Returns the list
   of [N] sums: for "dense" over each row, for "sparse" onto the first index, for
-  "ordered_sparse" onto both (fn evaluated once in each direction).
+  "ordered_sparse" onto both (fn evaluated once in each direction). rows (dense only):
+  a slice of the rows to sum, the others 0 (for sums that are 0 outside them).
   """
   take = lambda idx: jax.tree.map(lambda v: v[idx], per)     # as rhs.pair_sums gathers
   if layout == "dense":
-    valid = pairs < n
-    A = jax.tree.map(lambda v: v[:, None], per)
-    return [jnp.sum(c, axis=1) for c in fn(A, take(jnp.where(valid, pairs, 0)), valid)]
+    rows = rows or slice(0, n)
+    b = pairs[rows]
+    valid = b < n
+    A = jax.tree.map(lambda v: v[rows, None], per)
+    sums = [jnp.sum(c, axis=1) for c in fn(A, take(jnp.where(valid, b, 0)), valid)]
+    return [rows_into(c, rows, n) for c in sums]
   a, b = pairs[0], pairs[1]
   valid = (a < n) & (b < n)
   a, b = jnp.where(valid, a, 0), jnp.where(valid, b, 0)

@@ -31,6 +31,7 @@ import jax.numpy as jnp
 from sph2p_jax.physics import continuity, kernel, momentum, shifting, walls
 from sph2p_jax.physics.eos import particle_fields
 from sph2p_jax.physics.params import Physics
+from sph2p_jax.numerics import neighbours
 from sph2p_jax.numerics.reductions import max_of, row_sums_and_max
 from sph2p_jax.physics.state import AIR, BOUNDARY, FLUID, ParticleState
 from sph2p_jax.numerics.timestep import time_step_limit
@@ -53,18 +54,21 @@ class Derivatives:
 
 
 def rhs(state: ParticleState, pairs: jax.Array, physics: Physics,
-        layout: str | bool = "ordered_sparse") -> Derivatives:
+        layout: str | bool = "ordered_sparse", fluid_rows: int | None = None) -> Derivatives:
   """Continuity (eq. 3-4) and momentum (eq. 5-8) rates for every particle.
 
   layout: "ordered_sparse" (pairs [2, P], each pair once, applied to both),
   "sparse" (pairs [2, P], both orders, applied to the first) or "dense" (pairs [N, K],
   row a lists a's neighbours; rates summed along rows, no scatter). True/False stand for
-  ordered_sparse/sparse.
+  ordered_sparse/sparse. fluid_rows (dense only; the search's ``fluid_rows``): the
+  particles are the fluid's first that many and then the walls', so the pair loop runs
+  over the fluid rows alone (a wall's rates are not used but under DBC) and the adami
+  wall pressure over the wall rows alone: the same rates, fewer slots.
   """
   if layout is True or layout is False:
     layout = "ordered_sparse" if layout else "sparse"
   fields = particle_fields(state, physics)
-  rates, mu_max = pair_sums(state, fields, pairs, physics, layout)
+  rates, mu_max = pair_sums(state, fields, pairs, physics, layout, fluid_rows)
   d = state.dim
   drho, acc = rates[:, 0], rates[:, 1:1 + d]
   grad_c = div_r = grad_wall = None
@@ -95,23 +99,30 @@ def _per_particle(state, fields) -> dict:
           "air": state.phase == AIR}
 
 
-def pair_sums(state, fields, pairs, physics: Physics, layout: str):
+def pair_sums(state, fields, pairs, physics: Physics, layout: str,
+              fluid_rows: int | None = None):
   """Summed pair rates [N, 1 + d] (drho/dt, then du/dt without gravity; with shifting
-  on, then grad C [d], div r and grad C_wall [d], [N, 2 + 3 d]) and max |mu|."""
+  on, then grad C [d], div r and grad C_wall [d], [N, 2 + 3 d]) and max |mu|
+  (fluid_rows as ``rhs``: the wall rows' rates are then 0)."""
   n = state.n
+  fluid = wall = None
+  if layout == "dense" and fluid_rows is not None and physics.wall_model != "dbc":
+    fluid, wall = slice(0, fluid_rows), slice(fluid_rows, n)
   per = _per_particle(state, fields)
   if physics.wall_model == "adami":      # the wall pressure from the fluid (walls.py)
-    per.update(walls.adami_pressure(per, pairs, physics, layout, n))
+    per.update(walls.adami_pressure(per, pairs, physics, layout, n, rows=wall))
   if physics.diffusion == "antuono":     # the renormalised density gradient
-    per["grad_rho"] = continuity.density_gradient(per, pairs, layout, n, physics)
+    per["grad_rho"] = continuity.density_gradient(per, pairs, layout, n, physics,
+                                                  rows=fluid)
   take = lambda idx: jax.tree.map(lambda v: v[idx], per)
   if layout == "dense":
-    b = pairs
+    rows = fluid or slice(0, n)
+    b = pairs[rows]
     valid = b < n
-    A = jax.tree.map(lambda v: v[:, None], per)
+    A = jax.tree.map(lambda v: v[rows, None], per)
     t = _pair_rates(A, take(jnp.where(valid, b, 0)), valid, physics, both=False)
     sums, mu_rows = row_sums_and_max(tuple(t["rates_a"]), t["mu"])
-    return jnp.stack(sums, axis=1), max_of(mu_rows)
+    return neighbours.rows_into(jnp.stack(sums, axis=1), rows, n), max_of(mu_rows)
   a, b = pairs[0], pairs[1]
   valid = (a < n) & (b < n)
   a = jnp.where(valid, a, 0)

@@ -110,7 +110,8 @@ def pair_terms(*, rho_a, rho_b, vol_a, vol_b, F, ur, r2, inv_d, cbar, diffuse, d
           to_b + vol_a * k * (rho_b - rho_a - rho_hydro_ba))
 
 
-def density_gradient(per: dict, pairs, layout: str, n: int, physics) -> tuple:
+def density_gradient(per: dict, pairs, layout: str, n: int, physics,
+                     rows: slice | None = None) -> tuple:
   """grad rho^L [d components, each [N]] for the "antuono" diffusion: the renormalised
   gradient L_a sum_b V_b (rho_b - rho_a) grad_a W_ab, L_a = [sum_b V_b (x_b - x_a)
   (x) grad_a W_ab]^-1, over the fluid neighbours of a's own phase within 2 h (walls take
@@ -131,7 +132,7 @@ def density_gradient(per: dict, pairs, layout: str, n: int, physics) -> tuple:
     M = [-VF * r[i] * r[j] for i, j in ij]
     return g + M
 
-  tot = neighbours.reduce_pairs(per, pairs, layout, n, sums)
+  tot = neighbours.reduce_pairs(per, pairs, layout, n, sums, rows=rows)  # rows: the fluid's
   g, m = tot[:d], dict(zip(ij, tot[d:]))
   M = lambda i, j: m[(min(i, j), max(i, j))]
   if d == 1:

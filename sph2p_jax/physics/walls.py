@@ -56,13 +56,16 @@ def slip(viscous_term, fluid_pair, physics):
 SHEPARD_MIN = 1e-6      # of the kernel's peak value: below it a Shepard sum is empty
 
 
-def adami_pressure(per: dict, pairs, physics, layout: str, n: int) -> dict:
+def adami_pressure(per: dict, pairs, physics, layout: str, n: int,
+                   rows: slice | None = None) -> dict:
   """Each particle's Adami wall pressure per phase (used on wall particles only):
   {"p_wall": [N] Pa, "has_wall": [N] bool} from the water and, two-phase, also
   "p_wall_air", "has_wall_air" from the air (eq. 27 above, W-weighted Shepard sums over
   the fluid neighbours within 2 h).
 
-  per: the per-particle fields of rhs._per_particle; pairs and layout as rhs.rhs.
+  per: the per-particle fields of rhs._per_particle; pairs and layout as rhs.rhs;
+  rows (dense): the wall rows, where a list has them together (the sums are 0 on
+  fluid rows).
   """
   def sums(W: dict, F: dict, valid):
     """(num, den) that fluid side F adds to wall side W, per phase."""
@@ -79,7 +82,7 @@ def adami_pressure(per: dict, pairs, physics, layout: str, n: int) -> dict:
       out += [wp * pw, wp]
     return out
 
-  tot = neighbours.reduce_pairs(per, pairs, layout, n, sums)
+  tot = neighbours.reduce_pairs(per, pairs, layout, n, sums, rows=rows)
 
   # a wall particle whose fluid of a phase weighs less than SHEPARD_MIN of the kernel's
   # peak (one particle at the edge of the support, q > 1.97) has none: the mirror
