@@ -31,6 +31,7 @@ from sph2p_jax.physics.params import Physics
 from sph2p_jax.physics.state import ParticleState
 
 MAX_REALLOCATIONS = 8
+REFIT_ROWS_ABOVE = 1.3   # a dense list's rows this many times a fresh list's are refitted
 
 
 @dataclasses.dataclass
@@ -108,6 +109,25 @@ class Runner:
       fns = self._cell_list_fns.setdefault(key, nbrs.cell_list_fn)
       nbrs = dataclasses.replace(nbrs, cell_list_fn=fns)
     return nbrs
+
+  def fit_rows(self, state, nbrs):
+    """``nbrs``, or a list allocated afresh for ``state`` where ``nbrs`` is dense and
+    its rows are more than REFIT_ROWS_ABOVE times what a fresh list would hold
+    (capacity_multiplier times the fullest row it lists). An overflow widens the rows to
+    what the flow needed at that moment (``run_chunk``), and nothing else narrows them:
+    a compressed air pocket that has relaxed (a soft air, docs/performance.md) would
+    leave every row twice as wide as it needs for the rest of the run. Host side;
+    counted in stats.reallocations. The chunk for the new width compiles once (the
+    runner keeps every width's)."""
+    if self.search.format != "dense":
+      return nbrs
+    n = nbrs.idx.shape[0]
+    fullest = int(jnp.max(jnp.sum(nbrs.idx < n, axis=1)))
+    fresh = math.ceil(max(fullest, 1) * self.search.capacity_multiplier)
+    if nbrs.idx.shape[1] <= REFIT_ROWS_ABOVE * fresh:
+      return nbrs
+    self.stats.reallocations += 1
+    return self.allocate(state)
 
   def run_chunk(self, state, nbrs, hl, physics: Physics | None = None):
     """One chunk of steps (with ``physics``, default the runner's), redone from the same
@@ -224,6 +244,7 @@ def simulate(state: ParticleState, physics: Physics, t_end: float, *,
     runner.nbrs, runner.health = nbrs, hl
     if int(hl.cause):
       raise health_mod.SimulationUnstable(diagnostic(state, hl, limits, physics))
+    nbrs = runner.nbrs = runner.fit_rows(state, nbrs)
     values = {k: float(v) for k, v in probe_fn(state).items()}
     times.append(float(t))
     for k, v in values.items():
