@@ -87,16 +87,21 @@ def reorder(state, order: str, cell: float, seed: int = 0):
                       state)
 
 
-def timed_steps(overrides, steps: int, warm_chunks: int = 1, order: str = "built") -> dict:
+def timed_steps(overrides, steps: int, warm_chunks: int = 1, order: str = "built",
+                fluid_rows: bool = True) -> dict:
   """Builds the Zhou scene with overrides, compiles, then times ``steps`` steps
   (particles in the given ``order``, see ``reorder``). run_s is the time of the steps;
   a chunk whose list overflowed is redone (driver.Runner.run_chunk), and it, the
-  reallocation and the recompile are reported apart (reallocations, realloc_s)."""
+  reallocation and the recompile are reported apart (reallocations, realloc_s).
+  fluid_rows=False: the dense pair loop over every row, walls' included (the code
+  before NeighbourSearch.fluid_rows), for comparison."""
   sc = api.build(config.load_scene(ZHOU_TWO_PHASE, overrides))
   search = api.make_search(sc)
   st = reorder(sc.state, order, search.cutoff + search.skin)
   if order != "built":   # the search masks boundary-boundary pairs by index: the new kinds
     search = api.make_search(dataclasses.replace(sc, state=st))
+  if not fluid_rows:
+    search = dataclasses.replace(search, fluid_rows=None)
   chunk = sc.spec.time.chunk
   runner = driver.Runner(sc.physics, search, sc.limits, chunk)
   nbrs = runner.allocate(st)
@@ -120,7 +125,8 @@ def timed_steps(overrides, steps: int, warm_chunks: int = 1, order: str = "built
   done = n_chunks * chunk
   n = st.n
   pairs = neighbours.pair_count(nbrs)
-  return {"overrides": list(overrides), "order": order, "particles": counts(st), "steps": done,
+  return {"overrides": list(overrides), "order": order, "fluid_rows": search.fluid_rows,
+          "particles": counts(st), "steps": done,
           "run_s": run_s, "compile_s": compile_s, "s_per_step": run_s / done,
           "particle_steps_per_s": n * done / run_s,
           "stored_pairs": pairs, "pair_layout": search.format,

@@ -93,3 +93,19 @@ def test_growth_records_each_size_with_its_bandwidth_estimate_and_skips_past_the
   assert out["skipped_dp"] == [0.1, 0.05] and len(out["records"]) == 1
   bench.growth({"growth_dp": [0.01]}, out, budget=bench.Budget(0.5))   # 35,640 particles
   assert out["interrupted_dp"] == [0.01] and len(out["records"]) == 1
+
+
+def test_rows_benchmark_takes_the_median_of_each_setting_and_draws_it(tmp_path):
+  from benchmarks import rows
+  recs = [{"scene": name, "fluid_rows_only": r, "s_per_step": s}
+          for name in rows.SCENES for r, ss in ((False, (3e-3, 5e-3, 4e-3)),
+                                                 (True, (2e-3, 2.5e-3, 9e-3)))
+          for s in ss]
+  s = rows.summary(recs)
+  assert set(s) == set(rows.SCENES)
+  one = s["single-phase"]
+  assert (one["all_rows_ms"], one["fluid_rows_ms"]) == pytest.approx((4.0, 2.5))
+  assert one["ratio"] == pytest.approx(0.625)
+  png = tmp_path / "rows.png"
+  rows.figure({"summary": s, "dp": 0.02, "machine": {"cpu": "test"}}, str(png))
+  assert png.stat().st_size > 5000
