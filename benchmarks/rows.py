@@ -64,7 +64,8 @@ def figure(payload: dict, path: str) -> None:
   x = np.arange(len(names))
   fig, ax = plt.subplots(figsize=(7, 3.6))
   ax.bar(x - 0.2, [s[n]["all_rows_ms"] for n in names], 0.4, label="every row")
-  ax.bar(x + 0.2, [s[n]["fluid_rows_ms"] for n in names], 0.4, label="fluid rows (and wall rows for adami)")
+  ax.bar(x + 0.2, [s[n]["fluid_rows_ms"] for n in names], 0.4,
+         label="fluid rows (and wall rows for adami)")
   for i, n in enumerate(names):
     ax.text(i + 0.2, s[n]["fluid_rows_ms"], f"{s[n]['ratio']:.2f}x", ha="center", va="bottom")
   ax.set_xticks(x, names)

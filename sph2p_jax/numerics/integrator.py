@@ -124,8 +124,9 @@ def step(state: ParticleState, nbrs, hl, physics: Physics, search,
     # the half step uses the lists of t^n: it moves particles by dt v / 2, well inside
     # the skin that the next step's update checks
     half = symplectic_half(state, d, dt, physics)
-    new = symplectic_advance(state, half, rhs(half, nbrs.idx, physics, search.format, search.fluid_rows),
-                             dt, physics)
+    new = symplectic_advance(
+        state, half, rhs(half, nbrs.idx, physics, search.format, search.fluid_rows), dt,
+        physics)
   else:
     new = advance(state, d, dt, physics)
   hl = health_mod.check(hl, new, dt_cfl, limits, physics, t_prev=state.time)
