@@ -109,3 +109,20 @@ def test_rows_benchmark_takes_the_median_of_each_setting_and_draws_it(tmp_path):
   png = tmp_path / "rows.png"
   rows.figure({"summary": s, "dp": 0.02, "machine": {"cpu": "test"}}, str(png))
   assert png.stat().st_size > 5000
+
+
+def test_speed_accuracy_draws_each_label_as_a_line_and_refuses_an_unfinished_run(tmp_path):
+  from benchmarks import speed_accuracy as sa
+  recs = [{"label": lab, "dp": dp, "particle_steps_per_sim_s": c, "rmse_p_star_2.2_5.5": e,
+           "vs_sph_H400_P": None if lab == "b" else e / 2}
+          for lab, pts in (("a", ((0.04, 1e8, 0.3), (0.02, 1e9, 0.32))),
+                           ("b", ((0.04, 2e7, 0.33),)))
+          for dp, c, e in pts]
+  png = tmp_path / "sa.png"
+  sa.figure(recs, str(png))
+  assert png.stat().st_size > 5000
+  run = tmp_path / "run"
+  run.mkdir()
+  (run / "summary.json").write_text(json.dumps({"status": "unstable"}))
+  with pytest.raises(ValueError, match="did not complete"):
+    sa.record("x", str(run))
