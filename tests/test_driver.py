@@ -38,7 +38,7 @@ def test_rows_wider_than_the_flow_needs_are_refitted():
   from helpers import tiny_dam_break
   from sph2p_jax import api
   from sph2p_jax.io import config
-  sc = api.build(config.validate(tiny_dam_break(0.02, probes={})))
+  sc = api.build(config.validate(tiny_dam_break(0.01, probes={})))
   search = api.make_search(sc)
   runner = driver.Runner(sc.physics, search, sc.limits, 16)
   fresh = runner.allocate(sc.state)
@@ -50,11 +50,11 @@ def test_rows_wider_than_the_flow_needs_are_refitted():
   assert runner.stats.reallocations == 1
   # through a run that starts on the wide list: after its first output instant the
   # run goes on with rows of a fresh list's width
-  sol = api.simulate(sc, 0.02, every=0.01, runner=driver.Runner(sc.physics, search,
-                                                                 sc.limits, 16))
+  sol = api.simulate(sc, 0.01, every=0.005, runner=driver.Runner(sc.physics, search,
+                                                                  sc.limits, 16))
   runner2 = driver.Runner(sc.physics, search, sc.limits, 16)
-  sol2 = driver.simulate(sc.state, sc.physics, 0.02, search=search, limits=sc.limits,
-                         every=0.01, runner=runner2, nbrs=runner2.allocate(sc.state, 2.0))
+  sol2 = driver.simulate(sc.state, sc.physics, 0.01, search=search, limits=sc.limits,
+                         every=0.005, runner=runner2, nbrs=runner2.allocate(sc.state, 2.0))
   assert runner2.stats.reallocations == 1 and runner2.nbrs.idx.shape[1] <= k_fresh + 2
   assert int(sol2.health.cause) == 0 and len(sol2.times) == len(sol.times) == 2
   np.testing.assert_allclose(np.asarray(sol2.state.position), np.asarray(sol.state.position),
