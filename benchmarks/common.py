@@ -88,14 +88,15 @@ def reorder(state, order: str, cell: float, seed: int = 0):
 
 
 def timed_steps(overrides, steps: int, warm_chunks: int = 1, order: str = "built",
-                fluid_rows: bool = True) -> dict:
+                fluid_rows: bool = True, fragments=()) -> dict:
   """Builds the Zhou scene with overrides, compiles, then times ``steps`` steps
   (particles in the given ``order``, see ``reorder``). run_s is the time of the steps;
   a chunk whose list overflowed is redone (driver.Runner.run_chunk), and it, the
   reallocation and the recompile are reported apart (reallocations, realloc_s).
   fluid_rows=False: the dense pair loop over every row, walls' included (the code
-  before NeighbourSearch.fluid_rows), for comparison."""
-  sc = api.build(config.load_scene(ZHOU_TWO_PHASE, overrides))
+  before NeighbourSearch.fluid_rows), for comparison. fragments: files laid over the
+  scene before the overrides (as ``run --with``)."""
+  sc = api.build(config.load_scene(ZHOU_TWO_PHASE, overrides, fragments))
   search = api.make_search(sc)
   st = reorder(sc.state, order, search.cutoff + search.skin)
   if order != "built":   # the search masks boundary-boundary pairs by index: the new kinds

@@ -25,18 +25,20 @@ sys.path.insert(0, os.path.dirname(HERE))
 
 from benchmarks.common import machine, timed_steps, write_result  # noqa: E402
 
-SCENES = {"single-phase": ["scene.air=false"],
-          "two-phase, real air": [],
-          "two-phase, soft air": ["physics.c_air_ratio=1.0", 'physics.pressure_form="impedance"',
-                                  "numerics.skin=0.3"]}
+SOFT_AIR = os.path.join(os.path.dirname(HERE), "configs", "fragments", "soft_air.toml")
+# each scene: (overrides, fragments)
+SCENES = {"single-phase": (["scene.air=false"], ()),
+          "two-phase, real air": ([], ()),
+          "two-phase, soft air": ([], (SOFT_AIR,))}
 
 
 def measure(dp: float, repeats: int, steps: int) -> list:
   out = []
   for rep in range(repeats):
-    for name, ov in SCENES.items():
+    for name, (ov, frags) in SCENES.items():
       for rows in (False, True):
-        r = timed_steps([f"scene.dp={dp}"] + ov, steps=steps, fluid_rows=rows)
+        r = timed_steps([f"scene.dp={dp}"] + ov, steps=steps, fluid_rows=rows,
+                        fragments=frags)
         r |= {"scene": name, "repeat": rep, "fluid_rows_only": rows}
         out.append(r)
         print(f"  {name} rows {'fluid' if rows else 'all'}: {r['s_per_step'] * 1e3:.2f} ms/step",

@@ -106,6 +106,9 @@ def test_rows_benchmark_takes_the_median_of_each_setting_and_draws_it(tmp_path):
   one = s["single-phase"]
   assert (one["all_rows_ms"], one["fluid_rows_ms"]) == pytest.approx((4.0, 2.5))
   assert one["ratio"] == pytest.approx(0.625)
+  from sph2p_jax.io import config
+  soft = config.load_scene(common.ZHOU_TWO_PHASE, *rows.SCENES["two-phase, soft air"])
+  assert (soft["physics"]["pressure_form"], soft["physics"]["c_air_ratio"]) == ("impedance", 1.0)
   png = tmp_path / "rows.png"
   rows.figure({"summary": s, "dp": 0.02, "machine": {"cpu": "test"}}, str(png))
   assert png.stat().st_size > 5000
