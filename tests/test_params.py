@@ -27,10 +27,12 @@ def test_every_keyword_default_is_read_from_the_schema():
   names = {"h_factor": ("scene", "h_factor"), "rho0_water": ("physics", "rho0"),
            "gamma_water": ("physics", "gamma"), "cfl": ("time", "cfl"),
            "verlet_steps": ("time", "verlet_steps"), "scheme": ("time", "scheme"),
-           "wall_model": ("walls", "model"), "wall_slip": ("walls", "slip")}
+           "wall_model": ("walls", "model"), "wall_slip": ("walls", "slip"),
+           "confine": ("walls", "confine"), "lid": ("scene", "lid")}
   sig = inspect.signature(params.make_physics)
   for name, p in sig.parameters.items():
-    if p.default is inspect.Parameter.empty or name == "dtype":
+    # tank: the tank as built (scene.built_tank of the required scene.tank), no default
+    if p.default is inspect.Parameter.empty or name in ("dtype", "tank"):
       continue
     section, key = names.get(name, ("physics", name))
     assert p.default == config.SCHEMA[section][key].default, name

@@ -6,13 +6,14 @@ import numpy as np
 import pytest
 
 from sph2p_jax import api
-from sph2p_jax.physics import eos, kernel, walls
+from sph2p_jax.physics import eos, kernel, params, walls
 from sph2p_jax.numerics import neighbours, rhs
 from sph2p_jax.measure import probes
+from sph2p_jax.io import config
 from sph2p_jax.io.scene import built_tank
-from sph2p_jax.physics.state import FLUID, WATER, make_state
+from sph2p_jax.physics.state import AIR, BOUNDARY, FLUID, WATER, make_state
 
-from helpers import physics_for, random_cloud
+from helpers import physics_for, random_cloud, tiny_dam_break
 
 DEPTH, P_HEIGHT = 0.6, 0.16
 # The still tank is 0.3 m wide: at rest the width does not enter rho g (H - y_P), and
@@ -177,3 +178,92 @@ def test_sensor_on_a_tank_wall_follows_the_wall_that_is_built():
   built = float(probes.pressure_probe(jnp.asarray([0.60, P_HEIGHT]), sc.physics)(st))
   nominal = float(probes.pressure_probe(jnp.asarray([0.61, P_HEIGHT]), sc.physics)(st))
   assert read == pytest.approx(built, rel=1e-6) and abs(built - nominal) > 1.0   # 4 Pa
+
+
+# --- walls.confine: the tank's kinematic bound ----------------------------------------
+
+def _confined(mode, lid=True):
+  """Six particles of a 1.0 m x 0.5 m tank at dp 0.02 and their step through
+  walls.confine: air beyond the right face moving out, air below the floor moving down,
+  air inside, water beyond the right face, a wall particle outside, air above the lid."""
+  x = np.array([[1.004, 0.2], [0.3, -0.003], [0.5, 0.25], [1.004, 0.1], [1.01, 0.2],
+                [0.5, 0.499]])
+  v = np.array([[3.0, 1.0], [0.5, -2.0], [1.0, -1.0], [3.0, 0.0], [0.0, 0.0],
+                [0.0, 4.0]])
+  phase = [AIR, AIR, AIR, WATER, WATER, AIR]
+  kind = [FLUID] * 4 + [BOUNDARY, FLUID]
+  st = make_state(x, v, np.ones(6), np.ones(6), phase, kind)
+  ph = params.make_physics(dim=2, dp=0.02, gravity=[0.0, -9.81], water_depth=0.3,
+                           two_phase=True, confine=mode, tank=[1.0, 0.5], lid=lid)
+  prev = jnp.asarray(v[::-1].copy(), jnp.float32)
+  out = walls.confine(st, st.position, st.velocity, prev, ph)
+  return [np.asarray(a) for a in out], x, v, np.asarray(prev)
+
+
+def test_confine_puts_air_back_at_half_a_spacing_without_its_velocity_into_the_wall():
+  """walls.confine = "air": the air beyond a face (or nearer than dp / 2) is put at dp / 2
+  and keeps only its velocity along the wall or away from it, in both Verlet levels; the
+  water, the air inside and the wall particles are untouched; without a lid nothing is
+  bounded upwards; "none" changes nothing and "all" bounds the water too."""
+  (x, v, prev), x0, v0, prev0 = _confined("air")
+  np.testing.assert_allclose(x[0], [0.99, 0.2], atol=1e-6)      # 1.0 - dp / 2
+  np.testing.assert_allclose(v[0], [0.0, 1.0])
+  np.testing.assert_allclose(x[1], [0.3, 0.01], atol=1e-6)       # dp / 2 above the floor
+  np.testing.assert_allclose(v[1], [0.5, 0.0])
+  np.testing.assert_allclose(x[5], [0.5, 0.49], atol=1e-6)       # under the lid
+  np.testing.assert_allclose(v[5], [0.0, 0.0])
+  for i in (2, 3, 4):                                             # inside, water, wall
+    np.testing.assert_allclose(x[i], x0[i], atol=1e-7)
+    np.testing.assert_allclose(v[i], v0[i])
+  # the leapfrog's other level loses its velocity into the wall too
+  np.testing.assert_allclose(prev0[[0, 5]], [[0.0, 4.0], [3.0, 1.0]])
+  np.testing.assert_allclose(prev[0], [0.0, 4.0])       # into the right wall: x removed
+  np.testing.assert_allclose(prev[5], [3.0, 0.0])       # into the lid: y removed
+  np.testing.assert_allclose(prev[2], prev0[2])
+  (x, v, _), _, _, _ = _confined("air", lid=False)
+  np.testing.assert_allclose(x[5], x0[5], atol=1e-7)              # an open top
+  np.testing.assert_allclose(v[5], v0[5])
+  (x, v, prev), _, _, _ = _confined("none")
+  np.testing.assert_allclose(x, x0, atol=1e-7)
+  np.testing.assert_allclose(v, v0)
+  (x, v, _), _, _, _ = _confined("all")
+  np.testing.assert_allclose(x[3], [0.99, 0.1], atol=1e-6)
+  np.testing.assert_allclose(v[3], [0.0, 0.0])
+  np.testing.assert_allclose(x[4], x0[4], atol=1e-7)              # walls never move
+
+
+def test_confine_needs_the_tank():
+  with pytest.raises(ValueError, match="inner sizes"):
+    params.make_physics(dim=2, dp=0.02, gravity=[0.0, -9.81], water_depth=0.3,
+                        two_phase=True, confine="air")
+  with pytest.raises(ValueError, match="confine must be one of"):
+    params.make_physics(dim=2, dp=0.02, gravity=[0.0, -9.81], water_depth=0.3,
+                        two_phase=True, confine="water", tank=[1.0, 0.5])
+
+
+def _air_blown_at_the_wall(confine):
+  """The tiny dam break's soft air (c_air = c_water = 28 m/s, the impedance form) blown
+  at 10 m/s towards the impact wall, for 0.02 s."""
+  raw = tiny_dam_break(0.02, every=0.01, probes={},
+                       physics={"c_air_ratio": 1.0, "pressure_form": "impedance"},
+                       walls={"confine": confine})
+  sc = api.build(config.validate(raw))
+  air = (np.asarray(sc.state.kind) == FLUID) & (np.asarray(sc.state.phase) == AIR)
+  v = np.asarray(sc.state.velocity).copy()
+  v[air, 0] = 10.0
+  v = jnp.asarray(v, sc.state.velocity.dtype)
+  sol = api.simulate(sc, state=sc.state.replace(velocity=v, velocity_prev=v), every=0.01)
+  assert int(sol.health.cause) == 0 and sol.times[-1] == pytest.approx(0.02)
+  x = np.asarray(sol.state.position)[air]
+  tank = built_tank(sc.spec.scene.tank, sc.spec.scene.dp)
+  beyond = np.maximum(np.max(-x, axis=1), np.max(x - tank, axis=1))
+  return beyond.max() / sc.spec.scene.dp
+
+
+def test_confine_holds_a_soft_air_that_the_wall_pressure_lets_into_the_walls():
+  """Soft air at 10 m/s (a third of its sound speed) against a wall: the adami wall alone
+  lets it 2.8 dp into the wall layers (of 3) at the impact wall and the floor in 0.02 s
+  (measured at dp 0.04, code of this test's commit); with walls.confine = "air" no air
+  particle comes nearer a face than dp / 2."""
+  assert _air_blown_at_the_wall("none") > 1.5
+  assert _air_blown_at_the_wall("air") <= -0.5 + 1e-4

@@ -96,7 +96,8 @@ def physics_of(cfg, dtype=jnp.float32) -> Physics:
       verlet_steps=tm.verlet_steps, diffusion=ph.diffusion,
       wall_model=wl.model, wall_slip=wl.slip,
       shifting=ph.shifting, shifting_coef=ph.shifting_coef,
-      viscosity_form=ph.viscosity_form, scheme=tm.scheme, dtype=dtype)
+      viscosity_form=ph.viscosity_form, scheme=tm.scheme, confine=wl.confine,
+      tank=built_tank(sc.tank, sc.dp), lid=sc.lid, dtype=dtype)
 
 
 def precision(numerics: spec_mod.NumericsSpec):

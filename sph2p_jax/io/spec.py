@@ -65,6 +65,7 @@ class SceneSpec:
 class WallsSpec:
   model: str
   slip: str
+  confine: str
 
 
 @dataclass(frozen=True)

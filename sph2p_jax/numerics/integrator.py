@@ -6,7 +6,8 @@ Verlet (eq. 12):  v^{n+1} = v^{n-1} + 2 dt a^n,  rho^{n+1} = rho^{n-1} + 2 dt D^
 Euler (eq. 13), every ``verlet_steps`` steps (and at step 0):
                   v^{n+1} = v^n + dt a^n,        rho^{n+1} = rho^n + dt D^n
 Both:             r^{n+1} = r^n + dt v^n + dt^2 a^n / 2 (+ the particle shift of
-                  shifting.py where physics.shifting is on, from the step's rates)
+                  shifting.py where physics.shifting is on, from the step's rates;
+                  then the tank's bound where walls.confine is on, walls.py)
 Symplectic (``time.scheme = "symplectic"``; DualSPHysics' Symplectic, the kick-drift-kick
 predictor-corrector of Monaghan 2005 / Gomez-Gesteira et al. 2012), two rate evaluations
 a step, with rates a^n, D^n at the start and a^{n+1/2}, D^{n+1/2} at the half step:
@@ -34,7 +35,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from sph2p_jax.numerics import health as health_mod
-from sph2p_jax.physics import shifting
+from sph2p_jax.physics import shifting, walls
 from sph2p_jax.physics.params import Physics
 from sph2p_jax.numerics.rhs import Derivatives, rhs
 from sph2p_jax.physics.state import AIR, BOUNDARY, FLUID, ParticleState
@@ -68,8 +69,10 @@ def _fix_boundary(state, position, velocity, density, physics):
 def _stepped(state, position, velocity, density, dt, physics) -> ParticleState:
   """state at t^n + dt with the new fields (walls fixed), the n level kept as n-1."""
   position, velocity, density = _fix_boundary(state, position, velocity, density, physics)
+  position, velocity, velocity_prev = walls.confine(state, position, velocity,
+                                                    state.velocity, physics)
   return state.replace(position=position, velocity=velocity, density=density,
-                       velocity_prev=state.velocity, density_prev=state.density,
+                       velocity_prev=velocity_prev, density_prev=state.density,
                        time=state.time + dt, step=state.step + 1,
                        dt_prev=jnp.asarray(dt, state.dt_prev.dtype))
 

@@ -40,7 +40,9 @@ class Physics:
     shifting ("none", "air" or "all": which fluid particles shift, shifting.py);
     viscosity_form ("monaghan": approaching pairs only; "all_pairs": every pair, the
     viscous term of delta-SPH; momentum.py); scheme ("verlet": eq. 12-13; "symplectic":
-    DualSPHysics' Symplectic predictor-corrector; integrator.py).
+    DualSPHysics' Symplectic predictor-corrector; integrator.py); confine ("none", "air"
+    or "all": which fluid particles are kept inside confine_lo / confine_hi [d] m, the
+    tank's inner faces moved dp / 2 inwards, +inf above an open top; walls.confine).
   """
   gravity: jax.Array
   rho0_water: jax.Array
@@ -70,6 +72,9 @@ class Physics:
   shifting: str = dataclasses.field(metadata=dict(static=True), default="none")
   viscosity_form: str = dataclasses.field(metadata=dict(static=True), default="all_pairs")
   scheme: str = dataclasses.field(metadata=dict(static=True), default="verlet")
+  confine: str = dataclasses.field(metadata=dict(static=True), default="none")
+  confine_lo: tuple = dataclasses.field(metadata=dict(static=True), default=())
+  confine_hi: tuple = dataclasses.field(metadata=dict(static=True), default=())
 
   def replace(self, **changes) -> "Physics":
     return dataclasses.replace(self, **changes)
@@ -118,6 +123,8 @@ def make_physics(*, dim: int, dp: float, gravity, water_depth: float,
                  shifting_coef: float = _default("physics", "shifting_coef"),
                  viscosity_form: str = _default("physics", "viscosity_form"),
                  scheme: str = _default("time", "scheme"),
+                 confine: str = _default("walls", "confine"),
+                 tank=None, lid: bool = _default("scene", "lid"),
                  dtype=jnp.float32) -> Physics:
   """Resolves the rules (h = h_factor dp, c_l, c_g by c_air_rule) into a Physics.
 
@@ -137,7 +144,10 @@ def make_physics(*, dim: int, dp: float, gravity, water_depth: float,
                  SPHinXsys and TrixiParticles 1).
   None: "ratio" when c_air_ratio is given, else the default "ideal_gas" (the first of
   choices.C_AIR_RULES, as config.validate resolves it for scenes; "equal_b" until
-  2026-12-17)."""
+  2026-12-17).
+
+  confine other than "none" needs ``tank``, the inner tank as built [d] m
+  (scene.built_tank), and ``lid`` (an open top bounds nothing upwards)."""
   if pressure_form not in PRESSURE_FORMS:
     raise ValueError(f"pressure_form must be one of {PRESSURE_FORMS}, got {pressure_form!r}")
   if diffusion not in DIFFUSION_FORMS:
@@ -153,6 +163,9 @@ def make_physics(*, dim: int, dp: float, gravity, water_depth: float,
     raise ValueError(f"wall_slip must be one of {walls.SLIPS}, got {wall_slip!r}")
   if shifting not in shifting_mod.MODES:
     raise ValueError(f"shifting must be one of {shifting_mod.MODES}, got {shifting!r}")
+  if confine not in walls.CONFINE:
+    raise ValueError(f"confine must be one of {walls.CONFINE}, got {confine!r}")
+  bounds = walls.confine_bounds(tank, dp, lid, dim) if confine != "none" else ((), ())
   if dim not in shifting_mod.FREE_SURFACE_DIV_R:
     raise ValueError(f"dim must be 2 or 3, got {dim}")
   if dp <= 0 or h_factor <= 0:
@@ -196,4 +209,5 @@ def make_physics(*, dim: int, dp: float, gravity, water_depth: float,
       h=float(h_factor * dp), two_phase=bool(two_phase),
       pressure_form=pressure_form, verlet_steps=int(verlet_steps), diffusion=diffusion,
       wall_model=wall_model, wall_slip=wall_slip, shifting=shifting,
-      viscosity_form=viscosity_form, scheme=scheme)
+      viscosity_form=viscosity_form, scheme=scheme, confine=confine,
+      confine_lo=bounds[0], confine_hi=bounds[1])

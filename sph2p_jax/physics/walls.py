@@ -32,16 +32,68 @@ adami   the generalised wall of Adami, Hu & Adams (2012) as they wrote it (and a
 
 ``walls.slip`` chooses whether the artificial viscosity acts between fluid and wall
 (``slip``). Every model keeps the wall's normal velocity zero through eq. 3.
+
+``walls.confine`` ("none", "air" or "all") adds a kinematic bound to any model, as
+SPHinXsys' static-confinement bounding does (ShapeSurfaceBounding: a particle nearer
+the surface than half a spacing is put back at half a spacing): after each step a
+fluid particle of the chosen phase that lies nearer a face of the tank than dp / 2 (the
+lattice's distance at rest) is put back at dp / 2, and the component of its velocity
+into that wall (of both the new velocity and the one the leapfrog keeps) is removed,
+an inelastic contact. The wall models repel a particle only by pressure: a soft air
+(c_air = c_water) moving at a tenth of its sound speed or more, or one below ambient
+pressure, is pulled into the wall layers where it meets its own pressure on every side
+and runs along them out of the tank (docs/validation.md, "A soft air at the water's
+sound speed"). The bound is the tank's inner faces (``scene.tank`` as built, the top
+only with a lid): the walls of every scene.
 """
 from __future__ import annotations
 
 import jax.numpy as jnp
 
 from sph2p_jax.physics import choices, kernel
+from sph2p_jax.physics.state import AIR, FLUID
 from sph2p_jax.numerics import neighbours
 
 MODELS = choices.WALL_MODELS
 SLIPS = choices.WALL_SLIPS
+CONFINE = choices.WALL_CONFINE
+
+
+def confine_bounds(tank, dp: float, lid: bool, dim: int) -> tuple[tuple, tuple]:
+  """(lo, hi) [d] m of ``walls.confine``: the inner faces of the tank as built
+  (scene.built_tank: [0, tank]) moved dp / 2 inwards; hi is +inf upwards without a lid."""
+  if tank is None or len(tank) != dim:
+    raise ValueError(f"walls.confine needs the tank's {dim} inner sizes, got {tank!r}")
+  lo = tuple(0.5 * float(dp) for _ in range(dim))
+  hi = tuple(float(t) - 0.5 * float(dp) for t in tank)
+  if not lid:
+    hi = hi[:-1] + (float("inf"),)
+  if any(h <= l for l, h in zip(lo, hi)):
+    raise ValueError(f"walls.confine: the tank {tuple(tank)} is under one spacing dp = "
+                     f"{dp} across")
+  return lo, hi
+
+
+def confine(state, position, velocity, velocity_prev, physics):
+  """(position, velocity, velocity_prev) with the bound of ``walls.confine`` applied
+  (module doc) to the fluid particles it chooses; unchanged with "none".
+
+  state: the ParticleState before the step (its kind and phase); the arrays [N, d]."""
+  if physics.confine == "none":
+    return position, velocity, velocity_prev
+  chosen = state.kind == FLUID
+  if physics.confine == "air":
+    chosen = chosen & (state.phase == AIR)
+  lo = jnp.asarray(physics.confine_lo, position.dtype)
+  hi = jnp.asarray(physics.confine_hi, position.dtype)
+  below = chosen[:, None] & (position < lo)
+  above = chosen[:, None] & (position > hi)
+
+  def no_inflow(v):
+    return jnp.where(below, jnp.maximum(v, 0.0), jnp.where(above, jnp.minimum(v, 0.0), v))
+
+  position = jnp.where(below, lo, jnp.where(above, hi, position))
+  return position, no_inflow(velocity), no_inflow(velocity_prev)
 
 
 def slip(viscous_term, fluid_pair, physics):
