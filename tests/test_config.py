@@ -485,7 +485,8 @@ def test_the_previous_defaults_fragment_restores_them_over_a_scene():
 
 def test_the_soft_air_fragment_lays_the_water_sound_speed_and_the_impedance_form():
   """configs/fragments/soft_air.toml over the two-phase Zhou scene: c_air = c_water
-  (the rule "ratio" at 1), the impedance form, the skin 0.3 h; nothing else changes."""
+  (the rule "ratio" at 1), the impedance form, the air shifted and bounded at the
+  tank's faces, the skin 0.3 h; nothing else changes."""
   root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
   scene = os.path.join(root, "configs", "zhou1999_two_phase.toml")
   frag = os.path.join(root, "configs", "fragments", "soft_air.toml")
@@ -494,12 +495,19 @@ def test_the_soft_air_fragment_lays_the_water_sound_speed_and_the_impedance_form
   assert (base["physics"]["pressure_form"], cfg["physics"]["pressure_form"]) == (
       "interface", "impedance")
   assert (base["numerics"]["skin"], cfg["numerics"]["skin"]) == (0.1, 0.3)
+  assert (base["physics"]["shifting"], cfg["physics"]["shifting"]) == ("none", "air")
+  assert (base["walls"]["confine"], cfg["walls"]["confine"]) == ("none", "air")
   changed = {(s, k) for s in base for k in base[s] if base[s][k] != cfg[s][k]}
   assert changed == {("physics", "c_air_rule"), ("physics", "c_air_ratio"),
-                     ("physics", "pressure_form"), ("numerics", "skin")}
+                     ("physics", "pressure_form"), ("physics", "shifting"),
+                     ("walls", "confine"), ("numerics", "skin")}
   from sph2p_jax import api
   ph = api.build(cfg).physics
   assert float(ph.c0_air) == pytest.approx(float(ph.c0_water), rel=1e-6)
+  # the bound is the tank as built (107 x 33 spacings of 0.03: 3.21 x 0.99 m), dp / 2 in
+  assert ph.confine == "air"
+  assert ph.confine_lo == pytest.approx((0.015, 0.015))
+  assert ph.confine_hi == pytest.approx((3.195, 0.975))
 
 
 def test_air_rule_resolved_once_and_conflicts_refused():
