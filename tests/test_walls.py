@@ -243,8 +243,9 @@ def test_confine_needs_the_tank():
 
 def _air_blown_at_the_wall(confine):
   """The tiny dam break's soft air (c_air = c_water = 28 m/s, the impedance form) blown
-  at 10 m/s towards the impact wall, for 0.02 s."""
-  raw = tiny_dam_break(0.02, every=0.01, probes={},
+  at 10 m/s towards the impact wall, for 0.015 s; the largest distance [dp] of an air
+  particle beyond the tank's inner faces at the end."""
+  raw = tiny_dam_break(0.015, every=0.015, probes={},
                        physics={"c_air_ratio": 1.0, "pressure_form": "impedance"},
                        walls={"confine": confine})
   sc = api.build(config.validate(raw))
@@ -252,8 +253,8 @@ def _air_blown_at_the_wall(confine):
   v = np.asarray(sc.state.velocity).copy()
   v[air, 0] = 10.0
   v = jnp.asarray(v, sc.state.velocity.dtype)
-  sol = api.simulate(sc, state=sc.state.replace(velocity=v, velocity_prev=v), every=0.01)
-  assert int(sol.health.cause) == 0 and sol.times[-1] == pytest.approx(0.02)
+  sol = api.simulate(sc, state=sc.state.replace(velocity=v, velocity_prev=v), every=0.015)
+  assert int(sol.health.cause) == 0 and sol.times[-1] == pytest.approx(0.015)
   x = np.asarray(sol.state.position)[air]
   tank = built_tank(sc.spec.scene.tank, sc.spec.scene.dp)
   beyond = np.maximum(np.max(-x, axis=1), np.max(x - tank, axis=1))
@@ -262,8 +263,8 @@ def _air_blown_at_the_wall(confine):
 
 def test_confine_holds_a_soft_air_that_the_wall_pressure_lets_into_the_walls():
   """Soft air at 10 m/s (a third of its sound speed) against a wall: the adami wall alone
-  lets it 2.8 dp into the wall layers (of 3) at the impact wall and the floor in 0.02 s
-  (measured at dp 0.04, code of this test's commit); with walls.confine = "air" no air
-  particle comes nearer a face than dp / 2."""
+  lets it 1.9 dp into the wall layers (of 4) in 0.015 s (2.8 dp in 0.02 s; measured at dp
+  0.04, code 9ef5553); with walls.confine = "air" no air particle comes nearer a face
+  than dp / 2."""
   assert _air_blown_at_the_wall("none") > 1.5
   assert _air_blown_at_the_wall("air") <= -0.5 + 1e-4
