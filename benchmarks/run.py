@@ -404,7 +404,7 @@ def figure(payload: dict, path: str) -> None:
     ax.legend(fontsize=7)
   ax = panel.get("peers", spare)
   pr = [r for r in payload.get("peers", []) if isinstance(r, dict) and "ratio_vs_pysph" in r]
-  for i, r in enumerate(pr):
+  for r in pr:
     keys = list(r["ratio_vs_pysph"])
     lo_hi = r.get("ratio_vs_pysph_range", {k: [r["ratio_vs_pysph"][k]] * 2 for k in keys})
     y = [r["ratio_vs_pysph"][k] for k in keys]
