@@ -38,7 +38,7 @@ from sph2p_jax.numerics import health as health_mod
 from sph2p_jax.physics import shifting, walls
 from sph2p_jax.physics.params import Physics
 from sph2p_jax.numerics.rhs import Derivatives, rhs
-from sph2p_jax.physics.state import AIR, BOUNDARY, FLUID, ParticleState
+from sph2p_jax.physics.state import BOUNDARY, ParticleState, fluid_of
 
 
 def is_euler_step(step, verlet_steps: int):
@@ -50,11 +50,8 @@ def _shift(state, position, d, velocity, dt, physics):
   """position plus the particle shift of shifting.py (where physics.shifting is on)."""
   if physics.shifting == "none" or d.grad_c is None:
     return position
-  shifted = state.kind == FLUID
-  if physics.shifting == "air":
-    shifted = shifted & (state.phase == AIR)
   return position + shifting.displacement(d.grad_c, d.div_r, d.grad_wall, velocity, dt,
-                                          shifted, physics)
+                                          fluid_of(state, physics.shifting), physics)
 
 
 def _fix_boundary(state, position, velocity, density, physics):

@@ -85,3 +85,10 @@ def counts(state: ParticleState) -> dict:
   return {"total": int(kind.size), "boundary": int((~fluid).sum()),
           "water": int((fluid & (phase == WATER)).sum()),
           "air": int((fluid & (phase == AIR)).sum())}
+
+
+def fluid_of(state: ParticleState, which: str):
+  """[N] bool: the fluid particles that an option naming "air" or "all" chooses (the
+  particle shift's ``physics.shifting``, the tank's bound ``walls.confine``)."""
+  chosen = state.kind == FLUID
+  return chosen & (state.phase == AIR) if which == "air" else chosen

@@ -42,8 +42,8 @@ into that wall (of both the new velocity and the one the leapfrog keeps) is remo
 an inelastic contact. The wall models repel a particle only by pressure: a soft air
 (c_air = c_water) moving at a tenth of its sound speed or more, or one below ambient
 pressure, is pulled into the wall layers where it meets its own pressure on every side
-and runs along them out of the tank (docs/validation.md, "A soft air at the water's
-sound speed"). The bound is the tank's inner faces (``scene.tank`` as built, the top
+and runs along them out of the tank (docs/validation.md, "A wall bound for the soft
+air"). The bound is the tank's inner faces (``scene.tank`` as built, the top
 only with a lid): the walls of every scene.
 """
 from __future__ import annotations
@@ -51,7 +51,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from sph2p_jax.physics import choices, kernel
-from sph2p_jax.physics.state import AIR, FLUID
+from sph2p_jax.physics.state import fluid_of
 from sph2p_jax.numerics import neighbours
 
 MODELS = choices.WALL_MODELS
@@ -81,9 +81,7 @@ def confine(state, position, velocity, velocity_prev, physics):
   state: the ParticleState before the step (its kind and phase); the arrays [N, d]."""
   if physics.confine == "none":
     return position, velocity, velocity_prev
-  chosen = state.kind == FLUID
-  if physics.confine == "air":
-    chosen = chosen & (state.phase == AIR)
+  chosen = fluid_of(state, physics.confine)
   lo = jnp.asarray(physics.confine_lo, position.dtype)
   hi = jnp.asarray(physics.confine_hi, position.dtype)
   below = chosen[:, None] & (position < lo)
