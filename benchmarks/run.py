@@ -12,7 +12,8 @@ apart from run time. Sections (docs/performance.md reads them):
   levers    pair layout, skin, chunk length, precision, h/dp, the rows' margin
             (capacity_multiplier; whole runs: benchmarks/capacity.py), particle order
             (memory locality: as built, shuffled, cell-sorted), one at a time
-  rebuilds  whole two-phase Zhou runs over the skin: neighbour-list rebuilds, steps per
+  rebuilds  whole two-phase Zhou runs over the skin and the neighbour method (sorted_cells,
+            jax-md's cell_list): neighbour-list rebuilds, steps per
             rebuild, and the cost of a step in the whole run against a step from rest
             (issue 13's target: within 1.2x), with the RMSE at P beside each
   peers     PySPH and jax-sph dam breaks at the same dp (benchmarks/peers), if set up;
@@ -52,12 +53,12 @@ from sph2p_jax import run as run_mod  # noqa: E402
 from sph2p_jax.io import config, data
 
 SUITES = {
-  "quick": {"rebuild_dp": 0.04, "skins": [0.1, 0.2, 0.3], "accuracy_dp": [0.06, 0.04], "float64_dp": [0.06], "growth_dp": [0.06, 0.03, 0.02, 0.01, 0.006],
+  "quick": {"rebuild_dp": 0.04, "rebuild_methods": ["sorted_cells", "cell_list"], "skins": [0.1, 0.2, 0.3], "accuracy_dp": [0.06, 0.04], "float64_dp": [0.06], "growth_dp": [0.06, 0.03, 0.02, 0.01, 0.006],
             "air_heights": [0.7, 0.8, 1.0, 1.2], "air_dp": 0.06, "lever_dp": 0.03, "order_dp": 0.01, "peers_dp": [0.02]},
-  "full": {"rebuild_dp": 0.02, "skins": [0.05, 0.1, 0.2, 0.3], "accuracy_dp": [0.06, 0.04, 0.03, 0.02], "float64_dp": [0.06, 0.04],
+  "full": {"rebuild_dp": 0.02, "rebuild_methods": ["sorted_cells", "cell_list"], "skins": [0.05, 0.1, 0.2, 0.3], "accuracy_dp": [0.06, 0.04, 0.03, 0.02], "float64_dp": [0.06, 0.04],
            "growth_dp": [0.06, 0.03, 0.02, 0.01, 0.006], "air_heights": [0.7, 0.8, 0.9, 1.0, 1.2, 1.4],
            "air_dp": 0.04, "lever_dp": 0.03, "order_dp": 0.01, "peers_dp": [0.02, 0.01]},
-  "gpu": {"rebuild_dp": 0.01, "skins": [0.1, 0.2, 0.3], "accuracy_dp": [0.01, 0.005], "float64_dp": [],
+  "gpu": {"rebuild_dp": 0.01, "rebuild_methods": ["sorted_cells"], "skins": [0.1, 0.2, 0.3], "accuracy_dp": [0.01, 0.005], "float64_dp": [],
           "accuracy_phases": ["two"], "growth_dp": [0.03, 0.01, 0.005, 0.003, 0.0018],
           "air_heights": [], "air_dp": 0.02, "lever_dp": 0.01, "order_dp": 0.005, "peers_dp": [],
           "sections": "growth,accuracy", "budget_s": 540.0},
@@ -256,21 +257,24 @@ def levers(spec) -> list:
 
 
 def rebuilds(spec) -> list:
-  """Whole two-phase runs at one dp over the skin, each after the cost of a step from
-  rest with the same settings (256 steps: no rebuild yet), so that their ratio says
-  what the flow's rebuilds (and the particles' drift from their built order) cost."""
+  """Whole two-phase runs at one dp over the skin and the neighbour method, each after
+  the cost of a step from rest with the same settings (256 steps: no rebuild yet), so
+  that their ratio says what the flow's rebuilds (and the particles' drift from their
+  built order) cost."""
   out = []
-  for skin in spec["skins"]:
-    ov = [f"scene.dp={spec['rebuild_dp']}", f"numerics.skin={skin}"]
+  for method, skin in ((m, k) for m in spec["rebuild_methods"] for k in spec["skins"]):
+    ov = [f"scene.dp={spec['rebuild_dp']}", f"numerics.skin={skin}",
+          f'numerics.neighbour_method="{method}"']
     rest = timed_steps(ov, steps=256)
-    whole = zhou_run(ov, f"two-phase dp={spec['rebuild_dp']} skin={skin}")
-    whole |= {"skin_h": skin, "rest_s_per_step": rest["s_per_step"],
+    whole = zhou_run(ov, f"two-phase dp={spec['rebuild_dp']} skin={skin} {method}")
+    whole |= {"skin_h": skin, "neighbour_method": method,
+              "rest_s_per_step": rest["s_per_step"],
               "rest_rebuilds": rest["rebuilds"], "stored_pairs_at_rest": rest["stored_pairs"],
               "whole_s_per_step": whole["run_s"] / whole["steps"]}
     whole["whole_over_rest"] = whole["whole_s_per_step"] / rest["s_per_step"]
     out.append(whole)
     each = whole["steps_per_rebuild"]
-    print(f"  skin {skin} h: {whole['steps']} steps, {whole['neighbour_rebuilds']} rebuilds "
+    print(f"  {method}, skin {skin} h: {whole['steps']} steps, {whole['neighbour_rebuilds']} rebuilds "
           f"({'-' if each is None else f'{each:.1f}'} steps each), "
           f"{whole['whole_s_per_step'] * 1e3:.2f} ms/step whole against "
           f"{rest['s_per_step'] * 1e3:.2f} from rest ({whole['whole_over_rest']:.2f}x)",
@@ -389,10 +393,15 @@ def figure(payload: dict, path: str) -> None:
     ax.set_title("levers (two-phase Zhou)")
   ax = panel.get("rebuilds", spare)
   rb = [r for r in payload.get("rebuilds", []) if r.get("steps_per_rebuild")]
+  methods = list(dict.fromkeys(r.get("neighbour_method", "cell_list") for r in rb))
+  for i, m in enumerate(methods):
+    rm = [r for r in rb if r.get("neighbour_method", "cell_list") == m]
+    skins = [r["skin_h"] for r in rm]
+    ax.plot(skins, [r["whole_s_per_step"] * 1e3 for r in rm], "o-", color=f"C{i}",
+            label=f"whole run, {m}")
+    ax.plot(skins, [r["rest_s_per_step"] * 1e3 for r in rm], "s--", color=f"C{i}",
+            label=f"from rest, {m}")
   if rb:
-    skins = [r["skin_h"] for r in rb]
-    ax.plot(skins, [r["whole_s_per_step"] * 1e3 for r in rb], "o-", label="whole run")
-    ax.plot(skins, [r["rest_s_per_step"] * 1e3 for r in rb], "s--", label="from rest")
     for r in rb:
       ax.annotate(f"{r['steps_per_rebuild']:.0f} steps/rebuild\nRMSE* {r['rmse_p_star_2.2_7']:.3f}"
                   if r.get("rmse_p_star_2.2_7") is not None else

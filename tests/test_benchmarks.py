@@ -114,6 +114,24 @@ def test_rows_benchmark_takes_the_median_of_each_setting_and_draws_it(tmp_path):
   assert png.stat().st_size > 5000
 
 
+def test_rebuild_cost_takes_the_median_of_each_method_and_draws_it(tmp_path):
+  from benchmarks import rebuild_cost as rc
+  recs = [{"dp": dp, "scene": name, "particles": n, "rhs_ms": rhs,
+           "sorted_cells_rebuild_ms": a, "cell_list_rebuild_ms": b}
+          for dp, n in ((0.04, 2904), (0.02, 9802)) for name in rc.SCENES
+          for rhs, a, b in ((10.0, 9.0, 40.0), (12.0, 30.0, 48.0), (11.0, 10.0, 44.0))]
+  s = rc.summary(recs)
+  assert [(r["dp"], r["scene"]) for r in s] == [(dp, n) for dp in (0.04, 0.02) for n in rc.SCENES]
+  one = s[0]
+  assert (one["rhs_ms"], one["sorted_cells_rebuild_ms"], one["cell_list_rebuild_ms"]) == (
+      pytest.approx(11.0), pytest.approx(10.0), pytest.approx(44.0))
+  assert one["sorted_cells_rebuild_over_rhs"] == pytest.approx(10.0 / 11.0)
+  assert one["speedup"] == pytest.approx(4.4)
+  png = tmp_path / "rebuild_cost.png"
+  rc.figure({"summary": s, "machine": {"cpu": "test"}}, str(png))
+  assert png.stat().st_size > 5000
+
+
 def test_speed_accuracy_draws_each_label_as_a_line_and_refuses_an_unfinished_run(tmp_path):
   from benchmarks import speed_accuracy as sa
   recs = [{"label": lab, "dp": dp, "particle_steps_per_sim_s": c, "rmse_p_star_2.2_5.5": e,

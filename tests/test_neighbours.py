@@ -1,3 +1,5 @@
+import dataclasses
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -13,17 +15,81 @@ def _search(state, h, skin, **kw):
   return neighbours.make_search(state.kind, x.min(0), x.max(0), h, skin, **kw)
 
 
-@pytest.mark.parametrize("method", ["cell_list", "all_pairs"])
+METHOD_FORMATS = [("cell_list", "ordered_sparse"), ("all_pairs", "ordered_sparse"),
+                  ("sorted_cells", "dense")]
+
+
+@pytest.mark.parametrize("method,fmt", METHOD_FORMATS)
 @pytest.mark.parametrize("seed", [0, 1])
-def test_pairs_equal_brute_force_random(method, seed):
+def test_pairs_equal_brute_force_random(method, fmt, seed):
   st = random_cloud(n=400, seed=seed)
   h = 0.03
-  s = _search(st, h, 0.2 * h, method=method)
+  s = _search(st, h, 0.2 * h, method=method, fmt=fmt)
   nbrs = s.allocate(st.position)
   assert not neighbours.overflowed(nbrs)
   got = neighbours.pair_set(nbrs, st.position, 2 * h)
   want = neighbours.brute_force_pairs(st.position, st.kind, 2 * h)
   assert got == want and len(want) > 1000
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_sorted_cells_rows_are_jax_mds_rows(dim):
+  """Row by row, the sorted-cell list holds the pairs of jax-md's dense cell list (each
+  within 2h + skin, boundary-boundary and self left out), at the same row width, in 2-D
+  and 3-D; and after the particles move, its rebuild again equals jax-md's."""
+  import jax
+  st = random_cloud(n=700 if dim == 2 else 512, dim=dim, seed=3)
+  h = 0.03
+  ours = _search(st, h, 0.2 * h, method="sorted_cells", fmt="dense")
+  theirs = _search(st, h, 0.2 * h, method="cell_list", fmt="dense")
+  rows = lambda nb: [set(r[r < st.n].tolist()) for r in np.asarray(nb.idx)]
+  a, b = ours.allocate(st.position), theirs.allocate(st.position)
+  assert a.idx.shape == b.idx.shape and rows(a) == rows(b)
+  assert sum(map(len, rows(a))) > 20 * st.n
+  if dim == 3:            # the rebuild below is the same code in 3-D (compiles are slow)
+    return
+  moved = st.position + jnp.asarray(np.random.default_rng(0).uniform(-0.3, 0.3, st.position.shape)) * h
+  a2, b2 = jax.jit(ours.rebuild)(moved, a), jax.jit(theirs.rebuild)(moved, b)
+  assert neighbours.overflowed(a2) == neighbours.overflowed(b2)
+  if not neighbours.overflowed(a2):
+    assert rows(a2) == rows(b2)
+  a3, b3 = ours.allocate(moved), theirs.allocate(moved)
+  assert rows(a3) == rows(b3)
+
+
+def test_sorted_cells_flag_a_full_strip_and_a_full_row():
+  """The sorted-cell list reports an overflow (did_buffer_overflow, jax-md's codes) when
+  a strip of cells holds more particles than its capacity or a row more pairs than its
+  width, and a fresh allocation for the moved particles holds every pair again."""
+  import jax
+  partition, _ = neighbours._jax_md()      # not `import jax_md`: its __init__ takes ~10 s
+  st = random_cloud(n=300, seed=2, boundary=False)
+  h = 0.03
+  s = _search(st, h, 0.2 * h, method="sorted_cells", fmt="dense", capacity_multiplier=1.0)
+  nbrs = s.allocate(st.position)
+  assert not neighbours.overflowed(nbrs)
+  centre = jnp.mean(st.position, axis=0)
+  squeezed = centre + 0.7 * (st.position - centre)
+  update = jax.jit(s.update)
+  nb = update(squeezed, nbrs)
+  code = int(nb.error.code)
+  assert code & int(partition.PartitionErrorCode.CELL_LIST_OVERFLOW)
+  assert code & int(partition.PartitionErrorCode.NEIGHBOR_LIST_OVERFLOW)
+  wide = dataclasses.replace(nbrs, cell_list_capacity=4 * nbrs.cell_list_capacity)
+  nb = update(squeezed, wide)            # room in the strips, not in the rows
+  assert int(nb.error.code) == int(partition.PartitionErrorCode.NEIGHBOR_LIST_OVERFLOW)
+  again = s.allocate(squeezed)
+  assert not neighbours.overflowed(again)
+  assert neighbours.pair_set(again, squeezed, 2 * h) == neighbours.brute_force_pairs(
+      squeezed, st.kind, 2 * h)
+
+
+def test_sorted_cells_are_dense_only_and_say_so():
+  st = random_cloud(n=400, boundary=False)
+  with pytest.raises(ValueError, match="sorted_cells builds dense lists only.*cell_list"):
+    _search(st, 0.03, 0.01, method="sorted_cells", fmt="ordered_sparse")
+  with pytest.raises(ValueError, match="neighbour method must be one of"):
+    _search(st, 0.03, 0.01, method="octree")
 
 
 def test_pairs_lattice_near_walls_and_no_boundary_pairs():
@@ -43,10 +109,11 @@ def test_pairs_lattice_near_walls_and_no_boundary_pairs():
   assert any(kind[i] != kind[j] for i, j in got)  # fluid-wall pairs are there
 
 
-def test_update_keeps_pairs_within_skin_and_rebuilds_after():
+@pytest.mark.parametrize("method,fmt", [METHOD_FORMATS[0], METHOD_FORMATS[2]])
+def test_update_keeps_pairs_within_skin_and_rebuilds_after(method, fmt):
   st = random_cloud(n=300, seed=3, boundary=False)
   h = 0.03
-  s = _search(st, h, 0.3 * h)
+  s = _search(st, h, 0.3 * h, method=method, fmt=fmt)
   nbrs = s.allocate(st.position)
   moved = st.position + 0.1 * h  # uniform shift below skin/2: no rebuild needed
   nb2 = s.update(moved, nbrs)
@@ -57,13 +124,15 @@ def test_update_keeps_pairs_within_skin_and_rebuilds_after():
   assert neighbours.pair_set(nb3, far, 2 * h) == neighbours.brute_force_pairs(far, st.kind, 2 * h)
 
 
-def test_rebuild_decision_and_forced_rebuild_as_jax_md_takes_them():
+@pytest.mark.parametrize("method,fmt", [METHOD_FORMATS[0], METHOD_FORMATS[2]])
+def test_rebuild_decision_and_forced_rebuild_as_jax_md_takes_them(method, fmt):
   """needs_rebuild is jax-md's skin test (a particle moved beyond half the skin), for one
-  run or a batch; rebuild rebuilds whatever moved (and then holds the exact pairs)."""
+  run or a batch; rebuild rebuilds whatever moved (and then holds the exact pairs); the
+  sorted-cell list's update takes the same decision."""
   import jax
   st = random_cloud(n=300, seed=5, boundary=False)
   h, skin = 0.03, 0.3 * 0.03
-  s = _search(st, h, skin)
+  s = _search(st, h, skin, method=method, fmt=fmt)
   nbrs = s.allocate(st.position)
   one = jnp.zeros_like(st.position).at[7, 0].set(1.0)
   assert not bool(s.needs_rebuild(st.position, nbrs))
@@ -105,8 +174,16 @@ def test_restore_gives_the_saved_list_back_and_refuses_another_search():
   wide = neighbours.make_search(st.kind, np.asarray(st.position).min(0),
                                 np.asarray(st.position).max(0), h, 0.3 * h, fmt="dense",
                                 method="all_pairs")
-  with pytest.raises(ValueError, match="use of a cell list"):
+  with pytest.raises(ValueError, match="built by the method sorted_cells, the search "
+                                       "uses all_pairs.*neighbour_method"):
     wide.restore(saved)
+  jax_md_cells = neighbours.make_search(st.kind, np.asarray(st.position).min(0),
+                                        np.asarray(st.position).max(0), h, 0.3 * h,
+                                        fmt="dense", method="cell_list")
+  theirs = neighbours.saved(jax_md_cells.allocate(st.position), jax_md_cells)
+  np.testing.assert_array_equal(np.asarray(jax_md_cells.restore(theirs).idx), theirs["idx"])
+  with pytest.raises(ValueError, match="use of a cell list"):
+    wide.restore(dict(theirs, method=""))
 
 
 def test_overflow_detected_and_recovered():
@@ -187,6 +264,7 @@ def test_all_pairs_only_for_tiny_scenes():
   assert _search(st, 0.03, 0.01).method == "all_pairs"
   big = random_cloud(n=400, boundary=False)
   assert _search(big, 0.03, 0.01).method == "cell_list"
+  assert _search(big, 0.03, 0.01, fmt="dense").method == "sorted_cells"
   with pytest.raises(ValueError, match="format"):
     _search(big, 0.03, 0.01, fmt="csr")
 

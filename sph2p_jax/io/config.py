@@ -152,7 +152,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "neighbour_format": Key("str", "dense",
                             choices=choices.NEIGHBOUR_FORMATS,
                             doc="pair layout (docs/performance.md measures each)"),
-    "neighbour_method": Key("str", "auto", choices=("auto", "cell_list", "all_pairs")),
+    "neighbour_method": Key("str", "auto", choices=choices.NEIGHBOUR_METHODS,
+                            doc="auto: all_pairs below 160 particles, else sorted_cells "
+                                "(particles sorted by cell; dense lists only) for a dense "
+                                "list and jax-md's cell_list for a sparse one"),
     "capacity_multiplier": Key("float", 1.1, lo=1.0, hi=10.0,
                                doc="neighbour buffer size over the fullest row (dense) or "
                                    "the pairs at allocation (docs/performance.md)"),

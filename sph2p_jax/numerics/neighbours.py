@@ -4,9 +4,13 @@
 the list only when some particle has moved more than half the skin since the last build.
 The rest of a list's lifecycle is here too: ``needs_rebuild`` and ``rebuild`` (a rebuild
 decision that a batch of runs shares), ``saved`` and ``restore`` (checkpoints).
-The box handed to jax-md is padded so that it holds at least three cells per side: jax-md
-silently falls back to all pairs otherwise. All pairs is used only when asked for, or
-for tiny scenes (N below ``ALL_PAIRS_BELOW``) where it is the cheaper choice.
+Methods: "sorted_cells" (cells.py: particles sorted by cell, candidates read as ranges of
+consecutive cells; dense lists only; the default for them, a rebuild about five times
+cheaper than jax-md's), "cell_list" (jax-md's cell list, any format) and "all_pairs"
+(jax-md's N^2 candidates). The box handed to the cell lists is padded so that it holds
+at least three cells per side: jax-md silently falls back to all pairs otherwise. All
+pairs is used only when asked for, or for tiny scenes (N below ``ALL_PAIRS_BELOW``)
+where it is the cheaper choice.
 """
 from __future__ import annotations
 
@@ -18,11 +22,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from sph2p_jax.numerics import cells
 from sph2p_jax.physics import choices
 from sph2p_jax.physics.state import BOUNDARY
 
 ALL_PAIRS_BELOW = 160   # N below which N^2 candidates cost less than 9 cells x capacity
 FORMATS = choices.NEIGHBOUR_FORMATS
+METHODS = choices.NEIGHBOUR_METHODS
 
 
 class NeighbourOverflow(RuntimeError):
@@ -34,7 +40,7 @@ class NeighbourSearch:
   """Functions and geometry of a neighbour search (host-side object, not a pytree).
 
   origin [d]: world coordinates of the box corner; box [d]: box size given to jax-md;
-  cutoff: 2h + skin [m]; method: "cell_list" or "all_pairs"; format: "ordered_sparse"
+  cutoff: 2h + skin [m]; method: "sorted_cells", "cell_list" or "all_pairs"; format: "ordered_sparse"
   (each pair once, [2, P]), "sparse" (both orders, [2, P]) or "dense" ([N, K]).
   fluid_rows: for a dense list whose particles are the fluid first and then the walls
   (as scenes build them), the number of fluid particles: the rows the right-hand side
@@ -124,6 +130,11 @@ class NeighbourSearch:
     if saved.get("format") and saved["format"] != self.format:
       raise ValueError(f"the saved neighbour list is {saved['format']}, the search "
                        f"builds {self.format}")
+    if saved.get("method") and saved["method"] != self.method:
+      raise ValueError(f"the saved neighbour list was built by the method "
+                       f"{saved['method']}, the search uses {self.method}: set "
+                       f"numerics.neighbour_method = \"{saved['method']}\" to go on "
+                       "with it")
     ref = jnp.asarray(saved["reference_position"])
     template = self.allocate(ref + jnp.asarray(self.origin, ref.dtype))
     if (template.cell_list_capacity is None) != (saved["cell_list_capacity"] is None):
@@ -206,7 +217,9 @@ def make_search(kind, lo, hi, h: float, skin: float, *, fmt: str = "ordered_spar
   """A neighbour search for particles that stay inside [lo, hi] (world coordinates).
 
   kind [N]: particle kinds (boundary-boundary pairs are masked); h: smoothing length;
-  skin: extra radius [m] (jax-md's dr_threshold); method: "auto", "cell_list", "all_pairs".
+  skin: extra radius [m] (jax-md's dr_threshold); method: one of METHODS ("auto":
+  all pairs below ALL_PAIRS_BELOW particles, else sorted_cells for a dense list and
+  jax-md's cell_list for the sparse ones).
   """
   partition, space = _jax_md()
 
@@ -220,11 +233,21 @@ def make_search(kind, lo, hi, h: float, skin: float, *, fmt: str = "ordered_spar
   origin = lo - cell
   box = np.maximum(hi - lo + 2.0 * cell, 3.05 * cell)
   if method == "auto":
-    method = "all_pairs" if n < ALL_PAIRS_BELOW else "cell_list"
-  if method not in ("cell_list", "all_pairs"):
-    raise ValueError(f"neighbour method must be auto, cell_list or all_pairs, got {method!r}")
-  if method == "cell_list" and not np.all(cell < box / 3.0):
+    method = ("all_pairs" if n < ALL_PAIRS_BELOW
+              else "sorted_cells" if fmt == "dense" else "cell_list")
+  if method not in METHODS or method == "auto":
+    raise ValueError(f"neighbour method must be one of {METHODS}, got {method!r}")
+  if method == "sorted_cells" and fmt != "dense":
+    raise ValueError(f"neighbour method sorted_cells builds dense lists only, the "
+                     f"format is {fmt!r}: set numerics.neighbour_format = \"dense\" or "
+                     "numerics.neighbour_method = \"cell_list\"")
+  if method != "all_pairs" and not np.all(cell < box / 3.0):
     raise AssertionError("padded box still too small for a cell list")  # cannot happen
+  if method == "sorted_cells":
+    allocate_fn, update_fn = cells.make(box, cutoff, skin, kind == BOUNDARY,
+                                        capacity_multiplier, partition)
+    return NeighbourSearch(allocate_fn, update_fn, origin, box, cutoff, skin, method,
+                           fmt, capacity_multiplier, fluid_rows_of(kind))
 
   bnd = jnp.asarray(kind == BOUNDARY)
   bnd_pad = jnp.concatenate([bnd, jnp.zeros((1,), bool)])

@@ -14,3 +14,4 @@ C_AIR_RULES = ("ideal_gas", "equal_b", "ratio")  # params.py: real air, eq. 10-1
 TIME_SCHEMES = ("verlet", "symplectic")          # integrator.py, eq. 12-13 or DualSPHysics' Symplectic
 PRESSURE_METHODS = ("extrapolated", "interpolated")   # probes.py
 NEIGHBOUR_FORMATS = ("ordered_sparse", "sparse", "dense")   # neighbours.py, rhs.py
+NEIGHBOUR_METHODS = ("auto", "sorted_cells", "cell_list", "all_pairs")   # neighbours.py, cells.py

@@ -1,0 +1,169 @@
+"""Dense neighbour rows from particles sorted by cell: the "sorted_cells" method.
+
+A cell-linked list as DualSPHysics builds one: the particles are sorted by the index of
+their cell (row-major, x fastest), so the cells cx - 1, cx, cx + 1 of one row of cells
+are one contiguous range of sorted particles. A particle's candidates are then 3^(d-1)
+ranges ("strips": one per neighbouring row of cells), each read as a run of at most S
+sorted particles, where jax-md's cell list reads 3^d cells of its cell capacity.
+
+What made jax-md's dense rebuild cost 4.6 right-hand sides (44 ms at 9,802 particles,
+docs/performance.md "A rebuild at the price of a right-hand side") is how its rows are
+compacted: a second gather and distance pass over every candidate, a cumulative sum
+along the candidates (reduce-window on this backend: quadratic in the row's
+candidates) and a scatter. Here one fused pass over the candidates packs which of them
+are neighbours into 32-bit words (a sum of distinct bits), and each of the K output
+slots finds its candidate by counting bits (population counts over the row's few words,
+then a five-step search inside one word): no cumulative sum and no scatter over the
+candidates, and the index gather only for the K kept slots. Same rows as jax-md's
+(the same pairs; within a row in sorted-cell order).
+
+The list is a jax-md ``partition.NeighborList`` (format Dense), so the rest of the
+solver treats both methods alike: ``cell_list_capacity`` holds S, ``max_occupancy`` K,
+``error`` jax-md's codes (CELL_LIST_OVERFLOW: a strip held more than S particles;
+NEIGHBOR_LIST_OVERFLOW: a row more than K pairs). ``update`` rebuilds when some particle
+has moved more than half the skin since the last build, jax-md's rule.
+"""
+from __future__ import annotations
+
+import functools
+import itertools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+WORD = 32   # candidates per packed word (uint32)
+
+
+def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, partition):
+  """(allocate_fn, update_fn) of a dense list over positions in [0, box] (the search's
+  padded box, a cell of room on every side); boundary [N] bool (boundary-boundary pairs
+  are left out); cutoff: 2h; pairs are kept within cutoff + skin. ``partition`` is
+  jax-md's module (for its NeighborList and error codes)."""
+  box = np.asarray(box, float)
+  dim = box.size
+  reach = cutoff + skin
+  ncell = np.maximum(np.floor(box / reach).astype(int), 3)
+  cell = box / ncell                        # >= reach on every axis
+  stride = np.concatenate([[1], np.cumprod(ncell[:-1])]).astype(np.int64)
+  if int(np.prod(ncell)) >= 2**31:
+    raise ValueError(f"{int(np.prod(ncell))} cells do not fit 32-bit cell indices: "
+                     "a larger smoothing length or a smaller tank")
+  # the strips: one per neighbouring row of cells (offsets -1, 0, 1 on axes 1..d-1),
+  # each from cell cx - 1 to cx + 1 along x
+  rows = np.array(list(itertools.product((-1, 0, 1), repeat=dim - 1)), np.int64)
+  row_shift = (rows @ stride[1:] if dim > 1 else np.zeros(1, np.int64)) - 1
+  n_strips = len(row_shift)
+  boundary = jnp.asarray(boundary, bool)
+  n = int(boundary.shape[0])
+  reach2 = reach * reach
+  threshold2 = (skin / 2.0) ** 2
+  PEC = partition.PartitionErrorCode
+
+  def strips(x):
+    """order [N] (sorted position -> particle), lo, hi [N, strips] (ranges in sorted
+    order) and each particle's own sorted position [N]."""
+    c = jnp.floor(x / jnp.asarray(cell, x.dtype)).astype(jnp.int32)
+    c = jnp.clip(c, 1, jnp.asarray(ncell - 2, jnp.int32))
+    key = jnp.sum(c * jnp.asarray(stride, jnp.int32), axis=1)
+    order = jnp.argsort(key).astype(jnp.int32)
+    start = jnp.searchsorted(key[order], jnp.arange(int(np.prod(ncell)) + 1, dtype=jnp.int32),
+                             side="left").astype(jnp.int32)
+    first = key[:, None] + jnp.asarray(row_shift, jnp.int32)[None, :]
+    own = jnp.zeros((n,), jnp.int32).at[order].set(jnp.arange(n, dtype=jnp.int32))
+    return order, start[first], start[first + 3], own
+
+  def words_of(x, order, lo, own, hi, S):
+    """[N, W] uint32: bit b of word w says whether candidate 32 w + b (strip
+    (32 w + b) // S, its (32 w + b) % S-th particle) is a neighbour."""
+    W = math.ceil(n_strips * S / WORD)
+    c = np.arange(W * WORD)
+    strip, off = np.minimum(c // S, n_strips - 1), c % S
+    real = jnp.asarray(c < n_strips * S)
+    pos = lo[:, strip] + jnp.asarray(off, jnp.int32)            # [N, W * 32]
+    ok = real & (pos < hi[:, strip])
+    pos = jnp.where(ok, pos, 0)
+    xs = x[order]
+    r2 = sum((x[:, i, None] - xs[pos, i]) ** 2 for i in range(dim))
+    wall = boundary[order].astype(x.dtype)
+    near = (ok & (r2 < reach2) & (pos != own[:, None])
+            & ~(boundary[:, None] & (wall[pos] > 0.5)))
+    bit = jnp.left_shift(jnp.uint32(1), jnp.asarray(c % WORD, jnp.uint32))
+    packed = jnp.where(near, bit, jnp.uint32(0)).reshape(n, W, WORD)
+    return jnp.sum(packed, axis=-1, dtype=jnp.uint32), W
+
+  def counts(x, S):
+    order, lo, hi, own = strips(x)
+    words, _ = words_of(x, order, lo, own, hi, S)
+    return (jnp.max(hi - lo), jnp.max(jnp.sum(lax.population_count(words).astype(jnp.int32),
+                                              axis=1)))
+
+  def rows_of(x, S, K):
+    """idx [N, K] (padding N), the most particles of a strip, the most pairs of a row."""
+    order, lo, hi, own = strips(x)
+    words, W = words_of(x, order, lo, own, hi, S)
+    pc = lax.population_count(words).astype(jnp.int32)
+    incl = functools.reduce(lambda acc, w: acc + [acc[-1] + pc[:, w]], range(1, W),
+                            [pc[:, 0]])
+    incl = jnp.stack(incl, axis=1)                                  # [N, W]
+    total = incl[:, -1]
+    slot = jnp.arange(K, dtype=jnp.int32)[None, :]
+    w = jnp.minimum(jnp.sum(incl[:, None, :] <= slot[:, :, None], axis=-1), W - 1)
+    r = slot - jnp.take_along_axis(incl - pc, w, axis=1)   # rank among the word's bits
+    word = jnp.take_along_axis(words, w, axis=1)
+    b = jnp.zeros_like(r)
+    for width in (16, 8, 4, 2, 1):           # the r-th set bit of the word
+      low = lax.population_count(jnp.right_shift(word, b.astype(jnp.uint32))
+                                 & jnp.uint32((1 << width) - 1)).astype(jnp.int32)
+      skip = r >= low
+      r = jnp.where(skip, r - low, r)
+      b = jnp.where(skip, b + width, b)
+    cand = w * WORD + b
+    strip = jnp.minimum(cand // S, n_strips - 1)
+    pos = jnp.take_along_axis(lo, strip, axis=1) + cand % S
+    kept = slot < total[:, None]
+    idx = jnp.where(kept, order[jnp.where(kept, pos, 0)], n)
+    return idx, jnp.max(hi - lo), jnp.max(total)
+
+  def fullest_strip(x):
+    _, lo, hi, _ = strips(x)
+    return jnp.max(hi - lo)
+
+  fullest_strip_jit = jax.jit(fullest_strip)
+  counts_jit = jax.jit(counts, static_argnums=1)
+  rows_jit = jax.jit(rows_of, static_argnums=(1, 2))
+
+  def listed(x, err, S, K, rows=rows_jit):
+    idx, fullest_strip, fullest_row = rows(x, S, K)
+    err = err.update(PEC.CELL_LIST_OVERFLOW, fullest_strip > S)
+    err = err.update(PEC.NEIGHBOR_LIST_OVERFLOW, fullest_row > K)
+    return partition.NeighborList(idx, x, err, S, K, partition.NeighborListFormat.Dense,
+                                  float(np.min(cell)), None, update_fn)
+
+  def allocate_fn(position, extra_capacity: int = 0):
+    """A list sized for ``position``: strips of capacity_multiplier times the fullest
+    strip, rows of capacity_multiplier times the fullest row plus extra_capacity (as
+    jax-md sizes its cells and rows). Not jittable."""
+    x = jnp.asarray(position)
+    if x.shape != (n, dim):
+      raise ValueError(f"positions of shape {tuple(x.shape)}, the search was made for "
+                       f"({n}, {dim})")
+    fullest_strip = int(fullest_strip_jit(x))
+    S = max(int(math.ceil(fullest_strip * capacity_multiplier)), 1)
+    fullest_row = int(counts_jit(x, S)[1])
+    K = int(fullest_row * capacity_multiplier + extra_capacity)
+    K = max(min(K, n - 1, n_strips * S), 1)
+    return listed(x, partition.PartitionError(jnp.zeros((), jnp.uint8)), S, K)
+
+  def update_fn(position, nbrs):
+    """``nbrs`` if no particle has moved more than half the skin since it was built,
+    else a list rebuilt for ``position`` with its capacities (jittable)."""
+    moved = jnp.sum((position - nbrs.reference_position) ** 2, axis=-1)
+    S, K = nbrs.cell_list_capacity, nbrs.max_occupancy
+    return lax.cond(jnp.any(moved > threshold2),
+                    lambda: listed(position, nbrs.error, S, K, rows=rows_of),
+                    lambda: nbrs)
+
+  return allocate_fn, update_fn
