@@ -6,7 +6,7 @@ are one contiguous range of sorted particles. A particle's candidates are then 3
 ranges ("strips": one per neighbouring row of cells), each read as a run of at most S
 sorted particles, where jax-md's cell list reads 3^d cells of its cell capacity.
 
-What made jax-md's dense rebuild cost 4.6 right-hand sides (44 ms at 9,802 particles,
+What made jax-md's dense rebuild cost 3-5 right-hand sides (41 ms at 9,802 particles,
 docs/performance.md "A rebuild at the price of a right-hand side") is how its rows are
 compacted: a second gather and distance pass over every candidate, a cumulative sum
 along the candidates (reduce-window on this backend: quadratic in the row's

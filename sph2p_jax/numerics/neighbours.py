@@ -5,8 +5,8 @@ the list only when some particle has moved more than half the skin since the las
 The rest of a list's lifecycle is here too: ``needs_rebuild`` and ``rebuild`` (a rebuild
 decision that a batch of runs shares), ``saved`` and ``restore`` (checkpoints).
 Methods: "sorted_cells" (cells.py: particles sorted by cell, candidates read as ranges of
-consecutive cells; dense lists only; the default for them, a rebuild about five times
-cheaper than jax-md's), "cell_list" (jax-md's cell list, any format) and "all_pairs"
+consecutive cells; dense lists only; the default for them, a rebuild 2.3-4.6x cheaper
+than jax-md's, docs/performance.md), "cell_list" (jax-md's cell list, any format) and "all_pairs"
 (jax-md's N^2 candidates). The box handed to the cell lists is padded so that it holds
 at least three cells per side: jax-md silently falls back to all pairs otherwise. All
 pairs is used only when asked for, or for tiny scenes (N below ``ALL_PAIRS_BELOW``)
