@@ -87,9 +87,9 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
     pos = jnp.where(ok, pos, 0)
     xs = x[order]
     r2 = sum((x[:, i, None] - xs[pos, i]) ** 2 for i in range(dim))
-    wall = boundary[order].astype(x.dtype)
+    wall = boundary[order]
     near = (ok & (r2 < reach2) & (pos != own[:, None])
-            & ~(boundary[:, None] & (wall[pos] > 0.5)))
+            & ~(boundary[:, None] & wall[pos]))
     bit = jnp.left_shift(jnp.uint32(1), jnp.asarray(c % WORD, jnp.uint32))
     packed = jnp.where(near, bit, jnp.uint32(0)).reshape(n, W, WORD)
     return jnp.sum(packed, axis=-1, dtype=jnp.uint32), W
@@ -135,8 +135,8 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
   counts_jit = jax.jit(counts, static_argnums=1)
   rows_jit = jax.jit(rows_of, static_argnums=(1, 2))
 
-  def listed(x, err, S, K, rows=rows_jit):
-    idx, fullest_strip, fullest_row = rows(x, S, K)
+  def listed(x, err, S, K):
+    idx, fullest_strip, fullest_row = rows_jit(x, S, K)
     err = err.update(PEC.CELL_LIST_OVERFLOW, fullest_strip > S)
     err = err.update(PEC.NEIGHBOR_LIST_OVERFLOW, fullest_row > K)
     return partition.NeighborList(idx, x, err, S, K, partition.NeighborListFormat.Dense,
@@ -163,7 +163,7 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
     moved = jnp.sum((position - nbrs.reference_position) ** 2, axis=-1)
     S, K = nbrs.cell_list_capacity, nbrs.max_occupancy
     return lax.cond(jnp.any(moved > threshold2),
-                    lambda: listed(position, nbrs.error, S, K, rows=rows_of),
+                    lambda: listed(position, nbrs.error, S, K),
                     lambda: nbrs)
 
   return allocate_fn, update_fn

@@ -246,9 +246,19 @@ def make_search(kind, lo, hi, h: float, skin: float, *, fmt: str = "ordered_spar
   if method == "sorted_cells":
     allocate_fn, update_fn = cells.make(box, cutoff, skin, kind == BOUNDARY,
                                         capacity_multiplier, partition)
-    return NeighbourSearch(allocate_fn, update_fn, origin, box, cutoff, skin, method,
-                           fmt, capacity_multiplier, fluid_rows_of(kind))
+  else:
+    allocate_fn, update_fn = _jax_md_lists(partition, space, kind, box, cutoff, skin,
+                                           capacity_multiplier, fmt, method)
+  return NeighbourSearch(allocate_fn, update_fn, origin, box, cutoff, skin, method,
+                         fmt, capacity_multiplier,
+                         fluid_rows_of(kind) if fmt == "dense" else None)
 
+
+def _jax_md_lists(partition, space, kind, box, cutoff, skin, capacity_multiplier, fmt,
+                  method):
+  """jax-md's (allocate, update) for ``kind`` [N] in ``box``, boundary-boundary pairs
+  masked; method "cell_list" or "all_pairs"."""
+  n = kind.size
   bnd = jnp.asarray(kind == BOUNDARY)
   bnd_pad = jnp.concatenate([bnd, jnp.zeros((1,), bool)])
 
@@ -264,9 +274,7 @@ def make_search(kind, lo, hi, h: float, skin: float, *, fmt: str = "ordered_spar
       capacity_multiplier=capacity_multiplier, format=fmt_enum,
       disable_cell_list=(method == "all_pairs"),
       custom_mask_function=mask_boundary_pairs)
-  return NeighbourSearch(fns.allocate, fns.update, origin, box, cutoff, skin, method,
-                         fmt, capacity_multiplier,
-                         fluid_rows_of(kind) if fmt == "dense" else None)
+  return fns.allocate, fns.update
 
 
 def rows_into(values, rows: slice, n: int):
