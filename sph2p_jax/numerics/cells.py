@@ -37,6 +37,13 @@ from jax import lax
 WORD = 32   # candidates per packed word (uint32)
 
 
+def moved_beyond_half_skin(position, reference, skin: float):
+  """jax-md's rebuild test (jittable): has some particle moved more than half the skin
+  from ``reference``? Leading batch axes are allowed (then: any member)."""
+  moved = jnp.sum((position - reference) ** 2, axis=-1)
+  return jnp.any(moved > (skin / 2.0) ** 2)
+
+
 def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, partition):
   """(allocate_fn, update_fn) of a dense list over positions in [0, box] (the search's
   padded box, a cell of room on every side); boundary [N] bool (boundary-boundary pairs
@@ -59,7 +66,6 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
   boundary = jnp.asarray(boundary, bool)
   n = int(boundary.shape[0])
   reach2 = reach * reach
-  threshold2 = (skin / 2.0) ** 2
   PEC = partition.PartitionErrorCode
 
   def strips(x):
@@ -94,11 +100,10 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
     packed = jnp.where(near, bit, jnp.uint32(0)).reshape(n, W, WORD)
     return jnp.sum(packed, axis=-1, dtype=jnp.uint32), W
 
-  def counts(x, S):
+  def fullest_row(x, S):
     order, lo, hi, own = strips(x)
     words, _ = words_of(x, order, lo, own, hi, S)
-    return (jnp.max(hi - lo), jnp.max(jnp.sum(lax.population_count(words).astype(jnp.int32),
-                                              axis=1)))
+    return jnp.max(jnp.sum(lax.population_count(words).astype(jnp.int32), axis=1))
 
   def rows_of(x, S, K):
     """idx [N, K] (padding N), the most particles of a strip, the most pairs of a row."""
@@ -132,13 +137,13 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
     return jnp.max(hi - lo)
 
   fullest_strip_jit = jax.jit(fullest_strip)
-  counts_jit = jax.jit(counts, static_argnums=1)
+  fullest_row_jit = jax.jit(fullest_row, static_argnums=1)
   rows_jit = jax.jit(rows_of, static_argnums=(1, 2))
 
   def listed(x, err, S, K):
-    idx, fullest_strip, fullest_row = rows_jit(x, S, K)
-    err = err.update(PEC.CELL_LIST_OVERFLOW, fullest_strip > S)
-    err = err.update(PEC.NEIGHBOR_LIST_OVERFLOW, fullest_row > K)
+    idx, most_in_strip, most_in_row = rows_jit(x, S, K)
+    err = err.update(PEC.CELL_LIST_OVERFLOW, most_in_strip > S)
+    err = err.update(PEC.NEIGHBOR_LIST_OVERFLOW, most_in_row > K)
     return partition.NeighborList(idx, x, err, S, K, partition.NeighborListFormat.Dense,
                                   float(np.min(cell)), None, update_fn)
 
@@ -150,19 +155,16 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
     if x.shape != (n, dim):
       raise ValueError(f"positions of shape {tuple(x.shape)}, the search was made for "
                        f"({n}, {dim})")
-    fullest_strip = int(fullest_strip_jit(x))
-    S = max(int(math.ceil(fullest_strip * capacity_multiplier)), 1)
-    fullest_row = int(counts_jit(x, S)[1])
-    K = int(fullest_row * capacity_multiplier + extra_capacity)
+    S = max(int(math.ceil(int(fullest_strip_jit(x)) * capacity_multiplier)), 1)
+    K = int(int(fullest_row_jit(x, S)) * capacity_multiplier + extra_capacity)
     K = max(min(K, n - 1, n_strips * S), 1)
     return listed(x, partition.PartitionError(jnp.zeros((), jnp.uint8)), S, K)
 
   def update_fn(position, nbrs):
     """``nbrs`` if no particle has moved more than half the skin since it was built,
     else a list rebuilt for ``position`` with its capacities (jittable)."""
-    moved = jnp.sum((position - nbrs.reference_position) ** 2, axis=-1)
     S, K = nbrs.cell_list_capacity, nbrs.max_occupancy
-    return lax.cond(jnp.any(moved > threshold2),
+    return lax.cond(moved_beyond_half_skin(position, nbrs.reference_position, skin),
                     lambda: listed(position, nbrs.error, S, K),
                     lambda: nbrs)
 

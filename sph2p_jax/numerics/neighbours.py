@@ -105,9 +105,9 @@ class NeighbourSearch:
     """jax-md's own test (jittable): has some particle moved more than half the skin
     since ``nbrs`` was built? ``position`` and ``nbrs`` may carry leading batch axes
     (the answer is then for the whole batch: any member)."""
-    moved = jnp.sum((position - jnp.asarray(self.origin, position.dtype)
-                     - nbrs.reference_position) ** 2, axis=-1)
-    return jnp.any(moved > (self.skin / 2.0) ** 2)
+    return cells.moved_beyond_half_skin(
+        position - jnp.asarray(self.origin, position.dtype), nbrs.reference_position,
+        self.skin)
 
   def rebuild(self, position, nbrs):
     """The list for ``position``, rebuilt whatever the particles moved (jittable).
