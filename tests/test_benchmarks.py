@@ -165,3 +165,42 @@ def test_speed_accuracy_command_line_names_what_is_wrong_in_one_line(tmp_path, c
     sa.main([f"a = b={run}"])
   err = capsys.readouterr().err
   assert "did not complete (unstable)" in err and str(run) in err
+
+
+def test_pair_loop_times_the_programs_kernels_from_the_trace_and_keeps_the_best_round(tmp_path):
+  from benchmarks import pair_loop as pl
+  hlo = ("HloModule m\n\nfused { ... }\n\nENTRY %main (a: f32[4]) -> f32[4] {\n"
+         "  %a = f32[4]{0} parameter(0)\n  %select_reduce_fusion = f32[4]{0} fusion(%a)\n"
+         "  ROOT %wrapped_reduce-window.1 = f32[4]{0} fusion(%select_reduce_fusion)\n}\n")
+  names = pl.kernel_names(hlo)
+  assert names == {"a", "select_reduce_fusion", "wrapped_reduce-window.1"}
+  events = [{"ph": "X", "name": "select_reduce_fusion", "dur": 1500.0},
+            {"ph": "X", "name": "select_reduce_fusion", "dur": 500.0},     # a second task
+            {"ph": "X", "name": "wrapped_reduce-window.1", "dur": 100.0},
+            {"ph": "X", "name": "PjitFunction(<lambda>)", "dur": 9000.0},  # not a kernel
+            {"ph": "M", "name": "select_reduce_fusion"}]
+  ms = pl.kernel_ms(events, names, calls=2)
+  assert ms == {"select_reduce_fusion": pytest.approx(1.0), "wrapped_reduce-window.1": pytest.approx(0.05)}
+  recs = [{"dp": 0.02, "variant": v, "round": i, "slots": 1000, "pair_loop": "f",
+           "pair_loop_ms": t, "kernels_ms": t + 0.5}
+          for i, (a, b) in enumerate(((1.0, 3.0), (2.0, 1.5), (1.2, 2.0)))
+          for v, t in (("water only (single-phase)", a), ("two-phase path, no air", b))]
+  s = pl.summary(recs)
+  assert [r["variant"] for r in s] == ["water only (single-phase)", "two-phase path, no air"]
+  assert (s[0]["pair_loop_ms"], s[0]["pair_loop_median_ms"], s[0]["ns_per_slot"]) == (
+      pytest.approx(1.0), pytest.approx(1.2), pytest.approx(1000.0))
+  assert s[1]["slot_over_water_only"] == pytest.approx(1.5)
+  png = tmp_path / "pair_loop.png"
+  pl.figure({"summary": s, "dp": 0.02, "machine": {"cpu": "test"}}, str(png))
+  assert png.stat().st_size > 5000
+
+
+def test_pair_loop_reads_a_real_programs_kernels_from_jax_profiler():
+  import jax
+  import jax.numpy as jnp
+  from benchmarks import pair_loop as pl
+  fn = jax.jit(lambda x: jnp.sum(jnp.sin(x) ** 2, axis=1))
+  x = jnp.ones((512, 64))
+  names = pl.kernel_names(fn.lower(x).compile().as_text())
+  ms = pl.traced_kernels(fn, (x,), names, calls=3)
+  assert ms and set(ms) <= names and all(v > 0.0 for v in ms.values())
