@@ -38,8 +38,9 @@ from benchmarks.common import ZHOU_TWO_PHASE, machine, write_result  # noqa: E40
 
 SOFT_AIR = os.path.join(os.path.dirname(HERE), "configs", "fragments", "soft_air.toml")
 # name: Physics fields replaced on the single-phase scene's physics (the same rows)
+WATER_ONLY = "water only (single-phase)"   # what slot_over_water_only divides by
 VARIANTS = {
-    "water only (single-phase)": {},
+    WATER_ONLY: {},
     "two-phase path, no air": {"two_phase": True},
     "two-phase + impedance": {"two_phase": True, "pressure_form": "impedance"},
     "two-phase + impedance + air shifting": {"two_phase": True,
@@ -94,7 +95,8 @@ def _case(cfg_overrides, fragments=(), physics_changes=None):
   physics = sc.physics.replace(**(physics_changes or {}))
   fn = jax.jit(lambda st, idx, ph: rhs(st, idx, ph, search.format, search.fluid_rows))
   args = (sc.state, nbrs.idx, physics)
-  names = kernel_names(fn.lower(*args).compile().as_text())
+  fn = fn.lower(*args).compile()        # the executable timed is the one whose names are read
+  names = kernel_names(fn.as_text())
   jax.block_until_ready(fn(*args).accel)
   rows = search.fluid_rows if search.fluid_rows is not None else sc.state.n
   return fn, args, names, int(rows) * int(nbrs.idx.shape[1])
@@ -126,7 +128,7 @@ def summary(records: list) -> list:
                 "pair_loop_median_ms": float(np.median([r["pair_loop_ms"] for r in rs])),
                 "kernels_ms": float(np.min([r["kernels_ms"] for r in rs])),
                 "ns_per_slot": loop * 1e6 / rs[0]["slots"], "rounds": len(rs)})
-  base = out[0]["ns_per_slot"]
+  base = next((r for r in out if r["variant"] == WATER_ONLY), out[0])["ns_per_slot"]
   for row in out:
     row["slot_over_water_only"] = row["ns_per_slot"] / base
   return out
