@@ -68,7 +68,8 @@ def kernel_ms(events, names: set, calls: int) -> dict:
 
 
 def traced_kernels(fn, args, names: set, calls: int) -> dict:
-  """{kernel: ms per call} of ``calls`` calls of the jitted ``fn`` traced by jax.profiler."""
+  """{kernel: ms per call} of ``calls`` calls of ``fn`` (jitted or compiled) traced by
+  jax.profiler."""
   import jax
   with tempfile.TemporaryDirectory() as d:
     with jax.profiler.trace(d, create_perfetto_trace=True):
@@ -84,7 +85,7 @@ def traced_kernels(fn, args, names: set, calls: int) -> dict:
 
 
 def _case(cfg_overrides, fragments=(), physics_changes=None):
-  """(jitted rhs, its args, its kernel names, slots of the pair loop)."""
+  """(the compiled right-hand side, its args, its kernel names, slots of the pair loop)."""
   import jax
   from sph2p_jax import api
   from sph2p_jax.io import config
