@@ -157,6 +157,7 @@ def ensemble(path, points=(0.45, 0.55), members=4, sigma=1e-3):
   import jax
   import jax.numpy as jnp
   from sph2p_jax import calibrate
+  from sph2p_jax.numerics import compiler
   from sph2p_jax.physics.state import FLUID
   t0 = time.time()
   pb, truth = _problem()
@@ -168,7 +169,7 @@ def ensemble(path, points=(0.45, 0.55), members=4, sigma=1e-3):
     values, aux = pb.series(pb.physics_for(theta), st0.replace(position=pos0))
     return pb.loss_of_series(values), aux
 
-  vg = jax.jit(jax.value_and_grad(loss, has_aux=True))
+  vg = compiler.jit(jax.value_and_grad(loss, has_aux=True))
   fluid = (np.asarray(st0.kind) == FLUID)[:, None]
   dp = pb.spec.scene.dp
   rng = np.random.default_rng(0)

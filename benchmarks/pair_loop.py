@@ -89,12 +89,13 @@ def _case(cfg_overrides, fragments=(), physics_changes=None):
   import jax
   from sph2p_jax import api
   from sph2p_jax.io import config
+  from sph2p_jax.numerics import compiler
   from sph2p_jax.numerics.rhs import rhs
   sc = api.build(config.load_scene(ZHOU_TWO_PHASE, cfg_overrides, fragments))
   search = api.make_search(sc)
   nbrs = search.allocate(sc.state.position)
   physics = sc.physics.replace(**(physics_changes or {}))
-  fn = jax.jit(lambda st, idx, ph: rhs(st, idx, ph, search.format, search.fluid_rows))
+  fn = compiler.jit(lambda st, idx, ph: rhs(st, idx, ph, search.format, search.fluid_rows))
   args = (sc.state, nbrs.idx, physics)
   fn = fn.lower(*args).compile()        # the executable timed is the one whose names are read
   names = kernel_names(fn.as_text())

@@ -60,7 +60,7 @@ def scene_setup(dp: float, fragments):
 
 def measure(dps, repeats: int) -> list:
   import jax
-  from sph2p_jax.numerics import neighbours, rhs as rhs_mod
+  from sph2p_jax.numerics import compiler, neighbours, rhs as rhs_mod
   records = []
   for dp in dps:
     for name, frags in SCENES.items():
@@ -69,9 +69,9 @@ def measure(dps, repeats: int) -> list:
       if pairs["sorted_cells"] != pairs["cell_list"]:
         raise AssertionError(f"dp {dp}, {name}: the methods' lists differ")
       search0, nb0 = lists["sorted_cells"]
-      f_rhs = jax.jit(lambda st, idx: rhs_mod.rhs(st, idx, physics, search0.format,
+      f_rhs = compiler.jit(lambda st, idx: rhs_mod.rhs(st, idx, physics, search0.format,
                                                   search0.fluid_rows))
-      f_rebuild = {m: jax.jit(s.rebuild) for m, (s, _) in lists.items()}
+      f_rebuild = {m: compiler.jit(s.rebuild) for m, (s, _) in lists.items()}
       for rep in range(repeats):
         rec = {"dp": dp, "scene": name, "repeat": rep, "particles": int(state.n),
                "row_width": int(nb0.idx.shape[1]), "stored_pairs": len(pairs["cell_list"]),

@@ -42,7 +42,7 @@ import numpy as np
 from sph2p_jax.api import make_search
 from sph2p_jax.io import data as data_mod, scene as scene_mod, spec as spec_mod
 from sph2p_jax.measure import probes
-from sph2p_jax.numerics import driver, health, integrator
+from sph2p_jax.numerics import compiler, driver, health, integrator
 
 PARAMS = ("gas_alpha", "delta")
 
@@ -241,7 +241,7 @@ class Problem:
     (a zoom's levels call the landscape again and again with as many candidates: one
     compile for all of them); a resize (``_checked``) makes it stale."""
     if self._batched is None:
-      self._batched = jax.jit(self._batched_losses)
+      self._batched = compiler.jit(self._batched_losses)
     return self._batched
 
   def _forward(self, theta):
@@ -297,7 +297,7 @@ class Problem:
     list overflowed, or with 1.5x the steps an instant while the run ended short."""
     def attempt(i):
       if self._value_and_grad is None:
-        self._value_and_grad = jax.jit(jax.value_and_grad(self.loss_fn, has_aux=True))
+        self._value_and_grad = compiler.jit(jax.value_and_grad(self.loss_fn, has_aux=True))
       (loss, (values, aux)), grad = self._value_and_grad(theta, *self._reference())
       overflow, cause, t_final = aux
       redo = self._checked(bool(overflow), int(cause), float(t_final), theta)

@@ -2,7 +2,7 @@
 and read back.
 
   DIR/config.toml              the resolved scene (TOML)
-  DIR/provenance.json          package, git commit, jax, device, platform
+  DIR/provenance.json          package, git commit, jax, device, platform, compiler options
   DIR/probes.csv               t and one column a probe, one row an output instant
   DIR/snapshots/part_NNNNNN.h5 one snapshot a file: position [N,d], velocity [N,d],
                                density [N], pressure [N], phase [N], kind [N],
@@ -55,9 +55,11 @@ def provenance() -> dict:
     commit = res.stdout.strip() if res.returncode == 0 and res.stdout.strip() else None
   except (OSError, subprocess.SubprocessError):
     commit = None
+  from sph2p_jax.numerics import compiler
   return {"package": "sph2p_jax", "version": __version__, "git_commit": commit,
           "jax": jax.__version__, "device": str(jax.devices()[0]),
-          "platform": platform.platform(), "processor": platform.processor()}
+          "platform": platform.platform(), "processor": platform.processor(),
+          "compiler_options": compiler.options()}
 
 
 def snapshot_path(run_dir: str, k: int) -> str:

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sph2p_jax.numerics import health as health_mod
+from sph2p_jax.numerics import compiler, health as health_mod
 from sph2p_jax.numerics import neighbours
 from sph2p_jax.numerics.integrator import make_chunk
 from sph2p_jax.physics.params import Physics
@@ -89,7 +89,7 @@ class Runner:
     if key not in self._compiled:
       t0 = _time.perf_counter()
       fn = make_chunk(self.search, self.length, self.limits)
-      self._compiled[key] = fn.lower(state, nbrs, hl, physics).compile()
+      self._compiled[key] = compiler.compile(fn.lower(state, nbrs, hl, physics))
       self.stats.compile_s += _time.perf_counter() - t0
     executable = self._compiled[key]
     return lambda st, nb, h: executable(st, nb, h, physics)
@@ -232,7 +232,7 @@ def simulate(state: ParticleState, physics: Physics, t_end: float, *,
   """
   runner = runner or Runner(physics, search, limits, chunk)
   probes = dict(probes or {})
-  probe_fn = jax.jit(lambda s: {k: f(s) for k, f in probes.items()})
+  probe_fn = compiler.jit(lambda s: {k: f(s) for k, f in probes.items()})
   if nbrs is None:
     nbrs = runner.allocate(state)
   hl = health if health is not None else health_mod.initial(float(state.time),

@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from sph2p_jax.numerics import health as health_mod
+from sph2p_jax.numerics import compiler, health as health_mod
 from sph2p_jax.physics import shifting, walls
 from sph2p_jax.physics.params import Physics
 from sph2p_jax.numerics.rhs import Derivatives, rhs
@@ -237,7 +237,7 @@ def make_chunk(search, length: int, limits: health_mod.Limits) -> Callable:
   fields (dim, h, wall model, ...), which are part of its pytree structure.
   """
 
-  @jax.jit
+  @compiler.jit
   def chunk(state, nbrs, hl, physics):
     carry, _ = rollout(make_step(physics, search, limits), (state, nbrs, hl),
                        jnp.reshape(hl.t_target, (1,)), length)
