@@ -204,3 +204,20 @@ def test_pair_loop_reads_a_real_programs_kernels_from_jax_profiler():
   names = pl.kernel_names(fn.lower(x).compile().as_text())
   ms = pl.traced_kernels(fn, (x,), names, calls=3)
   assert ms and set(ms) <= names and all(v > 0.0 for v in ms.values())
+
+
+def test_fast_math_benchmark_times_both_executables_and_compares_their_end_states(tmp_path):
+  from benchmarks import fast_math as fm
+  scenes = {"two-phase, real air": fm.SCENES["two-phase, real air"]}
+  recs = fm.measure([0.1], rounds=2, steps=16, scenes=scenes)
+  (r,) = recs
+  assert r["scene"] == "two-phase, real air" and r["particles"] > 100
+  assert r["health_causes"] == {"fast": 0, "ieee": 0}
+  assert 0.0 < r["fast_ms_per_step"] <= r["fast_ms_per_step_median"]
+  assert 0.0 < r["ieee_ms_per_step"] <= r["ieee_ms_per_step_median"]
+  assert r["speedup"] == pytest.approx(r["ieee_ms_per_step"] / r["fast_ms_per_step"])
+  # two programs (sums in another order: not bit-identical), the same state to round-off
+  assert 0.0 < r["max_position_diff_m"] < 1e-5 and r["max_density_diff_rel"] < 1e-4
+  png = tmp_path / "fast_math.png"
+  fm.figure({"records": recs, "machine": {"cpu": "test"}}, str(png))
+  assert png.stat().st_size > 5000

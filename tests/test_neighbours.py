@@ -1,4 +1,5 @@
 import dataclasses
+import math
 
 import jax.numpy as jnp
 import numpy as np
@@ -261,6 +262,39 @@ def test_driver_recovers_from_overflow_mid_run():
   assert out[0][1] >= 1 and out[1][1] == 0
   np.testing.assert_allclose(np.asarray(out[0][0].position), np.asarray(out[1][0].position),
                              rtol=1e-9, atol=1e-12)
+
+
+def test_driver_recovers_from_a_strip_overflow_with_sorted_cells():
+  """A converging cloud fills its fullest strip past capacity_multiplier within one chunk,
+  from whatever state the chunk starts: the retry must grow the strips (S), not only
+  the rows, or every retry overflows again (NeighbourOverflow after 8 retries: the
+  peers' dam break at h = 1.3 dp did, 2026-12-20). Same result as a generous list."""
+  from sph2p_jax.numerics import driver, health
+  from helpers import physics_for
+  st = random_cloud(n=400, seed=4, boundary=False, two_phase=False, speed=0.0)
+  ph = physics_for(st, gravity=[0.0, 0.0])
+  centre = np.asarray(st.position).mean(0)
+  st = st.replace(velocity=-3.0 * (st.position - centre), velocity_prev=-3.0 * (st.position - centre))
+  lim = health.Limits(lo=(-1.0, -1.0), hi=(1.0, 1.0), water_band=(0.1, 10.0))
+  out = []
+  for mult in (1.0, 4.0):
+    s = _search(st, ph.h, 0.1 * ph.h, fmt="dense", capacity_multiplier=mult)
+    assert s.method == "sorted_cells"
+    sol = driver.simulate(st, ph, 0.02, search=s, limits=lim, every=0.01, chunk=16)
+    out.append((sol.state, sol.stats.reallocations))
+  assert out[0][1] >= 1 and out[1][1] == 0
+  np.testing.assert_allclose(np.asarray(out[0][0].position), np.asarray(out[1][0].position),
+                             rtol=1e-9, atol=1e-12)
+
+
+def test_a_grown_sorted_cells_list_has_wider_strips_and_rows():
+  st = random_cloud(n=400, seed=0, boundary=False)
+  s = _search(st, 0.03, 0.01, fmt="dense")
+  plain, grown = s.allocate(st.position), s.allocate_grown(st.position, 2.25)
+  # plain: S = ceil(1.1 x the fullest strip); grown: ceil(1.1 x 2.25 x the fullest strip)
+  assert 2.25 * plain.cell_list_capacity - 2.25 <= grown.cell_list_capacity <= math.ceil(
+      2.25 * plain.cell_list_capacity)
+  assert grown.max_occupancy > 2 * plain.max_occupancy
 
 
 def test_all_pairs_only_for_tiny_scenes():

@@ -184,17 +184,19 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
 
     return int(np.max(hi - lo)), neighbours_of
 
-  def allocate_fn(position, extra_capacity: int = 0):
-    """A list sized for ``position``: strips of capacity_multiplier times the fullest
-    strip, rows of capacity_multiplier times the fullest row plus extra_capacity (as
-    jax-md sizes its cells and rows), built on the host (``host_rows``: the jitted
-    rows, in NumPy). Not jittable."""
+  def allocate_fn(position, extra_capacity: int = 0, strip_growth: float = 1.0):
+    """A list sized for ``position``: strips of capacity_multiplier x strip_growth times
+    the fullest strip, rows of capacity_multiplier times the fullest row plus
+    extra_capacity (as jax-md sizes its cells and rows), built on the host
+    (``host_rows``: the jitted rows, in NumPy). strip_growth > 1: the retry after an
+    overflow (NeighbourSearch.allocate_grown), whose fresh strips, sized for the state
+    the chunk starts from, may fill again within the chunk. Not jittable."""
     x = jnp.asarray(position)
     if x.shape != (n, dim):
       raise ValueError(f"positions of shape {tuple(x.shape)}, the search was made for "
                        f"({n}, {dim})")
     strip_most, neighbours_of = host_rows(np.asarray(x))
-    S = max(int(math.ceil(strip_most * capacity_multiplier)), 1)
+    S = max(int(math.ceil(strip_most * capacity_multiplier * strip_growth)), 1)
     count, parts = neighbours_of(S)
     most = int(count.max(initial=0))
     K = int(most * capacity_multiplier + extra_capacity)

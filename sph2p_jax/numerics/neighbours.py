@@ -61,17 +61,21 @@ class NeighbourSearch:
   def each_pair_once(self) -> bool:
     return self.format == "ordered_sparse"
 
-  def allocate(self, position, extra_capacity: int = 0):
-    """A new list for ``position`` (not jittable)."""
+  def allocate(self, position, extra_capacity: int = 0, strip_growth: float = 1.0):
+    """A new list for ``position`` (not jittable); strip_growth (sorted_cells only):
+    strips that many times longer than a plain allocation's."""
     position = jnp.asarray(position)
+    extra = {"strip_growth": strip_growth} if self.method == "sorted_cells" else {}
     return self.allocate_fn(position - jnp.asarray(self.origin, position.dtype),
-                            extra_capacity=extra_capacity)
+                            extra_capacity=extra_capacity, **extra)
 
   def allocate_grown(self, position, growth: float = 1.0):
     """A new list for ``position`` with ``growth`` times the room of a plain allocation
     (which already holds capacity_multiplier times the fullest row, or times the pairs):
-    a dense list's rows, or a sparse list's pair buffer, that much longer. The retry
-    after an overflow (driver.Runner.run_chunk). Not jittable."""
+    a dense list's rows, or a sparse list's pair buffer, that much longer, and with
+    sorted_cells its strips too (a strip that fills within a chunk overflows the list
+    as a row does). The retry after an overflow (driver.Runner.run_chunk). Not
+    jittable."""
     nbrs = self.allocate(position)
     if growth <= 1.0:
       return nbrs
@@ -79,7 +83,8 @@ class NeighbourSearch:
     # jax-md's extra_capacity is per particle: added to each dense row, N times to a sparse buffer
     n = max(nbrs.reference_position.shape[0], 1)
     per_particle = width if self.format == "dense" else width / n
-    return self.allocate(position, extra_capacity=int(math.ceil((growth - 1.0) * per_particle)))
+    return self.allocate(position, extra_capacity=int(math.ceil((growth - 1.0) * per_particle)),
+                         strip_growth=growth)
 
   def allocate_for_rollout(self, position, capacity: float):
     """A list with room for a whole rollout from ``position``, as a differentiated
