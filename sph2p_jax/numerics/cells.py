@@ -129,8 +129,9 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
     total = incl[:, -1]
     slot = jnp.arange(K, dtype=jnp.int32)[None, :]
     w = jnp.minimum(jnp.sum(incl[:, None, :] <= slot[:, :, None], axis=-1), W - 1)
-    r = slot - jnp.take_along_axis(incl - pc, w, axis=1)   # rank among the word's bits
-    word = jnp.take_along_axis(words, w, axis=1)
+    flat = jnp.arange(n, dtype=jnp.int32)[:, None] * W + w      # row-major [N, W] index
+    r = slot - (incl - pc).reshape(-1)[flat]              # rank among the word's bits
+    word = words.reshape(-1)[flat]
     b = jnp.zeros_like(r)
     for width in (16, 8, 4, 2, 1):           # the r-th set bit of the word
       low = lax.population_count(jnp.right_shift(word, b.astype(jnp.uint32))
@@ -140,7 +141,7 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
       b = jnp.where(skip, b + width, b)
     cand = w * WORD + b
     strip = jnp.minimum(cand // S, n_strips - 1)
-    pos = jnp.take_along_axis(lo, strip, axis=1) + cand % S
+    pos = lo.reshape(-1)[jnp.arange(n, dtype=jnp.int32)[:, None] * n_strips + strip] + cand % S
     kept = slot < total[:, None]
     idx = jnp.where(kept, order[jnp.where(kept, pos, 0)], n)
     return idx, jnp.max(hi - lo), jnp.max(total)
