@@ -4,8 +4,8 @@
 
 For each scene (single-phase, two-phase with real air, the soft air with air_top 0.6:
 the Zhou dam break at rest) and dp, one chunk of ``steps`` steps (``integrator.make_chunk``,
-as the driver runs it, without the options its jit carries) is lowered once and compiled twice: with ``compiler.FAST_MATH``
-and with no options (IEEE order). The two executables run from the same state,
+as the driver runs it, without the options its jit carries) is lowered once and compiled
+twice: with ``compiler.FAST_MATH`` and with no options (IEEE order). The two executables run from the same state,
 interleaved round by round; the best round of each is kept (the median beside it), and
 the two end states are compared (largest difference of position [m] and of density
 over rho0). Writes benchmarks/results/fast_math-<machine>-<date>.json and a PNG beside
@@ -35,9 +35,9 @@ SCENES = {                      # name: (overrides, fragments)
 
 def _executables(overrides, fragments, steps):
   """(the two executables {"fast", "ieee"}, their arguments, the particle count)."""
+  import jax
   from sph2p_jax import api
   from sph2p_jax.io import config
-  import jax
   from sph2p_jax.numerics import compiler, health, integrator
   sc = api.build(config.load_scene(ZHOU_TWO_PHASE, overrides, fragments))
   search = api.make_search(sc)

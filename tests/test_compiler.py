@@ -64,14 +64,15 @@ def _tiny_scene():
 
 
 def test_the_runner_compiles_its_chunk_with_the_options(monkeypatch):
+  """The runner's chunk is made by compiler.jit (its lower().compile() keeps the options)."""
   sc, search = _tiny_scene()
   seen = []
-  real = compiler.compile
-  monkeypatch.setattr(compiler, "compile", lambda lowered: seen.append(1) or real(lowered))
+  real = compiler.jit
+  monkeypatch.setattr(compiler, "jit", lambda fun, **kw: seen.append(fun) or real(fun, **kw))
   r = driver.Runner(sc.physics, search, sc.limits, 8)
   nb = r.allocate(sc.state)
   r.compiled(sc.state, nb, health.initial(1.0, sc.state.density.dtype))
-  assert seen == [1]
+  assert [f.__name__ for f in seen] == ["chunk"]
 
 
 def test_a_fast_math_chunk_matches_the_ieee_ordered_one_to_float32_round_off(monkeypatch):
@@ -84,7 +85,7 @@ def test_a_fast_math_chunk_matches_the_ieee_ordered_one_to_float32_round_off(mon
   for fast in ("1", "0"):
     monkeypatch.setenv(compiler.ENV, fast)
     chunk = integrator.make_chunk(search, 64, sc.limits)
-    st, _, h = compiler.compile(chunk.lower(sc.state, nb, hl, sc.physics))(
+    st, _, h = chunk.lower(sc.state, nb, hl, sc.physics).compile()(
         sc.state, nb, hl, sc.physics)
     assert int(h.cause) == 0
     out[fast] = st

@@ -41,6 +41,14 @@ from jax import lax
 WORD = 32   # candidates per packed word (uint32)
 
 
+def _take_in_rows(a, cols):
+  """a[i, cols[i, j]] for [N, C] a and [N, K] cols: take_along_axis(a, cols, axis=1) as
+  one gather from the flattened a (take_along_axis built [N, K, 2] index arrays: 8-11 %
+  of a rebuild, docs/performance.md)."""
+  rows = jnp.arange(a.shape[0], dtype=cols.dtype)[:, None] * a.shape[1]
+  return a.reshape(-1)[rows + cols]
+
+
 def moved_beyond_half_skin(position, reference, skin: float):
   """jax-md's rebuild test (jittable): has some particle moved more than half the skin
   from ``reference``? Leading batch axes are allowed (then: any member)."""
@@ -129,9 +137,8 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
     total = incl[:, -1]
     slot = jnp.arange(K, dtype=jnp.int32)[None, :]
     w = jnp.minimum(jnp.sum(incl[:, None, :] <= slot[:, :, None], axis=-1), W - 1)
-    flat = jnp.arange(n, dtype=jnp.int32)[:, None] * W + w      # row-major [N, W] index
-    r = slot - (incl - pc).reshape(-1)[flat]              # rank among the word's bits
-    word = words.reshape(-1)[flat]
+    r = slot - _take_in_rows(incl - pc, w)                 # rank among the word's bits
+    word = _take_in_rows(words, w)
     b = jnp.zeros_like(r)
     for width in (16, 8, 4, 2, 1):           # the r-th set bit of the word
       low = lax.population_count(jnp.right_shift(word, b.astype(jnp.uint32))
@@ -141,7 +148,7 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
       b = jnp.where(skip, b + width, b)
     cand = w * WORD + b
     strip = jnp.minimum(cand // S, n_strips - 1)
-    pos = lo.reshape(-1)[jnp.arange(n, dtype=jnp.int32)[:, None] * n_strips + strip] + cand % S
+    pos = _take_in_rows(lo, strip) + cand % S
     kept = slot < total[:, None]
     idx = jnp.where(kept, order[jnp.where(kept, pos, 0)], n)
     return idx, jnp.max(hi - lo), jnp.max(total)

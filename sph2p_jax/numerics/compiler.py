@@ -15,8 +15,8 @@ project's 2-core CPU (docs/performance.md, "Vectorised pair loops").
 Set the environment variable ``SPH2P_JAX_FAST_MATH=0`` before the first compile for
 IEEE-ordered programs (bit-level comparisons against another build of the same code).
 On other backends (GPU) no option is passed: their compilers have their own defaults.
-Every jitted program of the package compiles through ``jit`` or ``compile``; a run's
-provenance.json records the options (``options``).
+Every jitted program of the package is made by ``jit`` (its ``lower(...).compile()``
+keeps the options); a run's provenance.json records them (``options``).
 """
 from __future__ import annotations
 
@@ -60,8 +60,3 @@ def jit(fun, **kwargs):
   """``jax.jit(fun, **kwargs)`` compiled with ``options()``."""
   return jax.jit(fun, compiler_options=options() or None, **kwargs)
 
-
-def compile(lowered):
-  """``lowered.compile()`` with ``options()`` (for a ``jax.jit(...).lower(...)``)."""
-  opts = options()
-  return lowered.compile(compiler_options=opts) if opts else lowered.compile()

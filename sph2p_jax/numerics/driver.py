@@ -89,7 +89,7 @@ class Runner:
     if key not in self._compiled:
       t0 = _time.perf_counter()
       fn = make_chunk(self.search, self.length, self.limits)
-      self._compiled[key] = compiler.compile(fn.lower(state, nbrs, hl, physics))
+      self._compiled[key] = fn.lower(state, nbrs, hl, physics).compile()  # compiler.jit's options
       self.stats.compile_s += _time.perf_counter() - t0
     executable = self._compiled[key]
     return lambda st, nb, h: executable(st, nb, h, physics)
