@@ -245,41 +245,27 @@ def test_a_rollout_list_has_room_by_the_mean_pairs(fmt):
         plain, st.position, 0.06)
 
 
-def test_driver_recovers_from_overflow_mid_run():
-  """simulate() reallocates and redoes the chunk: same result as a generous list."""
+@pytest.mark.parametrize("fmt, n, method", [("ordered_sparse", 200, "cell_list"),
+                                             ("dense", 400, "sorted_cells")])
+def test_driver_recovers_from_overflow_mid_run(fmt, n, method):
+  """simulate() reallocates and redoes the chunk: same result as a generous list.
+
+  With sorted_cells the converging cloud fills its fullest strip past
+  capacity_multiplier within one chunk, from whatever state the chunk starts: the retry
+  must grow the strips (S), not only the rows, or every retry overflows again
+  (NeighbourOverflow after 8 retries: the peers' dam break at h = 1.3 dp did,
+  2026-12-20)."""
   from sph2p_jax.numerics import driver, health
   from helpers import physics_for
-  st = random_cloud(n=200, seed=4, boundary=False, two_phase=False, speed=0.0)
+  st = random_cloud(n=n, seed=4, boundary=False, two_phase=False, speed=0.0)
   ph = physics_for(st, gravity=[0.0, 0.0])
   centre = np.asarray(st.position).mean(0)
   st = st.replace(velocity=-3.0 * (st.position - centre), velocity_prev=-3.0 * (st.position - centre))
   lim = health.Limits(lo=(-1.0, -1.0), hi=(1.0, 1.0), water_band=(0.1, 10.0))
   out = []
   for mult in (1.0, 4.0):
-    s = _search(st, ph.h, 0.1 * ph.h, capacity_multiplier=mult)
-    sol = driver.simulate(st, ph, 0.02, search=s, limits=lim, every=0.01, chunk=16)
-    out.append((sol.state, sol.stats.reallocations))
-  assert out[0][1] >= 1 and out[1][1] == 0
-  np.testing.assert_allclose(np.asarray(out[0][0].position), np.asarray(out[1][0].position),
-                             rtol=1e-9, atol=1e-12)
-
-
-def test_driver_recovers_from_a_strip_overflow_with_sorted_cells():
-  """A converging cloud fills its fullest strip past capacity_multiplier within one chunk,
-  from whatever state the chunk starts: the retry must grow the strips (S), not only
-  the rows, or every retry overflows again (NeighbourOverflow after 8 retries: the
-  peers' dam break at h = 1.3 dp did, 2026-12-20). Same result as a generous list."""
-  from sph2p_jax.numerics import driver, health
-  from helpers import physics_for
-  st = random_cloud(n=400, seed=4, boundary=False, two_phase=False, speed=0.0)
-  ph = physics_for(st, gravity=[0.0, 0.0])
-  centre = np.asarray(st.position).mean(0)
-  st = st.replace(velocity=-3.0 * (st.position - centre), velocity_prev=-3.0 * (st.position - centre))
-  lim = health.Limits(lo=(-1.0, -1.0), hi=(1.0, 1.0), water_band=(0.1, 10.0))
-  out = []
-  for mult in (1.0, 4.0):
-    s = _search(st, ph.h, 0.1 * ph.h, fmt="dense", capacity_multiplier=mult)
-    assert s.method == "sorted_cells"
+    s = _search(st, ph.h, 0.1 * ph.h, fmt=fmt, capacity_multiplier=mult)
+    assert s.method == method
     sol = driver.simulate(st, ph, 0.02, search=s, limits=lim, every=0.01, chunk=16)
     out.append((sol.state, sol.stats.reallocations))
   assert out[0][1] >= 1 and out[1][1] == 0
