@@ -17,6 +17,15 @@ then a five-step search inside one word): no cumulative sum and no scatter over 
 candidates, and the index gather only for the K kept slots. Same rows as jax-md's
 (the same pairs; within a row in sorted-cell order).
 
+The compiled rebuild tests the candidates by blocks: the sorted particles of one cell,
+LANES at a time (a cell of m particles holds ceil(m / LANES) blocks), share their
+strips, so each strip's particles are gathered once a block, not once a particle, and
+the distance test of a block's lanes against its candidates is one broadcast pass that
+XLA vectorises over the lanes (on the CPU: 8 float32 lanes of one AVX2 register), with
+no gather inside it; the slot search runs per lane with selects over the few words
+instead of gathers. Measured at 22,760 particles (the soft-air Zhou scene at dp 0.01):
+docs/performance.md, "The rebuild by blocks of a cell".
+
 The list is a jax-md ``partition.NeighborList`` (format Dense), so the rest of the
 solver treats both methods alike: ``cell_list_capacity`` holds S, ``max_occupancy`` K,
 ``error`` jax-md's codes (CELL_LIST_OVERFLOW: a strip held more than S particles;
@@ -39,6 +48,7 @@ import numpy as np
 from jax import lax
 
 WORD = 32   # candidates per packed word (uint32)
+LANES = 8   # sorted particles of one cell tested together (a block)
 
 
 def _take_in_rows(a, cols):
@@ -80,78 +90,127 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
   reach2 = reach * reach
   PEC = partition.PartitionErrorCode
 
-  def sorted_strips(xp, x):
+  def sorted_strips(x):
     """order [N] (sorted position -> particle), lo, hi [N, strips] (ranges in sorted
-    order) and each particle's own sorted position [N]; xp: jnp (the compiled rebuild)
-    or np (the allocation, ``host_rows``)."""
-    c = xp.floor(x / xp.asarray(cell, x.dtype)).astype(xp.int32)
-    c = xp.clip(c, 1, xp.asarray(ncell - 2, xp.int32))
-    key = xp.sum(c * xp.asarray(stride, xp.int32), axis=1)
-    order = xp.argsort(key, stable=True).astype(xp.int32)
-    start = xp.searchsorted(key[order], xp.arange(int(np.prod(ncell)) + 1, dtype=xp.int32),
-                            side="left").astype(xp.int32)
-    first = key[:, None] + xp.asarray(row_shift, xp.int32)[None, :]
-    if xp is jnp:
-      own = jnp.zeros((n,), jnp.int32).at[order].set(jnp.arange(n, dtype=jnp.int32))
-    else:
-      own = np.empty(n, np.int32)
-      own[order] = np.arange(n, dtype=np.int32)
-    return order, start[first], start[first + 3], own
+    order) and each particle's own sorted position [N], on the host (the allocation)."""
+    c = np.clip(np.floor(x / cell).astype(np.int32), 1, ncell - 2)
+    key = np.sum(c * stride, axis=1)
+    order = np.argsort(key, kind="stable").astype(np.int32)
+    start = np.searchsorted(key[order], np.arange(int(np.prod(ncell)) + 1), side="left")
+    first = key[:, None] + row_shift[None, :]
+    own = np.empty(n, np.int32)
+    own[order] = np.arange(n, dtype=np.int32)
+    return order, start[first].astype(np.int32), start[first + 3].astype(np.int32), own
 
-  def candidates(xp, c, S, x, lo, hi, own, wall, x_all, wall_all, order):
+  def candidates(c, S, x, lo, hi, own, wall, x_all, wall_all, order):
     """The candidates c (ids: strip c // S, its (c % S)-th particle) of the rows whose
     positions x, strips lo, hi, own sorted positions and wall flags are given (x_all,
-    wall_all: every particle's, order: the sort): their sorted positions and whether
-    each is a neighbour (within 2h + skin, not itself, not wall-wall). xp: jnp (the
-    compiled rebuild) or np (the allocation, ``host_rows``): one test for both."""
+    wall_all: every particle's, order: the sort), on the host: their sorted positions
+    and whether each is a neighbour (within 2h + skin, not itself, not wall-wall), the
+    test ``rows_of`` makes compiled."""
     strip, off = np.minimum(c // S, n_strips - 1), c % S
-    real = xp.asarray(c < n_strips * S)
-    pos = lo[:, strip] + xp.asarray(off, lo.dtype)
-    ok = real & (pos < hi[:, strip])
-    pos = xp.where(ok, pos, 0)
+    pos = lo[:, strip] + off
+    ok = (c < n_strips * S) & (pos < hi[:, strip])
+    pos = np.where(ok, pos, 0)
     xs = x_all[order]
     r2 = sum((x[:, i, None] - xs[pos, i]) ** 2 for i in range(dim))
-    wall_sorted = wall_all[order]
-    near = (ok & (r2 < reach2) & (pos != own[:, None])
-            & ~(wall[:, None] & wall_sorted[pos]))
+    near = ok & (r2 < reach2) & (pos != own[:, None]) & ~(wall[:, None] & wall_all[order][pos])
     return pos, near
 
-  def words_of(x, order, lo, own, hi, S):
-    """[N, W] uint32: bit b of word w says whether candidate 32 w + b (strip
-    (32 w + b) // S, its (32 w + b) % S-th particle) is a neighbour."""
-    W = math.ceil(n_strips * S / WORD)
-    c = np.arange(W * WORD)
-    _, near = candidates(jnp, c, S, x, lo, hi, own, boundary, x, boundary, order)
-    bit = jnp.left_shift(jnp.uint32(1), jnp.asarray(c % WORD, jnp.uint32))
-    packed = jnp.where(near, bit, jnp.uint32(0)).reshape(n, W, WORD)
-    return jnp.sum(packed, axis=-1, dtype=jnp.uint32), W
+  # --- the compiled rebuild: blocks of LANES sorted particles of one cell share their
+  # strips, so a strip's particles are read once a block (one gather of [blocks, strips x
+  # S] rows) and tested against the block's lanes in one vectorised pass -------------
+  n_usable = int(np.prod(ncell - 2))         # the cells a particle can be in (clipped)
+  # a cell of m particles holds ceil(m / LANES) blocks: at most n / LANES + (LANES - 1)
+  # / LANES per occupied cell, so this many blocks never overflow
+  n_blocks = int(math.ceil((n + (LANES - 1) * min(n_usable, n)) / LANES))
+  n_cells = int(np.prod(ncell))
+  key_bits = int(math.ceil(math.log2(n_cells + 1)))
+  id_bits = max(int(math.ceil(math.log2(n))), 1) if n > 1 else 1
+
+  def sort_by_cell(key):
+    """order [N] (sorted position -> particle): by cell, then by particle id (a stable
+    sort). One sort of the packed key * 2^id_bits + id where it fits in 31 bits (XLA's
+    CPU sort of one operand: 0.7 against 3.6 ms for argsort's two at 22,760 particles),
+    argsort otherwise."""
+    ids = jnp.arange(n, dtype=jnp.int32)
+    if key_bits + id_bits <= 31:
+      return jnp.sort(key * (1 << id_bits) + ids) & ((1 << id_bits) - 1)
+    return jnp.argsort(key, stable=True).astype(jnp.int32)
 
   def rows_of(x, S, K):
     """idx [N, K] (padding N), the most particles of a strip, the most pairs of a row."""
-    order, lo, hi, own = sorted_strips(jnp, x)
-    words, W = words_of(x, order, lo, own, hi, S)
-    pc = lax.population_count(words).astype(jnp.int32)
-    incl = functools.reduce(lambda acc, w: acc + [acc[-1] + pc[:, w]], range(1, W),
-                            [pc[:, 0]])
-    incl = jnp.stack(incl, axis=1)                                  # [N, W]
-    total = incl[:, -1]
-    slot = jnp.arange(K, dtype=jnp.int32)[None, :]
-    w = jnp.minimum(jnp.sum(incl[:, None, :] <= slot[:, :, None], axis=-1), W - 1)
-    r = slot - _take_in_rows(incl - pc, w)                 # rank among the word's bits
-    word = _take_in_rows(words, w)
-    b = jnp.zeros_like(r)
-    for width in (16, 8, 4, 2, 1):           # the r-th set bit of the word
-      low = lax.population_count(jnp.right_shift(word, b.astype(jnp.uint32))
+    c = jnp.clip(jnp.floor(x / jnp.asarray(cell, x.dtype)).astype(jnp.int32), 1,
+                 jnp.asarray(ncell - 2, jnp.int32))
+    key = jnp.sum(c * jnp.asarray(stride, jnp.int32), axis=1, dtype=jnp.int32)
+    order = sort_by_cell(key)
+    start = jnp.searchsorted(key[order], jnp.arange(n_cells + 1, dtype=jnp.int32),
+                             side="left").astype(jnp.int32)
+    # the blocks: cell by cell, ceil(m / LANES) of them for a cell of m particles
+    per_cell = (start[1:] - start[:-1] + (LANES - 1)) // LANES
+    blocks_to = jnp.cumsum(per_cell, dtype=jnp.int32)
+    b = jnp.arange(n_blocks, dtype=jnp.int32)
+    bcell = jnp.minimum(jnp.searchsorted(blocks_to, b, side="right").astype(jnp.int32),
+                        n_cells - 1)
+    first = start[bcell] + (b - blocks_to[bcell] + per_cell[bcell]) * LANES
+    lane = first[:, None] + jnp.arange(LANES, dtype=jnp.int32)[None, :]   # sorted positions
+    lane = jnp.where(lane < start[bcell + 1][:, None], lane, n)            # n: no particle
+    strip_cell = bcell[:, None] + jnp.asarray(row_shift, jnp.int32)[None, :]
+    lo, hi = start[strip_cell], start[strip_cell + 3]                      # [blocks, strips]
+    # the candidates: slot j of strip j // S, its (j % S)-th particle (n: none)
+    W = math.ceil(n_strips * S / WORD)
+    j = np.arange(W * WORD)
+    strip_j = np.minimum(j // S, n_strips - 1)
+    pick = lambda v: functools.reduce(            # v[:, strip_j] by selects, not a gather
+        lambda acc, k: jnp.where(jnp.asarray(strip_j == k), v[:, k:k + 1], acc),
+        range(1, n_strips), v[:, 0:1])
+    cand = pick(lo) + jnp.asarray(j - strip_j * S, jnp.int32)
+    cand = jnp.where(jnp.asarray(j < n_strips * S) & (cand < pick(hi)), cand, n)
+    # the sorted particles' positions and wall flags; row n and beyond: far away
+    table = jnp.concatenate([x, boundary.astype(x.dtype)[:, None]], axis=1)[order]
+    table = jnp.concatenate([table, jnp.full((1, dim + 1), -1e6, x.dtype)], axis=0)
+    table = table.at[n, dim].set(0.0)
+    mine = table[lane].reshape(n_blocks, 1, 1, LANES, dim + 1)
+    theirs = table[cand].reshape(n_blocks, W, WORD, 1, dim + 1)
+    r2 = sum((mine[..., i] - theirs[..., i]) ** 2 for i in range(dim))
+    near = ((r2 < reach2) & (mine[..., dim] * theirs[..., dim] < 0.5)     # not wall-wall
+            & (lane.reshape(n_blocks, 1, 1, LANES) != cand.reshape(n_blocks, W, WORD, 1)))
+    bit = jnp.left_shift(jnp.uint32(1), jnp.arange(WORD, dtype=jnp.uint32))[:, None]
+    words = jnp.sum(jnp.where(near, bit, jnp.uint32(0)), axis=2, dtype=jnp.uint32)
+    # each lane's K slots: slot k holds the candidate of the row's (k+1)-th set bit:
+    # its word by the words' running population counts, then a five-step search in it
+    words = [words[:, w, :, None] for w in range(W)]                      # [blocks, LANES, 1]
+    counts = [lax.population_count(v).astype(jnp.int32) for v in words]
+    upto = functools.reduce(lambda acc, v: acc + [acc[-1] + v], counts[1:], [counts[0]])
+    total = upto[-1][..., 0]                                               # [blocks, LANES]
+    slot = jnp.arange(K, dtype=jnp.int32)
+    w = functools.reduce(lambda acc, u: acc + (u <= slot).astype(jnp.int32), upto[:-1],
+                         jnp.zeros((n_blocks, LANES, K), jnp.int32))
+    pick_w = lambda vs, first: functools.reduce(   # vs[w] by selects
+        lambda acc, i: jnp.where(w == i, vs[i], acc), range(1, W), first)
+    r = slot - pick_w([None] + upto[:-1], jnp.zeros_like(w))   # the rank in its word
+    word = pick_w(words, jnp.broadcast_to(words[0], w.shape))
+    bit_at = jnp.zeros_like(r)
+    for width in (16, 8, 4, 2, 1):
+      low = lax.population_count(jnp.right_shift(word, bit_at.astype(jnp.uint32))
                                  & jnp.uint32((1 << width) - 1)).astype(jnp.int32)
       skip = r >= low
       r = jnp.where(skip, r - low, r)
-      b = jnp.where(skip, b + width, b)
-    cand = w * WORD + b
-    strip = jnp.minimum(cand // S, n_strips - 1)
-    pos = _take_in_rows(lo, strip) + cand % S
-    kept = slot < total[:, None]
-    idx = jnp.where(kept, order[jnp.where(kept, pos, 0)], n)
-    return idx, jnp.max(hi - lo), jnp.max(total)
+      bit_at = jnp.where(skip, bit_at + width, bit_at)
+    j = w * WORD + bit_at
+    strip = jnp.minimum(j // S, n_strips - 1)
+    pos = functools.reduce(lambda acc, k: jnp.where(strip == k, lo[:, None, k:k + 1], acc),
+                           range(1, n_strips), lo[:, None, 0:1]) + j - strip * S
+    pos = jnp.where(slot < total[..., None], pos, n)
+    sorted_ids = jnp.concatenate([order, jnp.full((1,), n, jnp.int32)])
+    by_lane = sorted_ids[pos].reshape(n_blocks * LANES, K)
+    # particle i's row is the lane of its sorted position
+    own = jnp.zeros((n,), jnp.int32).at[order].set(jnp.arange(n, dtype=jnp.int32))
+    rank = own - start[key]
+    idx = by_lane[(blocks_to[key] - per_cell[key] + rank // LANES) * LANES + rank % LANES]
+    real = b < blocks_to[-1]
+    return (idx, jnp.max(jnp.where(real[:, None], hi - lo, 0)),
+            jnp.max(jnp.where(lane < n, total, 0)))
 
   rows_jit = jax.jit(rows_of, static_argnums=(1, 2))
 
@@ -174,14 +233,14 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
     each row's pair count and its neighbours in the order ``rows_of`` lists them (the
     candidates' order: strip by strip, sorted position within a strip), by chunks of
     rows, each as wide as its fullest row (padding N)."""
-    order, lo, hi, own = sorted_strips(np, x)
+    order, lo, hi, own = sorted_strips(x)
 
     def neighbours_of(S):
       step = max(1, (1 << 22) // (n_strips * S))      # about 4 M candidates at a time
       count, parts = np.zeros(n, np.int64), []
       for a in range(0, n, step):
         r = np.arange(a, min(a + step, n))
-        pos, near = candidates(np, np.arange(n_strips * S), S, x[r], lo[r], hi[r],
+        pos, near = candidates(np.arange(n_strips * S), S, x[r], lo[r], hi[r],
                                own[r], wall_host[r], x, wall_host, order)
         count[r] = near.sum(1)
         m = int(count[r].max(initial=0))
