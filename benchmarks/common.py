@@ -21,19 +21,36 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ZHOU_TWO_PHASE = os.path.join(ROOT, "configs", "zhou1999_two_phase.toml")
 
 
+VECTOR_FLAGS = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512bw", "avx512vl",
+                "avx512_vpopcntdq", "asimd", "sve")
+
+
+def vector_extensions(cpuinfo: str) -> list:
+  """The vector instruction sets of VECTOR_FLAGS that /proc/cpuinfo's first "flags"
+  (x86) or "Features" (Arm) line lists: what XLA's CPU code can use, and what a
+  benchmark's speed on another host depends on (docs/performance.md, "The rebuild by
+  blocks of a cell": the fast-math gain moved with the host)."""
+  for line in cpuinfo.splitlines():
+    if line.startswith(("flags", "Features")):
+      have = set(line.split(":", 1)[1].split())
+      return [f for f in VECTOR_FLAGS if f in have]
+  return []
+
+
 def machine() -> dict:
-  cpu = platform.processor()
+  cpu, info = platform.processor(), ""
   try:
     with open("/proc/cpuinfo") as f:
-      for line in f:
-        if line.startswith("model name"):
-          cpu = line.split(":", 1)[1].strip()
-          break
+      info = f.read()
   except OSError:
     pass
+  for line in info.splitlines():
+    if line.startswith("model name"):
+      cpu = line.split(":", 1)[1].strip()
+      break
   dev = jax.devices()[0]
-  return {"cpu": cpu, "cores": os.cpu_count(), "device": str(dev),
-          "device_kind": getattr(dev, "device_kind", ""),
+  return {"cpu": cpu, "cores": os.cpu_count(), "vector_extensions": vector_extensions(info),
+          "device": str(dev), "device_kind": getattr(dev, "device_kind", ""),
           "jax": jax.__version__, "platform": platform.platform()}
 
 

@@ -95,6 +95,22 @@ def test_growth_records_each_size_with_its_bandwidth_estimate_and_skips_past_the
   assert out["interrupted_dp"] == [0.01] and len(out["records"]) == 1
 
 
+def test_machine_records_the_vector_extensions():
+  """A result names the vector instruction sets its host has (the fast-math gain on the
+  soft air moved from 2.2-3.1x to 1.2-1.4x between two hosts both reported as "AMD
+  EPYC"), read from /proc/cpuinfo's flags (x86) or Features (Arm) line, in VECTOR_FLAGS'
+  order; none where there is no such line."""
+  x86 = "processor\t: 0\nmodel name\t: AMD EPYC\nflags\t\t: fpu sse4_2 avx fma avx2 popcnt\n"
+  assert common.vector_extensions(x86) == ["sse4_2", "avx", "avx2", "fma"]
+  arm = "processor\t: 0\nFeatures\t: fp asimd evtstrm sve\n"
+  assert common.vector_extensions(arm) == ["asimd", "sve"]
+  assert common.vector_extensions("") == []
+  m = common.machine()
+  assert isinstance(m["vector_extensions"], list) and m["cores"] >= 1
+  if os.path.exists("/proc/cpuinfo") and "avx2" in open("/proc/cpuinfo").read():
+    assert "avx2" in m["vector_extensions"]
+
+
 def test_rows_benchmark_takes_the_median_of_each_setting_and_draws_it(tmp_path):
   from benchmarks import rows
   recs = [{"scene": name, "fluid_rows_only": r, "s_per_step": s}
