@@ -51,14 +51,6 @@ WORD = 32   # candidates per packed word (uint32)
 LANES = 8   # sorted particles of one cell tested together (a block)
 
 
-def _take_in_rows(a, cols):
-  """a[i, cols[i, j]] for [N, C] a and [N, K] cols: take_along_axis(a, cols, axis=1) as
-  one gather from the flattened a (take_along_axis built [N, K, 2] index arrays: 8-11 %
-  of a rebuild, docs/performance.md)."""
-  rows = jnp.arange(a.shape[0], dtype=cols.dtype)[:, None] * a.shape[1]
-  return a.reshape(-1)[rows + cols]
-
-
 def moved_beyond_half_skin(position, reference, skin: float):
   """jax-md's rebuild test (jittable): has some particle moved more than half the skin
   from ``reference``? Leading batch axes are allowed (then: any member)."""
@@ -125,8 +117,15 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
   # / LANES per occupied cell, so this many blocks never overflow
   n_blocks = int(math.ceil((n + (LANES - 1) * min(n_usable, n)) / LANES))
   n_cells = int(np.prod(ncell))
-  key_bits = int(math.ceil(math.log2(n_cells + 1)))
-  id_bits = max(int(math.ceil(math.log2(n))), 1) if n > 1 else 1
+  key_bits = n_cells.bit_length()            # bits of a cell index, 0 .. n_cells - 1
+  id_bits = max((n - 1).bit_length(), 1)      # bits of a particle id, 0 .. n - 1
+
+  def by_strip(v, s):
+    """v[block, s] for v [blocks, strips] and strip indices s [blocks or 1, ...], by
+    selects (a gather of the strips' starts here cost a transpose in the fused loop)."""
+    column = lambda k: v[:, k].reshape((-1,) + (1,) * (s.ndim - 1))
+    return functools.reduce(lambda acc, k: jnp.where(s == k, column(k), acc),
+                            range(1, n_strips), column(0))
 
   def sort_by_cell(key):
     """order [N] (sorted position -> particle): by cell, then by particle id (a stable
@@ -161,15 +160,12 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
     W = math.ceil(n_strips * S / WORD)
     j = np.arange(W * WORD)
     strip_j = np.minimum(j // S, n_strips - 1)
-    pick = lambda v: functools.reduce(            # v[:, strip_j] by selects, not a gather
-        lambda acc, k: jnp.where(jnp.asarray(strip_j == k), v[:, k:k + 1], acc),
-        range(1, n_strips), v[:, 0:1])
-    cand = pick(lo) + jnp.asarray(j - strip_j * S, jnp.int32)
-    cand = jnp.where(jnp.asarray(j < n_strips * S) & (cand < pick(hi)), cand, n)
+    s_j = jnp.asarray(strip_j, jnp.int32)[None, :]
+    cand = by_strip(lo, s_j) + jnp.asarray(j - strip_j * S, jnp.int32)
+    cand = jnp.where(jnp.asarray(j < n_strips * S) & (cand < by_strip(hi, s_j)), cand, n)
     # the sorted particles' positions and wall flags; row n and beyond: far away
     table = jnp.concatenate([x, boundary.astype(x.dtype)[:, None]], axis=1)[order]
-    table = jnp.concatenate([table, jnp.full((1, dim + 1), -1e6, x.dtype)], axis=0)
-    table = table.at[n, dim].set(0.0)
+    table = jnp.concatenate([table, jnp.asarray([[-1e6] * dim + [0.0]], x.dtype)], axis=0)
     mine = table[lane].reshape(n_blocks, 1, 1, LANES, dim + 1)
     theirs = table[cand].reshape(n_blocks, W, WORD, 1, dim + 1)
     r2 = sum((mine[..., i] - theirs[..., i]) ** 2 for i in range(dim))
@@ -199,8 +195,7 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
       bit_at = jnp.where(skip, bit_at + width, bit_at)
     j = w * WORD + bit_at
     strip = jnp.minimum(j // S, n_strips - 1)
-    pos = functools.reduce(lambda acc, k: jnp.where(strip == k, lo[:, None, k:k + 1], acc),
-                           range(1, n_strips), lo[:, None, 0:1]) + j - strip * S
+    pos = by_strip(lo, strip) + j - strip * S
     pos = jnp.where(slot < total[..., None], pos, n)
     sorted_ids = jnp.concatenate([order, jnp.full((1,), n, jnp.int32)])
     by_lane = sorted_ids[pos].reshape(n_blocks * LANES, K)
