@@ -69,17 +69,17 @@ def _dam_break(model: str, air: bool, dp=0.02, t_end=0.35, h_factor=None):
 
 
 # two-phase only: the water meets the walls there as single-phase, the air besides.
-# adami at dp 0.025 (1,120 particles, half the time of 0.02): its front passes the
-# impact wall's surface by 0.15 dp there (0.14-0.15 dp, 2026-12-23, with and without
-# the fast-math compile; 0.38 dp at 0.02). The mirror wall at h = 1.5 dp, the smoothing
-# length it was the default with (until 2026-12-17): its front stays 0.08 dp short of
-# the surface at dp 0.02. At the default h = 2 dp the mirror wall lets the front onto
-# the first wall layer by round-off: 0.497 / 0.503 dp past the surface at dp 0.02 in
-# IEEE order / with the fast-math compile on an AVX2 host (2026-12-23, the code before
-# and after that day's rebuild), 0.597 dp at 0.025 (0.36 dp on the host of 2026-12-18,
-# code ab64595): a margin no test can hold, and the model's known limit at h = 2 dp
-# (docs/validation.md: it rings there).
-@pytest.mark.parametrize("model,air,dp,h_factor", [("mirror", True, 0.02, 1.5),
+# Both at dp 0.025 (1,120 particles, half the time of 0.02). adami: its front passes the
+# impact wall's surface by 0.14-0.15 dp (2026-12-23, with and without the fast-math
+# compile; 0.38 dp at 0.02). The mirror wall at h = 1.5 dp, the smoothing length it was
+# the default with (until 2026-12-17): its front stays 0.15-0.19 dp short of the surface
+# (IEEE order / fast math; 0.08 dp short at dp 0.02). At the default h = 2 dp the mirror
+# wall lets the front onto the first wall layer by round-off: 0.497 / 0.503 dp past the
+# surface at dp 0.02 in IEEE order / with the fast-math compile on an AVX2 host
+# (2026-12-23, the code before and after that day's rebuild), 0.597 dp at 0.025 (0.36 dp
+# on the host of 2026-12-18, code ab64595): a margin no test can hold, and the model's
+# known limit at h = 2 dp (docs/validation.md: it rings there).
+@pytest.mark.parametrize("model,air,dp,h_factor", [("mirror", True, 0.025, 1.5),
                                                    ("adami", True, 0.025, None)])
 def test_wall_keeps_fluid_inside_without_a_gap(model, air, dp, h_factor):
   """A dam-break segment that reaches the far wall: every fluid particle stays inside the
