@@ -82,13 +82,22 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
   reach2 = reach * reach
   PEC = partition.PartitionErrorCode
 
+  n_cells = int(np.prod(ncell))
+
+  def cell_key(xp, x):
+    """[N] int32: each particle's cell index (row-major, x fastest; clipped to the usable
+    cells), one definition for the allocation (xp = np) and the compiled rebuild (jnp),
+    divided in x's own precision so both put a particle on a cell face alike."""
+    c = xp.clip(xp.floor(x / xp.asarray(cell, x.dtype)).astype(xp.int32), 1,
+                xp.asarray(ncell - 2, xp.int32))
+    return xp.sum(c * xp.asarray(stride, xp.int32), axis=1, dtype=xp.int32)
+
   def sorted_strips(x):
     """order [N] (sorted position -> particle), lo, hi [N, strips] (ranges in sorted
     order) and each particle's own sorted position [N], on the host (the allocation)."""
-    c = np.clip(np.floor(x / cell).astype(np.int32), 1, ncell - 2)
-    key = np.sum(c * stride, axis=1)
+    key = cell_key(np, x)
     order = np.argsort(key, kind="stable").astype(np.int32)
-    start = np.searchsorted(key[order], np.arange(int(np.prod(ncell)) + 1), side="left")
+    start = np.searchsorted(key[order], np.arange(n_cells + 1), side="left")
     first = key[:, None] + row_shift[None, :]
     own = np.empty(n, np.int32)
     own[order] = np.arange(n, dtype=np.int32)
@@ -116,7 +125,6 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
   # a cell of m particles holds ceil(m / LANES) blocks: at most n / LANES + (LANES - 1)
   # / LANES per occupied cell, so this many blocks never overflow
   n_blocks = int(math.ceil((n + (LANES - 1) * min(n_usable, n)) / LANES))
-  n_cells = int(np.prod(ncell))
   key_bits = n_cells.bit_length()            # bits of a cell index, 0 .. n_cells - 1
   id_bits = max((n - 1).bit_length(), 1)      # bits of a particle id, 0 .. n - 1
 
@@ -139,9 +147,7 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
 
   def rows_of(x, S, K):
     """idx [N, K] (padding N), the most particles of a strip, the most pairs of a row."""
-    c = jnp.clip(jnp.floor(x / jnp.asarray(cell, x.dtype)).astype(jnp.int32), 1,
-                 jnp.asarray(ncell - 2, jnp.int32))
-    key = jnp.sum(c * jnp.asarray(stride, jnp.int32), axis=1, dtype=jnp.int32)
+    key = cell_key(jnp, x)
     order = sort_by_cell(key)
     start = jnp.searchsorted(key[order], jnp.arange(n_cells + 1, dtype=jnp.int32),
                              side="left").astype(jnp.int32)
