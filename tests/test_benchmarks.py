@@ -286,3 +286,30 @@ def test_row_groups_benchmark_reads_its_widths_and_draws_both_forms(tmp_path):
   png = tmp_path / "rg.png"
   rg.figure({"records": recs}, str(png))
   assert png.stat().st_size > 5000
+
+
+def test_skin_benchmark_averages_its_states_and_counts_steps_per_rebuild(tmp_path, capsys):
+  """Per skin: the mean over the flow states of their median (and best) rounds, the steps
+  per rebuild over all the rounds; bad --skins and a directory that is no run refused."""
+  from benchmarks import skin
+  sk = {"skin": 0.2, "width": 72, "particles": 999, "reallocations": 1, "states": [
+      {"t": 0.25, "ms_per_step": [3.0, 9.0, 2.0], "rebuilds": [10, 10, 12], "steps": [256] * 3},
+      {"t": 0.5, "ms_per_step": [5.0, 4.0, 6.0], "rebuilds": [16, 16, 16], "steps": [256] * 3}]}
+  r = skin.record(sk)
+  assert r["state_medians_ms_per_step"] == pytest.approx([3.0, 5.0])
+  assert r["ms_per_step"] == pytest.approx(4.0) and r["ms_per_step_best"] == pytest.approx(3.0)
+  assert r["steps_per_rebuild"] == pytest.approx(6 * 256 / 80)
+  assert (r["width"], r["reallocations"], r["skin_h"]) == (72, 1, 0.2)
+  png = tmp_path / "skin.png"
+  skin.figure([r, dict(r, skin_h=0.3, width=80)], str(png), "test")
+  assert png.stat().st_size > 5000
+  assert skin.parse_skins("0.1, 0.3") == [0.1, 0.3]
+  for bad in ("0.1,x", "0,0.2", ","):
+    with pytest.raises(ValueError, match="--skins takes"):
+      skin.parse_skins(bad)
+  for argv, words in (([str(tmp_path), "--skins", "a"], "--skins takes"),
+                      ([str(tmp_path)], "no config.toml"),
+                      ([str(tmp_path), "--rounds", "0"], "--rounds must be at least 1")):
+    with pytest.raises(SystemExit) as info:
+      skin.main(argv)
+    assert info.value.code == 2 and words in capsys.readouterr().err
