@@ -88,9 +88,8 @@ def timed_rounds(skins: list, rounds: int) -> None:
         s["rebuilds"].append(int(hl.rebuilds) - rebuilds0)
         s["steps"].append(steps)
         s["carry"] = (st, nb, hl)
-      sk.setdefault("reallocations", 0)
-    for sk in skins:
-      sk["reallocations"] = sk["runner"].stats.reallocations
+  for sk in skins:      # lists that overflowed and were redone larger (the warm-up's too)
+    sk["reallocations"] = sk["runner"].stats.reallocations
 
 
 def record(sk: dict) -> dict:
