@@ -16,7 +16,7 @@ from typing import Callable, Mapping
 from sph2p_jax.io import config as config_mod, scene as scene_mod, spec as spec_mod
 from sph2p_jax.io.output import read_run  # noqa: F401
 from sph2p_jax.measure import probes as probes_mod
-from sph2p_jax.numerics import driver as simulate_mod, neighbours
+from sph2p_jax.numerics import driver as simulate_mod, neighbours, reductions
 
 
 def load_scene(path, overrides=()) -> dict:
@@ -32,12 +32,14 @@ def build(cfg) -> scene_mod.Scene:
 
 def make_search(scene: scene_mod.Scene) -> neighbours.NeighbourSearch:
   """The scene's neighbour search, as ``numerics`` sets it (the skin's default by
-  whether the scene has air: ``config.DEFAULT_SKIN``)."""
+  whether the scene has air: ``config.DEFAULT_SKIN``; dense rows as wide as a multiple
+  of the pair loop's group where it reads them in groups, reductions.row_groups)."""
   nu = scene.spec.numerics
   return neighbours.make_search(
       scene.state.kind, scene.lo, scene.hi, scene.physics.h, nu.skin * scene.physics.h,
       fmt=nu.neighbour_format, capacity_multiplier=nu.capacity_multiplier,
-      method=nu.neighbour_method)
+      method=nu.neighbour_method,
+      row_multiple=reductions.row_groups(scene.physics.two_phase) or 1)
 
 
 def simulate(scene: scene_mod.Scene, t_end: float | None = None, *,

@@ -32,7 +32,8 @@ from sph2p_jax.physics.state import counts
 # the model, the neighbour search or the layout of the output files.
 RESUMABLE_SECTIONS = ("time", "health")
 RESUMABLE_KEYS = ("output.checkpoint_every",)
-STATS_FIELDS = ("steps", "chunks", "reallocations", "rebuilds", "compile_s", "run_s")
+STATS_FIELDS = ("steps", "chunks", "reallocations", "rebuilds", "compile_s", "run_s",
+                "reallocation_s")
 
 
 class RunDirExists(FileExistsError):
@@ -219,6 +220,7 @@ class _Run:
         "steps_per_rebuild": st.steps / st.rebuilds if st.rebuilds else None,
         "compile_s": st.compile_s,
         "run_s": st.run_s,
+        "reallocation_s": st.reallocation_s,
         "wall_s": self.prior["wall_s"] + time.perf_counter() - self.t_wall,
         "particle_steps_per_s": st.particle_steps_per_s(self.scene.state.n),
         "checkpoints": self.ck_n, "checkpoint_s": self.ck_s,

@@ -107,7 +107,7 @@ def test_summary(summary):
   assert 0 < summary["neighbour_rebuilds"] < summary["steps"]
   assert summary["steps_per_rebuild"] == pytest.approx(
       summary["steps"] / summary["neighbour_rebuilds"], rel=1e-12)
-  assert summary["compile_s"] > 0 and summary["run_s"] > 0
+  assert summary["compile_s"] > 0 and summary["run_s"] > 0 and summary["reallocation_s"] >= 0
   assert summary["t_end_s"] == 0.05
   assert summary["particle_steps_per_s"] == pytest.approx(
       n["total"] * summary["steps"] / summary["run_s"], rel=1e-9)

@@ -47,7 +47,7 @@ def test_rows_wider_than_the_flow_needs_are_refitted():
   assert k_wide > driver.REFIT_ROWS_ABOVE * k_fresh
   assert runner.fit_rows(sc.state, fresh) is fresh
   assert runner.fit_rows(sc.state, wide).idx.shape[1] == k_fresh
-  assert runner.stats.reallocations == 1
+  assert runner.stats.reallocations == 1 and runner.stats.reallocation_s > 0.0
   # through a run that starts on the wide list: after its first output instant the
   # run goes on with rows of a fresh list's width
   sol = api.simulate(sc, 0.01, every=0.005, runner=driver.Runner(sc.physics, search,

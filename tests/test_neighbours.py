@@ -267,10 +267,42 @@ def test_driver_recovers_from_overflow_mid_run(fmt, n, method):
     s = _search(st, ph.h, 0.1 * ph.h, fmt=fmt, capacity_multiplier=mult)
     assert s.method == method
     sol = driver.simulate(st, ph, 0.02, search=s, limits=lim, every=0.01, chunk=16)
-    out.append((sol.state, sol.stats.reallocations))
+    out.append((sol.state, sol.stats.reallocations, sol.stats.reallocation_s))
   assert out[0][1] >= 1 and out[1][1] == 0
+  # the overflowed chunks and their reallocations are timed apart from the steps kept
+  assert out[0][2] > 0.0 and out[1][2] == 0.0
   np.testing.assert_allclose(np.asarray(out[0][0].position), np.asarray(out[1][0].position),
                              rtol=1e-9, atol=1e-12)
+
+
+def test_rows_a_multiple_wide_hold_the_same_pairs_and_rebuild_alike():
+  """row_multiple rounds a sorted_cells row width up to its multiple (room the grouped
+  pair loop pads to anyway); the rows hold the same neighbours in the same order, and
+  the compiled rebuild fills the wider rows as the allocation does."""
+  st = random_cloud(n=400, seed=4, boundary=True)
+  plain = _search(st, 0.03, 0.01, fmt="dense", capacity_multiplier=1.0)
+  wide = _search(st, 0.03, 0.01, fmt="dense", capacity_multiplier=1.0, row_multiple=8)
+  a, b = plain.allocate(st.position), wide.allocate(st.position)
+  k = a.idx.shape[1]
+  assert k % 8 != 0, "the cloud's width must not be a multiple already"
+  assert b.idx.shape[1] == -(-k // 8) * 8 and b.max_occupancy == b.idx.shape[1]
+  np.testing.assert_array_equal(np.asarray(b.idx[:, :k]), np.asarray(a.idx))
+  assert np.all(np.asarray(b.idx[:, k:]) == st.n)
+  rebuilt = wide.rebuild(st.position, b)
+  np.testing.assert_array_equal(np.asarray(rebuilt.idx), np.asarray(b.idx))
+
+
+def test_the_scene_search_rounds_rows_only_where_the_loop_groups_them():
+  from sph2p_jax import api
+  from sph2p_jax.io import config
+  from sph2p_jax.numerics import reductions
+  from helpers import tiny_dam_break
+  for air in (True, False):
+    sc = api.build(config.validate(tiny_dam_break(0.02, probes={}, scene={"air": air})))
+    k = api.make_search(sc).allocate(sc.state.position).idx.shape[1]
+    lanes = reductions.row_groups(air)
+    assert (k % lanes == 0) if lanes else True
+    assert lanes == (8 if air else None)
 
 
 def test_a_grown_sorted_cells_list_has_wider_strips_and_rows():

@@ -161,8 +161,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                 "(particles sorted by cell; dense lists only) for a dense "
                                 "list and jax-md's cell_list for a sparse one"),
     "capacity_multiplier": Key("float", 1.1, lo=1.0, hi=10.0,
-                               doc="neighbour buffer size over the fullest row (dense) or "
-                                   "the pairs at allocation (docs/performance.md)"),
+                               doc="neighbour buffer size over the fullest row (dense; "
+                                   "two-phase on the CPU then rounded up to a multiple of "
+                                   "8 slots) or the pairs at allocation (docs/performance.md)"),
     "max_particles": Key("int", MAX_PARTICLES_DEFAULT, lo=1, hi=10**10,
                          doc="refuse larger scenes"),
   },

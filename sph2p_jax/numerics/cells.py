@@ -58,11 +58,15 @@ def moved_beyond_half_skin(position, reference, skin: float):
   return jnp.any(moved > (skin / 2.0) ** 2)
 
 
-def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, partition):
+def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, partition,
+         row_multiple: int = 1):
   """(allocate_fn, update_fn) of a dense list over positions in [0, box] (the search's
   padded box, a cell of room on every side); boundary [N] bool (boundary-boundary pairs
   are left out); cutoff: 2h; pairs are kept within cutoff + skin. ``partition`` is
-  jax-md's module (for its NeighborList and error codes)."""
+  jax-md's module (for its NeighborList and error codes). row_multiple: rows are
+  allocated a multiple of this many slots wide (the pair loop's group,
+  reductions.ROW_LANES, where it reads rows in groups: the slots up to the next multiple
+  cost the loop nothing, and as room they spare reallocations)."""
   box = np.asarray(box, float)
   dim = box.size
   reach = cutoff + skin
@@ -268,6 +272,7 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
     count, parts = neighbours_of(S)
     most = int(count.max(initial=0))
     K = int(most * capacity_multiplier + extra_capacity)
+    K = -(-K // row_multiple) * row_multiple
     K = max(min(K, n - 1, n_strips * S), 1)
     idx = np.full((n, K), n, np.int32)
     for r, part in parts:

@@ -43,6 +43,8 @@ class Stats:
   rebuilds: int = 0        # neighbour-list rebuilds (jax-md's skin test) in the steps
   compile_s: float = 0.0
   run_s: float = 0.0
+  reallocation_s: float = 0.0   # lists outgrown: chunks that overflowed and were redone,
+                                # and the host allocations of the lists that replaced them
   pairs: int = 0
   neighbour_method: str = ""
 
@@ -127,7 +129,10 @@ class Runner:
     if nbrs.idx.shape[1] <= REFIT_ROWS_ABOVE * fresh:
       return nbrs
     self.stats.reallocations += 1
-    return self.allocate(state)
+    t0 = _time.perf_counter()
+    nbrs = self.allocate(state)
+    self.stats.reallocation_s += _time.perf_counter() - t0
+    return nbrs
 
   def run_chunk(self, state, nbrs, hl, physics: Physics | None = None):
     """One chunk of steps (with ``physics``, default the runner's), redone from the same
@@ -165,8 +170,9 @@ class Runner:
     target = float(hl.t_target)
     while float(state.time) < target and int(hl.cause) == 0:
       step0, rebuilds0 = int(state.step), int(hl.rebuilds)
-      state, nbrs, hl, elapsed, _ = self.run_chunk(state, nbrs, hl, physics)
+      state, nbrs, hl, elapsed, lost = self.run_chunk(state, nbrs, hl, physics)
       self.stats.run_s += elapsed
+      self.stats.reallocation_s += lost
       self.stats.steps += int(state.step) - step0
       self.stats.rebuilds += int(hl.rebuilds) - rebuilds0
       self.stats.chunks += 1

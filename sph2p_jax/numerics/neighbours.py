@@ -218,13 +218,15 @@ def _jax_md():
 
 
 def make_search(kind, lo, hi, h: float, skin: float, *, fmt: str = "ordered_sparse",
-                capacity_multiplier: float = 1.25, method: str = "auto") -> NeighbourSearch:
+                capacity_multiplier: float = 1.25, method: str = "auto",
+                row_multiple: int = 1) -> NeighbourSearch:
   """A neighbour search for particles that stay inside [lo, hi] (world coordinates).
 
   kind [N]: particle kinds (boundary-boundary pairs are masked); h: smoothing length;
   skin: extra radius [m] (jax-md's dr_threshold); method: one of METHODS ("auto":
   all pairs below ALL_PAIRS_BELOW particles, else sorted_cells for a dense list and
-  jax-md's cell_list for the sparse ones).
+  jax-md's cell_list for the sparse ones); row_multiple (sorted_cells): rows a multiple
+  of this many slots wide (cells.make).
   """
   partition, space = _jax_md()
 
@@ -250,7 +252,7 @@ def make_search(kind, lo, hi, h: float, skin: float, *, fmt: str = "ordered_spar
     raise AssertionError("padded box still too small for a cell list")  # cannot happen
   if method == "sorted_cells":
     allocate_fn, update_fn = cells.make(box, cutoff, skin, kind == BOUNDARY,
-                                        capacity_multiplier, partition)
+                                        capacity_multiplier, partition, row_multiple)
   else:
     allocate_fn, update_fn = _jax_md_lists(partition, space, kind, box, cutoff, skin,
                                            capacity_multiplier, fmt, method)
