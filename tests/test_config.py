@@ -514,7 +514,8 @@ def test_the_previous_defaults_fragment_restores_them_over_a_scene():
 def test_the_soft_air_fragment_lays_the_water_sound_speed_and_the_impedance_form():
   """configs/fragments/soft_air.toml over the two-phase Zhou scene: c_air = c_water
   (the rule "ratio" at 1), the impedance form, the air shifted and bounded at the
-  tank's faces, the skin 0.3 h; nothing else changes."""
+  tank's faces, the skin 0.3 h, the air's density band to 6 rho0; nothing else
+  changes."""
   root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
   scene = os.path.join(root, "configs", "zhou1999_two_phase.toml")
   frag = os.path.join(root, "configs", "fragments", "soft_air.toml")
@@ -525,10 +526,12 @@ def test_the_soft_air_fragment_lays_the_water_sound_speed_and_the_impedance_form
   assert (base["numerics"]["skin"], cfg["numerics"]["skin"]) == (0.1, 0.3)
   assert (base["physics"]["shifting"], cfg["physics"]["shifting"]) == ("none", "air")
   assert (base["walls"]["confine"], cfg["walls"]["confine"]) == ("none", "air")
+  assert (list(base["health"]["air_band"]), list(cfg["health"]["air_band"])) == (
+      [0.3, 3.0], [0.3, 6.0])
   changed = {(s, k) for s in base for k in base[s] if base[s][k] != cfg[s][k]}
   assert changed == {("physics", "c_air_rule"), ("physics", "c_air_ratio"),
                      ("physics", "pressure_form"), ("physics", "shifting"),
-                     ("walls", "confine"), ("numerics", "skin")}
+                     ("walls", "confine"), ("numerics", "skin"), ("health", "air_band")}
   from sph2p_jax import api
   ph = api.build(cfg).physics
   assert float(ph.c0_air) == pytest.approx(float(ph.c0_water), rel=1e-6)
