@@ -29,6 +29,30 @@ def test_output_times_include_t_end_and_skip_the_start():
   np.testing.assert_allclose(driver.output_times(0.0199999, 0.06, 0.02), [0.04, 0.06])
 
 
+def test_a_fresh_list_rounded_to_its_row_multiple_is_not_refitted():
+  """A search whose rows are a multiple of 8 wide (two-phase on the CPU): a fresh list of
+  a scene whose fullest row is short (here 1.3 x it is less than the rounded width
+  when the rounding is ignored) is kept, not reallocated at every output instant."""
+  import os, sys
+  sys.path.insert(0, os.path.dirname(__file__))
+  from helpers import random_cloud
+  st = random_cloud(n=200, seed=1, boundary=False, two_phase=False, speed=0.0)
+  x = np.asarray(st.position)
+  for h in (0.006, 0.008, 0.01, 0.012):
+    search = neighbours.make_search(st.kind, x.min(0), x.max(0), h, 0.1 * h, fmt="dense",
+                                    capacity_multiplier=1.0, method="sorted_cells",
+                                    row_multiple=8)
+    nbrs = search.allocate(st.position)
+    fullest = int(np.max(np.sum(np.asarray(nbrs.idx) < st.n, axis=1)))
+    if nbrs.idx.shape[1] > driver.REFIT_ROWS_ABOVE * fullest:
+      break
+  else:
+    pytest.fail("no width at which the rounding alone exceeds the refit bound")
+  assert nbrs.idx.shape[1] % 8 == 0 and search.row_multiple == 8
+  runner = driver.Runner(None, search, None, 16)
+  assert runner.fit_rows(st, nbrs) is nbrs and runner.stats.reallocations == 0
+
+
 def test_rows_wider_than_the_flow_needs_are_refitted():
   """A dense list whose rows are over REFIT_ROWS_ABOVE times a fresh list's (as an
   overflow in a compressed moment leaves them) is allocated afresh at the next output

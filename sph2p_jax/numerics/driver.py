@@ -115,7 +115,8 @@ class Runner:
   def fit_rows(self, state, nbrs):
     """``nbrs``, or a list allocated afresh for ``state`` where ``nbrs`` is dense and
     its rows are more than REFIT_ROWS_ABOVE times what a fresh list would hold
-    (capacity_multiplier times the fullest row it lists). An overflow widens the rows to
+    (capacity_multiplier times the fullest row it lists, rounded up to the search's
+    row_multiple). An overflow widens the rows to
     what the flow needed at that moment (``run_chunk``), and nothing else narrows them:
     a compressed air pocket that has relaxed (a soft air, docs/performance.md) would
     leave every row twice as wide as it needs for the rest of the run. Host side;
@@ -126,6 +127,8 @@ class Runner:
     n = nbrs.idx.shape[0]
     fullest = int(jnp.max(jnp.sum(nbrs.idx < n, axis=1)))
     fresh = math.ceil(max(fullest, 1) * self.search.capacity_multiplier)
+    m = self.search.row_multiple          # a fresh list's rows are a multiple of this wide
+    fresh = -(-fresh // m) * m
     if nbrs.idx.shape[1] <= REFIT_ROWS_ABOVE * fresh:
       return nbrs
     self.stats.reallocations += 1

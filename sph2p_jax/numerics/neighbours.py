@@ -44,7 +44,8 @@ class NeighbourSearch:
   (each pair once, [2, P]), "sparse" (both orders, [2, P]) or "dense" ([N, K]).
   fluid_rows: for a dense list whose particles are the fluid first and then the walls
   (as scenes build them), the number of fluid particles: the rows the right-hand side
-  needs (``fluid_rows_of``); else None.
+  needs (``fluid_rows_of``); else None. row_multiple (sorted_cells): dense rows are
+  allocated a multiple of this many slots wide (cells.make).
   """
   allocate_fn: Callable[..., Any]
   update_fn: Callable[..., Any]
@@ -56,6 +57,7 @@ class NeighbourSearch:
   format: str
   capacity_multiplier: float
   fluid_rows: int | None = None
+  row_multiple: int = 1
 
   @property
   def each_pair_once(self) -> bool:
@@ -258,7 +260,8 @@ def make_search(kind, lo, hi, h: float, skin: float, *, fmt: str = "ordered_spar
                                            capacity_multiplier, fmt, method)
   return NeighbourSearch(allocate_fn, update_fn, origin, box, cutoff, skin, method,
                          fmt, capacity_multiplier,
-                         fluid_rows_of(kind) if fmt == "dense" else None)
+                         fluid_rows_of(kind) if fmt == "dense" else None,
+                         row_multiple if method == "sorted_cells" else 1)
 
 
 def _jax_md_lists(partition, space, kind, box, cutoff, skin, capacity_multiplier, fmt,
