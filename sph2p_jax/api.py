@@ -13,10 +13,13 @@ from __future__ import annotations
 
 from typing import Callable, Mapping
 
+import numpy as np
+
 from sph2p_jax.io import config as config_mod, scene as scene_mod, spec as spec_mod
 from sph2p_jax.io.output import read_run  # noqa: F401
 from sph2p_jax.measure import probes as probes_mod
 from sph2p_jax.numerics import driver as simulate_mod, neighbours, reductions
+from sph2p_jax.physics import walls
 
 
 def load_scene(path, overrides=()) -> dict:
@@ -33,13 +36,31 @@ def build(cfg) -> scene_mod.Scene:
 def make_search(scene: scene_mod.Scene) -> neighbours.NeighbourSearch:
   """The scene's neighbour search, as ``numerics`` sets it (the skin's default by
   whether the scene has air: ``config.DEFAULT_SKIN``; dense rows as wide as a multiple
-  of the pair loop's group where it reads them in groups, reductions.row_groups)."""
+  of the pair loop's group where it reads them in groups, reductions.row_groups; under
+  walls.model = "mdbc" a row for each wall particle's ghost node, walls.ghost_nodes)."""
   nu = scene.spec.numerics
   return neighbours.make_search(
       scene.state.kind, scene.lo, scene.hi, scene.physics.h, nu.skin * scene.physics.h,
       fmt=nu.neighbour_format, capacity_multiplier=nu.capacity_multiplier,
       method=nu.neighbour_method,
-      row_multiple=reductions.row_groups(scene.physics.two_phase) or 1)
+      row_multiple=reductions.row_groups(scene.physics.two_phase) or 1,
+      ghosts=_ghost_nodes(scene))
+
+
+def _ghost_nodes(scene: scene_mod.Scene):
+  """[W, d] the ghost nodes of the scene's walls, in their order, under mdbc; else None."""
+  if scene.physics.wall_model != "mdbc":
+    return None
+  kind = np.asarray(scene.state.kind)
+  nf = neighbours.fluid_rows_of(kind)
+  if nf is None:
+    raise ValueError("walls.model = \"mdbc\" needs the fluid particles before the walls "
+                     "(as scene.build orders them)")
+  if scene.spec.numerics.neighbour_format != "dense":
+    raise ValueError("walls.model = \"mdbc\" needs numerics.neighbour_format = "
+                     f"\"dense\", not {scene.spec.numerics.neighbour_format!r}")
+  wall = np.asarray(scene.state.position, float)[nf:]
+  return walls.ghost_nodes(wall, scene.physics.wall_faces)
 
 
 def simulate(scene: scene_mod.Scene, t_end: float | None = None, *,

@@ -35,8 +35,8 @@ def _still_tank(air: bool, model: str, method: str, dp=0.03):
                                    "method": method}]}}
 
 
-@pytest.mark.parametrize("model", ["dbc", "mirror", "adami"])
-@pytest.mark.parametrize("air", [False, True])
+@pytest.mark.parametrize("model,air", [(m, a) for m in ("dbc", "mirror", "adami", "mdbc")
+                                       for a in (False, True) if (m, a) != ("mdbc", True)])
 def test_still_water_wall_sensor_reads_hydrostatic_pressure(model, air):
   """At rest the sensor on the wall reads rho g (H - y_P) within 2 %, with either
   reading, for every wall model, single- and two-phase."""
@@ -68,7 +68,10 @@ def _dam_break(model: str, air: bool, dp=0.02, t_end=0.35, h_factor=None):
   return cfg
 
 
-# two-phase only: the water meets the walls there as single-phase, the air besides.
+# two-phase where the model allows it: the water meets the walls there as single-phase,
+# the air besides; mdbc (single-phase only) at dp 0.02: over 0.5 s its front passed the
+# impact wall's surface by at most 0.09 dp and the floor's by 0.05 dp (2026-12-24; 0.52
+# dp past the wall without the floor at rho0, walls.py).
 # Both at dp 0.025 (1,120 particles, half the time of 0.02). adami: its front passes the
 # impact wall's surface by 0.14-0.15 dp (2026-12-23, with and without the fast-math
 # compile; 0.38 dp at 0.02). The mirror wall at h = 1.5 dp, the smoothing length it was
@@ -80,7 +83,8 @@ def _dam_break(model: str, air: bool, dp=0.02, t_end=0.35, h_factor=None):
 # on the host of 2026-12-18, code ab64595): a margin no test can hold, and the model's
 # known limit at h = 2 dp (docs/validation.md: it rings there).
 @pytest.mark.parametrize("model,air,dp,h_factor", [("mirror", True, 0.025, 1.5),
-                                                   ("adami", True, 0.025, None)])
+                                                   ("adami", True, 0.025, None),
+                                                   ("mdbc", False, 0.02, None)])
 def test_wall_keeps_fluid_inside_without_a_gap(model, air, dp, h_factor):
   """A dam-break segment that reaches the far wall: every fluid particle stays inside the
   tank (short of the first wall layer, 0.5 dp outside), and the water on the floor and at
@@ -278,3 +282,107 @@ def test_confine_holds_a_soft_air_that_the_wall_pressure_lets_into_the_walls():
   than dp / 2."""
   assert _air_blown_at_the_wall("none") > 1.5
   assert _air_blown_at_the_wall("air") <= -0.5 + 1e-4
+
+
+def test_ghost_nodes_mirror_each_wall_particle_across_the_faces_it_lies_beyond():
+  """A wall particle below the floor is mirrored across the floor, one beside the right
+  wall across it, one off the corner across both (the corner's point reflection); with
+  an open top nothing is mirrored upwards."""
+  faces = walls.wall_faces([0.8, 0.5], lid=True, dim=2)
+  x = np.array([[0.3, -0.01], [0.3, -0.07], [0.83, 0.2], [-0.05, -0.03], [0.81, 0.53]])
+  g = walls.ghost_nodes(x, faces)
+  np.testing.assert_allclose(g, [[0.3, 0.01], [0.3, 0.07], [0.77, 0.2], [0.05, 0.03],
+                                 [0.79, 0.47]], atol=1e-12)
+  assert walls.wall_faces([0.8, 0.5], lid=False, dim=2) == (0.8, float("inf"))
+  with pytest.raises(ValueError, match="inner sizes"):
+    walls.wall_faces(None, lid=True, dim=2)
+
+
+def _mdbc_tank(dp=0.02):
+  """A single-phase tank at rest under mdbc: its state, physics and a search with the
+  ghost nodes' rows."""
+  sc = api.build({"scene": {"dp": dp, "tank": [0.4, 0.4],
+                            "water": [{"origin": [0.0, 0.0], "size": [0.4, 0.3]}]},
+                  "walls": {"model": "mdbc"}, "time": {"t_end": 0.1}})
+  return sc, api.make_search(sc)
+
+
+def test_mdbc_search_lists_the_fluid_around_each_ghost_node_and_nothing_else_changes():
+  """The list of an mdbc scene holds, after the particles' rows, one row per wall
+  particle listing exactly the fluid within 2h + skin of its ghost node (brute force);
+  the particles' rows are those of the same search without ghosts."""
+  sc, search = _mdbc_tank()
+  st = sc.state
+  nb = search.allocate(st.position)
+  n, nf = st.n, search.fluid_rows
+  assert nb.idx.shape[0] == n + (n - nf)
+  x = np.asarray(st.position, float)
+  kind = np.asarray(st.kind)
+  g = np.asarray(search.ghosts)
+  np.testing.assert_allclose(g, walls.ghost_nodes(x[nf:], sc.physics.wall_faces))
+  reach = search.cutoff + search.skin          # 2h, and the skin
+  idx = np.asarray(nb.idx)
+  for i in range(0, n - nf, 7):
+    listed = set(idx[n + i][idx[n + i] < n].tolist())
+    d = np.linalg.norm(x - g[i], axis=1)
+    assert listed == set(np.flatnonzero((d < reach) & (kind == FLUID)).tolist()), i
+  plain = neighbours.make_search(st.kind, sc.lo, sc.hi, sc.physics.h, search.skin,
+                                 fmt="dense", row_multiple=search.row_multiple)
+  ref = np.asarray(plain.allocate(st.position).idx)
+  for a in range(0, n, 5):
+    assert set(idx[a][idx[a] < n].tolist()) == set(ref[a][ref[a] < n].tolist()), a
+  # the compiled rebuild gives the allocation's rows
+  rebuilt = jax.jit(search.rebuild)(st.position, nb)
+  assert not neighbours.overflowed(rebuilt)
+  for a in range(0, idx.shape[0], 11):
+    assert set(np.asarray(rebuilt.idx[a]).tolist()) == set(idx[a].tolist()), a
+
+
+def test_mdbc_density_is_first_order_the_fluid_density_carried_to_the_wall():
+  """A fluid whose density grows linearly with height (the hydrostatic column to first
+  order): each floor and side-wall particle takes the density of that line at its own
+  position (the extrapolation of English et al. 2021 is exact for a linear field where
+  the ghost's support is full), and a wall with no fluid near its ghost takes rho0."""
+  sc, search = _mdbc_tank()
+  st = sc.state
+  nf, n = search.fluid_rows, st.n
+  x = np.asarray(st.position, float)
+  slope = -2.0                                    # kg/m^3 per m: denser below
+  rho = np.where(np.asarray(st.kind) == FLUID, 1000.0 + slope * (x[:, 1] - 0.15), 1000.0)
+  st = st.replace(density=jnp.asarray(rho, st.density.dtype),
+                  mass=jnp.asarray(np.where(np.asarray(st.kind) == FLUID, rho * 0.02**2,
+                                            np.asarray(st.mass)), st.mass.dtype))
+  per = rhs._per_particle(st, eos.particle_fields(st, sc.physics))
+  out = walls.mdbc_density(per, search.allocate(st.position).idx, sc.physics, n, nf)
+  rho_w = np.asarray(out["rho_wall"])[nf:]
+  xw = x[nf:]
+  floor = (xw[:, 1] < 0) & (xw[:, 0] > 0.1) & (xw[:, 0] < 0.3)     # ghosts deep in water
+  assert floor.sum() >= 20
+  np.testing.assert_allclose(rho_w[floor], 1000.0 + slope * (xw[floor, 1] - 0.15),
+                             rtol=2e-6)
+  assert np.all(np.asarray(out["has_wall"])[nf:]) and not np.any(np.asarray(out["has_wall"])[:nf])
+  lid = xw[:, 1] > 0.4 + 0.045                                  # ghosts in the empty top
+  assert lid.sum() > 0 and np.all(rho_w[lid] == 1000.0)
+
+
+def test_mdbc_is_refused_where_it_cannot_run():
+  """Two-phase scenes, and lists without ghost rows, are refused with what to change."""
+  with pytest.raises(config.ConfigError, match="single-phase"):
+    config.validate({"scene": {"dp": 0.05, "tank": [0.4, 0.4], "air": True,
+                               "water": [{"origin": [0, 0], "size": [0.2, 0.2]}]},
+                     "walls": {"model": "mdbc"}, "time": {"t_end": 0.1}})
+  with pytest.raises(config.ConfigError, match="sorted_cells dense"):
+    config.validate({"scene": {"dp": 0.05, "tank": [0.4, 0.4],
+                               "water": [{"origin": [0, 0], "size": [0.2, 0.2]}]},
+                     "walls": {"model": "mdbc"},
+                     "numerics": {"neighbour_format": "ordered_sparse"},
+                     "time": {"t_end": 0.1}})
+  with pytest.raises(ValueError, match="single-phase"):
+    params.make_physics(dim=2, dp=0.05, gravity=(0, -9.81), water_depth=0.2,
+                        two_phase=True, wall_model="mdbc", tank=(0.4, 0.4))
+  sc, search = _mdbc_tank(dp=0.04)
+  plain = neighbours.make_search(sc.state.kind, sc.lo, sc.hi, sc.physics.h, search.skin,
+                                 fmt="dense")
+  with pytest.raises(ValueError, match="ghost node"):
+    rhs.rhs(sc.state, plain.allocate(sc.state.position).idx, sc.physics, "dense",
+            plain.fluid_rows)

@@ -79,8 +79,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "model": Key("str", "adami", choices=choices.WALL_MODELS,
                  doc="how fluid meets the wall particles: the generalised wall of Adami "
                      "et al. 2012 per neighbour (mirror) or as a Shepard sum per wall "
-                     "particle and phase (adami), or dynamic boundaries (DualSPHysics "
-                     "DBC); see docs/model.md"),
+                     "particle and phase (adami), dynamic boundaries (DualSPHysics "
+                     "DBC), or modified dynamic boundaries (mdbc, English et al. 2021, "
+                     "DualSPHysics Boundary=2; single-phase); see docs/model.md"),
     "slip": Key("str", "free_slip", choices=choices.WALL_SLIPS,
                 doc="no_slip: the artificial viscosity acts between fluid and wall; "
                     "free_slip: it does not"),
@@ -296,7 +297,26 @@ def validate(raw: dict) -> dict:
   _check_geometry(cfg)
   resolve_defaults(cfg)
   _check_air_top(cfg)
+  _check_mdbc(cfg)
   return cfg
+
+
+def _check_mdbc(cfg: dict) -> None:
+  """walls.model = "mdbc" is single-phase and needs the sorted_cells dense list, which
+  holds its ghost nodes' rows (walls.py)."""
+  if cfg["walls"]["model"] != "mdbc":
+    return
+  if cfg["scene"]["air"]:
+    raise ConfigError("walls.model", "mdbc is single-phase (a dam break's two-phase front "
+                      "is drawn into its walls, docs/model.md): set walls.model = "
+                      "\"adami\" for a scene with air, or scene.air = false")
+  nu = cfg["numerics"]
+  if nu["neighbour_format"] != "dense" or nu["neighbour_method"] not in ("auto",
+                                                                         "sorted_cells"):
+    raise ConfigError("walls.model", "mdbc's ghost nodes need the sorted_cells dense "
+                      "list: set numerics.neighbour_format = \"dense\" and "
+                      "numerics.neighbour_method = \"auto\" (they are "
+                      f"{nu['neighbour_format']!r} and {nu['neighbour_method']!r})")
 
 
 AIR_TOP_MAX_RATIO = 1.0   # c_air / c_water at most, for an air with a free surface

@@ -49,6 +49,15 @@ from jax import lax
 
 WORD = 32   # candidates per packed word (uint32)
 LANES = 8   # sorted particles of one cell tested together (a block)
+FLUID_CODE, WALL_CODE, GHOST_CODE = 0, 1, 2   # what a point is to the search
+
+
+def listed_codes(mine, theirs):
+  """Whether a row of code ``mine`` lists a candidate of code ``theirs`` (any array
+  type; codes as ints or floats): a fluid row lists fluid and walls, a wall row and a
+  ghost row (mDBC's ghost nodes: points that only query) list fluid; no row lists a
+  ghost. With codes 0 and 1 only: every pair but wall-wall."""
+  return (theirs < 0.5) | ((theirs < 1.5) & (mine < 0.5))
 
 
 def moved_beyond_half_skin(position, reference, skin: float):
@@ -62,7 +71,8 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
          row_multiple: int = 1):
   """(allocate_fn, update_fn) of a dense list over positions in [0, box] (the search's
   padded box, a cell of room on every side); boundary [N] bool (boundary-boundary pairs
-  are left out); cutoff: 2h; pairs are kept within cutoff + skin. ``partition`` is
+  are left out), or [N] int codes (``FLUID_CODE``, ``WALL_CODE``, ``GHOST_CODE``:
+  points that only query, as mDBC's ghost nodes, walls.py; ``listed``); cutoff: 2h; pairs are kept within cutoff + skin. ``partition`` is
   jax-md's module (for its NeighborList and error codes). row_multiple: rows are
   allocated a multiple of this many slots wide (the pair loop's group,
   reductions.ROW_LANES, where it reads rows in groups: the slots up to the next multiple
@@ -81,8 +91,8 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
   rows = np.array(list(itertools.product((-1, 0, 1), repeat=dim - 1)), np.int64)
   row_shift = (rows @ stride[1:] if dim > 1 else np.zeros(1, np.int64)) - 1
   n_strips = len(row_shift)
-  boundary = jnp.asarray(boundary, bool)
-  n = int(boundary.shape[0])
+  code = np.asarray(boundary).astype(np.int32)      # bool flags: 0 fluid, 1 wall
+  n = int(code.shape[0])
   reach2 = reach * reach
   PEC = partition.PartitionErrorCode
 
@@ -109,9 +119,9 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
 
   def candidates(c, S, x, lo, hi, own, wall, x_all, wall_all, order):
     """The candidates c (ids: strip c // S, its (c % S)-th particle) of the rows whose
-    positions x, strips lo, hi, own sorted positions and wall flags are given (x_all,
+    positions x, strips lo, hi, own sorted positions and codes are given (x_all,
     wall_all: every particle's, order: the sort), on the host: their sorted positions
-    and whether each is a neighbour (within 2h + skin, not itself, not wall-wall), the
+    and whether each is a neighbour (within 2h + skin, not itself, ``listed``), the
     test ``rows_of`` makes compiled."""
     strip, off = np.minimum(c // S, n_strips - 1), c % S
     pos = lo[:, strip] + off
@@ -119,7 +129,8 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
     pos = np.where(ok, pos, 0)
     xs = x_all[order]
     r2 = sum((x[:, i, None] - xs[pos, i]) ** 2 for i in range(dim))
-    near = ok & (r2 < reach2) & (pos != own[:, None]) & ~(wall[:, None] & wall_all[order][pos])
+    near = (ok & (r2 < reach2) & (pos != own[:, None])
+            & listed_codes(wall[:, None], wall_all[order][pos]))
     return pos, near
 
   # --- the compiled rebuild: blocks of LANES sorted particles of one cell share their
@@ -173,13 +184,13 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
     s_j = jnp.asarray(strip_j, jnp.int32)[None, :]
     cand = by_strip(lo, s_j) + jnp.asarray(j - strip_j * S, jnp.int32)
     cand = jnp.where(jnp.asarray(j < n_strips * S) & (cand < by_strip(hi, s_j)), cand, n)
-    # the sorted particles' positions and wall flags; row n and beyond: far away
-    table = jnp.concatenate([x, boundary.astype(x.dtype)[:, None]], axis=1)[order]
+    # the sorted particles' positions and codes; row n and beyond: far away
+    table = jnp.concatenate([x, jnp.asarray(code, x.dtype)[:, None]], axis=1)[order]
     table = jnp.concatenate([table, jnp.asarray([[-1e6] * dim + [0.0]], x.dtype)], axis=0)
     mine = table[lane].reshape(n_blocks, 1, 1, LANES, dim + 1)
     theirs = table[cand].reshape(n_blocks, W, WORD, 1, dim + 1)
     r2 = sum((mine[..., i] - theirs[..., i]) ** 2 for i in range(dim))
-    near = ((r2 < reach2) & (mine[..., dim] * theirs[..., dim] < 0.5)     # not wall-wall
+    near = ((r2 < reach2) & listed_codes(mine[..., dim], theirs[..., dim])
             & (lane.reshape(n_blocks, 1, 1, LANES) != cand.reshape(n_blocks, W, WORD, 1)))
     bit = jnp.left_shift(jnp.uint32(1), jnp.arange(WORD, dtype=jnp.uint32))[:, None]
     words = jnp.sum(jnp.where(near, bit, jnp.uint32(0)), axis=2, dtype=jnp.uint32)
@@ -229,7 +240,7 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
     return partition.NeighborList(idx, x, err, S, K, partition.NeighborListFormat.Dense,
                                   float(np.min(cell)), None, update_fn)
 
-  wall_host = np.asarray(boundary)
+  wall_host = code
 
   def host_rows(x):
     """What the jitted rows compute, in NumPy on the host (the allocation: it runs once

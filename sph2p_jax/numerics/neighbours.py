@@ -45,7 +45,12 @@ class NeighbourSearch:
   fluid_rows: for a dense list whose particles are the fluid first and then the walls
   (as scenes build them), the number of fluid particles: the rows the right-hand side
   needs (``fluid_rows_of``); else None. row_multiple (sorted_cells): dense rows are
-  allocated a multiple of this many slots wide (cells.make).
+  allocated a multiple of this many slots wide (cells.make). ghosts [G, d] (world
+  coordinates; sorted_cells only): fixed points that only query, mDBC's ghost nodes
+  (walls.ghost_nodes), one per wall particle in the walls' order: the list is built
+  over the particles and then the ghosts, so its rows N .. N + G - 1 list the fluid
+  around each ghost (no other row lists a ghost); every method here takes and gives
+  the particles' positions [N, d] alone.
   """
   allocate_fn: Callable[..., Any]
   update_fn: Callable[..., Any]
@@ -58,15 +63,25 @@ class NeighbourSearch:
   capacity_multiplier: float
   fluid_rows: int | None = None
   row_multiple: int = 1
+  ghosts: np.ndarray | None = None
 
   @property
   def each_pair_once(self) -> bool:
     return self.format == "ordered_sparse"
 
+  def _points(self, position):
+    """The positions the list is built over: the particles', then the ghosts' (leading
+    batch axes of ``position`` broadcast over the ghosts)."""
+    if self.ghosts is None:
+      return position
+    g = jnp.asarray(self.ghosts, position.dtype)
+    g = jnp.broadcast_to(g, position.shape[:-2] + g.shape)
+    return jnp.concatenate([position, g], axis=-2)
+
   def allocate(self, position, extra_capacity: int = 0, strip_growth: float = 1.0):
     """A new list for ``position`` (not jittable); strip_growth (sorted_cells only):
     strips that many times longer than a plain allocation's."""
-    position = jnp.asarray(position)
+    position = self._points(jnp.asarray(position))
     extra = {"strip_growth": strip_growth} if self.method == "sorted_cells" else {}
     return self.allocate_fn(position - jnp.asarray(self.origin, position.dtype),
                             extra_capacity=extra_capacity, **extra)
@@ -103,6 +118,7 @@ class NeighbourSearch:
 
   def update(self, position, nbrs):
     """The list for ``position``, rebuilt only if needed (jittable)."""
+    position = self._points(position)
     return self.update_fn(position - jnp.asarray(self.origin, position.dtype), nbrs)
 
   # --- the list's lifecycle beyond allocate / update: a rebuild decision that a batch
@@ -113,8 +129,8 @@ class NeighbourSearch:
     since ``nbrs`` was built? ``position`` and ``nbrs`` may carry leading batch axes
     (the answer is then for the whole batch: any member)."""
     return cells.moved_beyond_half_skin(
-        position - jnp.asarray(self.origin, position.dtype), nbrs.reference_position,
-        self.skin)
+        self._points(position) - jnp.asarray(self.origin, position.dtype),
+        nbrs.reference_position, self.skin)
 
   def rebuild(self, position, nbrs):
     """The list for ``position``, rebuilt whatever the particles moved (jittable).
@@ -122,7 +138,7 @@ class NeighbourSearch:
     jax-md's update rebuilds only when its own test says so; a reference position
     farther than the skin from every particle makes that test true.
     """
-    far = dataclasses.replace(nbrs, reference_position=position
+    far = dataclasses.replace(nbrs, reference_position=self._points(position)
                               - jnp.asarray(self.origin, position.dtype)
                               + (4.0 * self.skin + 1.0))
     return self.update(position, far)
@@ -142,8 +158,8 @@ class NeighbourSearch:
                        f"{saved['method']}, the search uses {self.method}: set "
                        f"numerics.neighbour_method = \"{saved['method']}\" to go on "
                        "with it")
-    ref = jnp.asarray(saved["reference_position"])
-    template = self.allocate(ref + jnp.asarray(self.origin, ref.dtype))
+    ref = jnp.asarray(saved["reference_position"])       # the list's points, shifted
+    template = self.allocate_fn(ref, extra_capacity=0)
     if (template.cell_list_capacity is None) != (saved["cell_list_capacity"] is None):
       raise ValueError("the saved neighbour list and the search differ in their use of "
                        "a cell list")
@@ -221,14 +237,15 @@ def _jax_md():
 
 def make_search(kind, lo, hi, h: float, skin: float, *, fmt: str = "ordered_sparse",
                 capacity_multiplier: float = 1.25, method: str = "auto",
-                row_multiple: int = 1) -> NeighbourSearch:
+                row_multiple: int = 1, ghosts=None) -> NeighbourSearch:
   """A neighbour search for particles that stay inside [lo, hi] (world coordinates).
 
   kind [N]: particle kinds (boundary-boundary pairs are masked); h: smoothing length;
   skin: extra radius [m] (jax-md's dr_threshold); method: one of METHODS ("auto":
   all pairs below ALL_PAIRS_BELOW particles, else sorted_cells for a dense list and
   jax-md's cell_list for the sparse ones); row_multiple (sorted_cells): rows a multiple
-  of this many slots wide (cells.make).
+  of this many slots wide (cells.make); ghosts [G, d] (world coordinates, dense
+  sorted_cells lists only): query points after the particles (``NeighbourSearch``).
   """
   partition, space = _jax_md()
 
@@ -252,8 +269,16 @@ def make_search(kind, lo, hi, h: float, skin: float, *, fmt: str = "ordered_spar
                      "numerics.neighbour_method = \"cell_list\"")
   if method != "all_pairs" and not np.all(cell < box / 3.0):
     raise AssertionError("padded box still too small for a cell list")  # cannot happen
+  code = (kind == BOUNDARY).astype(np.int32) * cells.WALL_CODE
+  if ghosts is not None:
+    ghosts = np.asarray(ghosts, float).reshape(-1, lo.size)
+    if method != "sorted_cells":
+      raise ValueError(f"ghost nodes (walls.model = \"mdbc\") need the sorted_cells "
+                       f"neighbour method, not {method!r}: set numerics.neighbour_format "
+                       "= \"dense\" and numerics.neighbour_method = \"auto\"")
+    code = np.concatenate([code, np.full(len(ghosts), cells.GHOST_CODE, np.int32)])
   if method == "sorted_cells":
-    allocate_fn, update_fn = cells.make(box, cutoff, skin, kind == BOUNDARY,
+    allocate_fn, update_fn = cells.make(box, cutoff, skin, code,
                                         capacity_multiplier, partition, row_multiple)
   else:
     allocate_fn, update_fn = _jax_md_lists(partition, space, kind, box, cutoff, skin,
@@ -261,7 +286,7 @@ def make_search(kind, lo, hi, h: float, skin: float, *, fmt: str = "ordered_spar
   return NeighbourSearch(allocate_fn, update_fn, origin, box, cutoff, skin, method,
                          fmt, capacity_multiplier,
                          fluid_rows_of(kind) if fmt == "dense" else None,
-                         row_multiple if method == "sorted_cells" else 1)
+                         row_multiple if method == "sorted_cells" else 1, ghosts)
 
 
 def _jax_md_lists(partition, space, kind, box, cutoff, skin, capacity_multiplier, fmt,

@@ -10,10 +10,12 @@ CPU takes a row's slots in groups of 8: reductions.ROW_LANES).
 
 Walls are fixed particles; what a fluid-wall pair computes is the wall model's
 (walls.py: "mirror" and "adami", the generalised wall of Adami et al. 2012 per neighbour
-or per wall particle, or "dbc", dynamic boundary particles whose density evolves by eq. 3
-and whose pressure is the water EOS). Walls receive no acceleration. The adami wall
-pressure and the "antuono" density gradient (continuity.py) are sums over the pairs,
-taken in a pass before the rates.
+or per wall particle, "mdbc", boundary particles whose density is extrapolated from a
+ghost node in the fluid, or "dbc", dynamic boundary particles whose density evolves by
+eq. 3 and whose pressure is the water EOS). Walls receive no acceleration. The adami
+wall pressure, the mdbc wall density (over the ghost nodes' rows, which the list holds
+after the particles' under mdbc) and the "antuono" density gradient (continuity.py) are
+sums over the pairs, taken in a pass before the rates.
 
 This module is the pair loop, not the equations: per pair it forms the geometry (r,
 kernel gradient, what each side is as the fluid sees it, walls.seen_by_fluid) and asks
@@ -112,6 +114,15 @@ def pair_sums(state, fields, pairs, physics: Physics, layout: str,
   per = _per_particle(state, fields)
   if physics.wall_model == "adami":      # the wall pressure from the fluid (walls.py)
     per.update(walls.adami_pressure(per, pairs, physics, layout, n, rows=wall))
+  if physics.wall_model == "mdbc":       # the wall density from the ghost nodes (walls.py)
+    if wall is None or pairs.shape[0] != 2 * n - fluid_rows:
+      raise ValueError(
+          "walls.model = \"mdbc\" needs a dense list of the fluid, then the walls, with "
+          f"a row for each wall's ghost node ({n} particles of which "
+          f"{fluid_rows} fluid: {2 * n - (fluid_rows or 0)} rows; this list has "
+          f"{pairs.shape[0]}, format {layout!r}): make the search with "
+          "api.make_search(scene)")
+    per.update(walls.mdbc_density(per, pairs, physics, n, fluid_rows))
   if physics.diffusion == "antuono":     # the renormalised density gradient
     per["grad_rho"] = continuity.density_gradient(per, pairs, layout, n, physics,
                                                   rows=fluid)

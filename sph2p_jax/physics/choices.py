@@ -3,7 +3,7 @@ them and the modules that implement each choice check their arguments against th
 tuples. Free of jax (config imports it before jax is loaded). The first entry of each
 is its default in configs.
 """
-WALL_MODELS = ("mirror", "dbc", "adami")         # walls.py
+WALL_MODELS = ("mirror", "dbc", "adami", "mdbc")   # walls.py
 WALL_SLIPS = ("free_slip", "no_slip")            # walls.py
 WALL_CONFINE = ("none", "air", "all")            # walls.py: which fluid the tank bounds
 PRESSURE_FORMS = ("interface", "printed", "impedance")   # momentum.py, eq. 5

@@ -36,7 +36,10 @@ class Physics:
     verlet_steps (an Euler step every so many steps, eq. 13); diffusion ("molteni": the
     paper's eq. 4; "fourtakas": eq. 4 without its hydrostatic part, DualSPHysics' default;
     "antuono": without its linear part, continuity.py);
-    wall_model ("mirror", "adami" or "dbc") and wall_slip ("no_slip" or "free_slip"), see walls.py;
+    wall_model ("mirror", "adami", "mdbc" or "dbc") and wall_slip ("no_slip" or
+    "free_slip"), see walls.py; wall_faces (mdbc: the tank's inner sizes as built [d] m,
+    +inf above an open top: the faces the ghost nodes mirror across, walls.ghost_nodes);
+    dp (the particle spacing, m: the scale of mdbc's condition number);
     shifting ("none", "air" or "all": which fluid particles shift, shifting.py);
     viscosity_form ("monaghan": approaching pairs only; "all_pairs": every pair, the
     viscous term of delta-SPH; momentum.py); scheme ("verlet": eq. 12-13; "symplectic":
@@ -75,6 +78,8 @@ class Physics:
   confine: str = dataclasses.field(metadata=dict(static=True), default="none")
   confine_lo: tuple = dataclasses.field(metadata=dict(static=True), default=())
   confine_hi: tuple = dataclasses.field(metadata=dict(static=True), default=())
+  wall_faces: tuple = dataclasses.field(metadata=dict(static=True), default=())
+  dp: float = dataclasses.field(metadata=dict(static=True), default=0.0)
 
   def replace(self, **changes) -> "Physics":
     return dataclasses.replace(self, **changes)
@@ -146,7 +151,7 @@ def make_physics(*, dim: int, dp: float, gravity, water_depth: float,
   choices.C_AIR_RULES, as config.validate resolves it for scenes; "equal_b" until
   2026-12-17).
 
-  confine other than "none" needs ``tank``, the inner tank as built [d] m
+  confine other than "none", and wall_model "mdbc", need ``tank``, the inner tank as built [d] m
   (scene.built_tank), and ``lid`` (an open top bounds nothing upwards)."""
   if pressure_form not in PRESSURE_FORMS:
     raise ValueError(f"pressure_form must be one of {PRESSURE_FORMS}, got {pressure_form!r}")
@@ -166,6 +171,9 @@ def make_physics(*, dim: int, dp: float, gravity, water_depth: float,
   if confine not in walls.CONFINE:
     raise ValueError(f"confine must be one of {walls.CONFINE}, got {confine!r}")
   bounds = walls.confine_bounds(tank, dp, lid, dim) if confine != "none" else ((), ())
+  if wall_model == "mdbc" and two_phase:
+    raise ValueError(walls.MDBC_SINGLE_PHASE)
+  faces = walls.wall_faces(tank, lid, dim) if wall_model == "mdbc" else ()
   if dim not in shifting_mod.FREE_SURFACE_DIV_R:
     raise ValueError(f"dim must be 2 or 3, got {dim}")
   if dp <= 0 or h_factor <= 0:
@@ -206,8 +214,8 @@ def make_physics(*, dim: int, dp: float, gravity, water_depth: float,
       visc_alpha_air=f(visc_alpha if visc_alpha_air is None else visc_alpha_air),
       visc_beta=f(visc_beta),
       cfl=f(cfl), shifting_coef=f(shifting_coef), dim=dim,
-      h=float(h_factor * dp), two_phase=bool(two_phase),
+      h=float(h_factor * dp), dp=float(dp), two_phase=bool(two_phase),
       pressure_form=pressure_form, verlet_steps=int(verlet_steps), diffusion=diffusion,
       wall_model=wall_model, wall_slip=wall_slip, shifting=shifting,
       viscosity_form=viscosity_form, scheme=scheme, confine=confine,
-      confine_lo=bounds[0], confine_hi=bounds[1])
+      confine_lo=bounds[0], confine_hi=bounds[1], wall_faces=faces)

@@ -29,6 +29,30 @@ adami   the generalised wall of Adami, Hu & Adams (2012) as they wrote it (and a
         under mirror (a's density, sound speed, EOS, zero velocity, volume V_w). The
         wall pressure is then a smooth field along the wall, shared by the fluid
         particles beside it, where mirror lets each particle see its own.
+mdbc    modified dynamic boundary particles (English et al. 2021; DualSPHysics'
+        Boundary = 2 with SlipMode "DBC vel = 0"), single-phase: each wall particle w has
+        a ghost node g_w, its mirror image across the tank's inner faces
+        (``ghost_nodes``; at a corner across both faces), and takes the density of the
+        fluid around g_w extrapolated to w to first order:
+            [rho_g, grad rho_g] = A^-1 [sum_f m_f W_gf, sum_f m_f grad_g W_gf],
+            A = sum_f V_f [[W_gf, (x_f - x_g) W_gf], [grad_g W_gf, (x_f - x_g) grad_g W_gf]]
+            rho_w = max(rho_g + (x_w - x_g) . grad rho_g, rho0)
+        ``mdbc_density``. Where A is not fit to invert (DualSPHysics v5.4's tests: the
+        ghost's kernel sum sum_f V_f W_gf under 0.1, det A under 1e-3, or the condition
+        number dp^2 |A|_inf |A^-1|_inf over 50) rho_w is Shepard's density at g_w,
+        sum_f m_f W / sum_f V_f W; rho0 where no fluid is within 2 h of g_w. The floor
+        at rho0 is the one DualSPHysics puts on every boundary density it updates (and
+        this code's dbc walls: a wall pushes, never pulls); measured without it, the
+        front of a small dam break went 0.52 dp past the impact wall's surface at dp
+        0.02 against 0.09 dp with it (tests/test_walls.py). A fluid particle meets w as
+        a dynamic boundary particle at rest: density rho_w, pressure the water EOS of it,
+        mass rho0 V_w, the fluid's sound speed; continuity takes u_w = 0 and eq. 4's
+        diffusion is off for the pair. The ghost nodes need neighbours of their own: the
+        list holds a row for each (NeighbourSearch.ghosts, ``api.make_search``).
+        Two-phase scenes are refused: with either phase's own density at the ghost, or
+        with the pressure of both, a dam break's water front was drawn into the floor
+        (to 0.98 dp below its surface; the front's water in tension meets a wall that
+        does not follow it) or the air went past the first wall layer (docs/model.md).
 
 ``walls.slip`` chooses whether the artificial viscosity acts between fluid and wall
 (``slip``). Every model keeps the wall's normal velocity zero through eq. 3.
@@ -48,9 +72,12 @@ only with a lid): the walls of every scene.
 """
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 from sph2p_jax.physics import choices, kernel
+from sph2p_jax.physics.eos import density_from_pressure, tait_pressure
 from sph2p_jax.physics.state import fluid_of
 from sph2p_jax.numerics import neighbours
 
@@ -104,6 +131,91 @@ def slip(viscous_term, fluid_pair, physics):
 
 
 SHEPARD_MIN = 1e-6      # of the kernel's peak value: below it a Shepard sum is empty
+# mdbc's choice between the first-order density and Shepard's, DualSPHysics' (v5.4,
+# JSphCpu_mdbc.cpp): first order where the ghost's kernel sum is at least 0.1, det A at
+# least 1e-3 and the condition number dp^2 |A|_inf |A^-1|_inf at most 50; Shepard's
+# otherwise, not below rho0 where the kernel sum is under 0.1
+MDBC_SINGLE_PHASE = ("walls.model = \"mdbc\" is single-phase (a dam break's two-phase "
+                     "front is drawn into its walls, docs/model.md): set walls.model = "
+                     "\"adami\" for a scene with air")
+MDBC_KERNEL_SUM_MIN = 0.1
+MDBC_DET_MIN = 1e-3
+MDBC_COND_MAX = 50.0
+
+
+def wall_faces(tank, lid: bool, dim: int) -> tuple:
+  """The tank's inner sizes as built [d] m (+inf above an open top): mdbc's ghost nodes
+  mirror across the faces x = 0 and x = wall_faces on each axis."""
+  if tank is None or len(tank) != dim:
+    raise ValueError(f"walls.model = \"mdbc\" needs the tank's {dim} inner sizes, got "
+                     f"{tank!r}")
+  faces = tuple(float(t) for t in tank)
+  return faces if lid else faces[:-1] + (float("inf"),)
+
+
+def ghost_nodes(position, faces):
+  """mdbc's ghost node of each wall particle [W, d]: its mirror image across each inner
+  face of the tank it lies beyond (position [W, d] m; NumPy or jax arrays; faces:
+  ``wall_faces``). A wall particle off a corner is mirrored across both faces (a point
+  reflection through the corner, as DualSPHysics' normals point at a corner)."""
+  xp = np if isinstance(position, np.ndarray) else jnp
+  hi = xp.asarray(faces, position.dtype)
+  return xp.where(position < 0.0, -position,
+                  xp.where(position > hi, 2.0 * hi - position, position))
+
+
+def mdbc_density(per: dict, pairs, physics, n: int, walls_from: int) -> dict:
+  """Each wall particle's mdbc density and pressure ([N], used on wall rows):
+  {"rho_wall", "p_wall", "has_wall"} (module doc; single-phase). "has_wall" is True on
+  the wall rows: the mdbc wall is defined wherever there is a wall.
+
+  per: rhs._per_particle's fields; pairs: the dense list [N + W, K] whose rows N .. are
+  the ghost nodes' (NeighbourSearch.ghosts), one per wall particle walls_from .. N - 1.
+  """
+  walls = slice(walls_from, n)
+  x_w = jnp.stack([c[walls] for c in per["x"]], axis=1)
+  x_g = ghost_nodes(x_w, physics.wall_faces)
+  b = pairs[n:]
+  valid = b < n
+  bi = jnp.where(valid, b, 0)
+  r = [c[bi] - x_g[:, i, None] for i, c in enumerate(per["x"])]     # x_f - x_g
+  r2 = sum(ri * ri for ri in r)
+  near = (valid & ~per["bd"][bi] & (r2 < (kernel.SUPPORT * physics.h) ** 2)).astype(r2.dtype)
+  w = kernel.value(kernel.safe_sqrt(r2), physics.h, physics.dim)
+  grad = [-kernel.gradient_factor(r2, physics.h, physics.dim) * ri for ri in r]   # grad_g W
+  vol = per["vol"][bi] * near
+  d = physics.dim
+  eye = jnp.eye(d + 1, dtype=x_w.dtype)
+  dx = x_w - x_g                                                    # x_w - x_g [W, d]
+  inf_norm = lambda M: jnp.max(jnp.sum(jnp.abs(M), axis=-1), axis=-1)
+  rows = [w] + grad                                     # W and grad_g W, per neighbour
+  A = jnp.stack([jnp.stack([jnp.sum(vol * f * c, axis=1) for c in [1.0] + r], axis=-1)
+                 for f in rows], axis=-2)                # [W, d + 1, d + 1]
+  kernel_sum = A[:, 0, 0]                               # sum_f V_f W_gf
+  full = kernel_sum >= MDBC_KERNEL_SUM_MIN
+  det = jax.lax.stop_gradient(jnp.linalg.det(A))
+  A_safe = jnp.where((full & (jnp.abs(det) >= MDBC_DET_MIN))[:, None, None], A, eye)
+  A_inv = jnp.linalg.inv(A_safe)
+  cond = jax.lax.stop_gradient(physics.dp ** 2 * inf_norm(A_safe) * inf_norm(A_inv))
+  first = full & (jnp.abs(det) >= MDBC_DET_MIN) & (cond <= MDBC_COND_MAX)
+
+  def at_wall(q, floor):
+    """The field q [N] of the fluid carried to each wall particle [W], not below floor:
+    to first order through the ghost node where A allows it, else Shepard's sum at the
+    ghost (floor where no fluid is within 2 h of it)."""
+    vq = vol * q[bi]
+    u = jnp.einsum("wij,wj->wi", A_inv,
+                   jnp.stack([jnp.sum(vq * f, axis=1) for f in rows], axis=-1))
+    shepard = jnp.sum(vq * w, axis=1) / jnp.where(kernel_sum > 0, kernel_sum, 1.0)
+    out = jnp.where(first, u[:, 0] + jnp.sum(dx * u[:, 1:], axis=1),
+                    jnp.where(kernel_sum > 0, shepard, floor))
+    return jnp.maximum(out, floor)
+
+  into = lambda v: neighbours.rows_into(v, walls, n)
+  rho = at_wall(per["rho"], physics.rho0_water)
+  return {"rho_wall": into(rho), "has_wall": into(jnp.ones(n - walls_from, bool)),
+          "p_wall": into(tait_pressure(rho, physics.rho0_water, physics.B,
+                                       physics.gamma_water, physics.p_background))}
 
 
 def adami_pressure(per: dict, pairs, physics, layout: str, n: int,
@@ -189,17 +301,22 @@ def _wall_pressure(wall: dict, fluid: dict, g_dot_r):
 
 
 def _mirror(wall: dict, fluid: dict, where, g_dot_r) -> dict:
-  """``wall``'s fields replaced, where ``where``, by the mirror of ``fluid``.
+  """``wall``'s fields replaced, where ``where``, by the mirror of ``fluid`` (under mdbc,
+  where ``wall`` carries "rho_wall", with the wall's own density and mass rho0 V_w).
 
   g_dot_r = g . (x_fluid - x_wall)."""
   pick = lambda mirrored, own: jnp.where(where, mirrored, own)
   vol = wall["vol"]
+  if "rho_wall" in wall:             # mdbc: a boundary particle at its own density
+    rho, inv_rho, m = wall["rho_wall"], 1.0 / wall["rho_wall"], fluid["rho0"] * vol
+  else:                              # mirror, adami: the fluid's density
+    rho, inv_rho, m = fluid["rho"], fluid["inv_rho"], fluid["rho"] * vol
   return {
       **wall,
       "v": tuple(pick(0.0, vw) for vw in wall["v"]),
-      "rho": pick(fluid["rho"], wall["rho"]),
-      "inv_rho": pick(fluid["inv_rho"], wall["inv_rho"]),
-      "m": pick(fluid["rho"] * vol, wall["m"]),
+      "rho": pick(rho, wall["rho"]),
+      "inv_rho": pick(inv_rho, wall["inv_rho"]),
+      "m": pick(m, wall["m"]),
       "p": pick(_wall_pressure(wall, fluid, g_dot_r), wall["p"]),
       "c0": pick(fluid["c0"], wall["c0"]),
       "rho0": pick(fluid["rho0"], wall["rho0"]),
