@@ -386,3 +386,33 @@ def test_mdbc_is_refused_where_it_cannot_run():
   with pytest.raises(ValueError, match="ghost node"):
     rhs.rhs(sc.state, plain.allocate(sc.state.position).idx, sc.physics, "dense",
             plain.fluid_rows)
+
+
+def test_mdbc_wall_density_has_a_finite_gradient():
+  """The calibration differentiates rollouts: the mdbc wall densities of a tank whose
+  ghosts span full, truncated and empty supports (the free surface, the lid's ghosts in
+  the empty top) have finite gradients with respect to every fluid position."""
+  sc, search = _mdbc_tank(dp=0.04)
+  st = sc.state
+  idx = search.allocate(st.position).idx
+  nf, n = search.fluid_rows, st.n
+
+  def total(x):
+    s = st.replace(position=x)
+    per = rhs._per_particle(s, eos.particle_fields(s, sc.physics))
+    return jnp.sum(walls.mdbc_density(per, idx, sc.physics, n, nf)["rho_wall"])
+
+  g = jax.grad(total)(st.position)
+  assert bool(jnp.all(jnp.isfinite(g)))
+  assert float(jnp.max(jnp.abs(g[:nf]))) > 0.0          # the fluid moves the walls' density
+
+
+def test_mdbc_small_matrix_inverse_and_determinant_are_numpys():
+  """The 3 x 3 determinant and inverse that mdbc uses in 2-D (elementwise, walls._det and
+  walls._inverse) agree with NumPy's on well-conditioned matrices, in float32."""
+  rng = np.random.default_rng(1)
+  A = np.eye(3) * 2.0 + 0.3 * rng.normal(size=(64, 3, 3))
+  det = np.asarray(walls._det(jnp.asarray(A, jnp.float32)))
+  inv = np.asarray(walls._inverse(jnp.asarray(A, jnp.float32)))
+  np.testing.assert_allclose(det, np.linalg.det(A), rtol=1e-5)
+  np.testing.assert_allclose(inv, np.linalg.inv(A), rtol=1e-4, atol=1e-5)

@@ -164,6 +164,30 @@ def ghost_nodes(position, faces):
                   xp.where(position > hi, 2.0 * hi - position, position))
 
 
+def _det(A):
+  """det of [W, k, k] matrices: the 3 x 3 ones (2-D) by the rule of Sarrus, elementwise
+  (XLA's batched LU on the CPU cost 1.9 ms a step for 1,000 of them), others by LU."""
+  if A.shape[-1] != 3:
+    return jnp.linalg.det(A)
+  a = lambda i, j: A[:, i, j]
+  return (a(0, 0) * (a(1, 1) * a(2, 2) - a(1, 2) * a(2, 1))
+          - a(0, 1) * (a(1, 0) * a(2, 2) - a(1, 2) * a(2, 0))
+          + a(0, 2) * (a(1, 0) * a(2, 1) - a(1, 1) * a(2, 0)))
+
+
+def _inverse(A):
+  """The inverse of [W, k, k] invertible matrices: 3 x 3 by the adjugate, elementwise;
+  others by jnp.linalg.inv."""
+  if A.shape[-1] != 3:
+    return jnp.linalg.inv(A)
+  a = lambda i, j: A[:, i, j]
+  cof = lambda i, j: (a((i + 1) % 3, (j + 1) % 3) * a((i + 2) % 3, (j + 2) % 3)
+                      - a((i + 1) % 3, (j + 2) % 3) * a((i + 2) % 3, (j + 1) % 3))
+  adj = jnp.stack([jnp.stack([cof(j, i) for j in range(3)], axis=-1) for i in range(3)],
+                  axis=-2)                                # adj[i, j] = cofactor(j, i)
+  return adj / _det(A)[:, None, None]
+
+
 def mdbc_density(per: dict, pairs, physics, n: int, walls_from: int) -> dict:
   """Each wall particle's mdbc density and pressure ([N], used on wall rows):
   {"rho_wall", "p_wall", "has_wall"} (module doc; single-phase). "has_wall" is True on
@@ -193,9 +217,9 @@ def mdbc_density(per: dict, pairs, physics, n: int, walls_from: int) -> dict:
                  for f in rows], axis=-2)                # [W, d + 1, d + 1]
   kernel_sum = A[:, 0, 0]                               # sum_f V_f W_gf
   full = kernel_sum >= MDBC_KERNEL_SUM_MIN
-  det = jax.lax.stop_gradient(jnp.linalg.det(A))
+  det = jax.lax.stop_gradient(_det(A))
   A_safe = jnp.where((full & (jnp.abs(det) >= MDBC_DET_MIN))[:, None, None], A, eye)
-  A_inv = jnp.linalg.inv(A_safe)
+  A_inv = _inverse(A_safe)
   cond = jax.lax.stop_gradient(physics.dp ** 2 * inf_norm(A_safe) * inf_norm(A_inv))
   first = full & (jnp.abs(det) >= MDBC_DET_MIN) & (cond <= MDBC_COND_MAX)
 
