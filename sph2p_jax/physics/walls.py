@@ -80,6 +80,7 @@ from sph2p_jax.physics import choices, kernel
 from sph2p_jax.physics.eos import density_from_pressure, tait_pressure
 from sph2p_jax.physics.state import fluid_of
 from sph2p_jax.numerics import neighbours
+from sph2p_jax.numerics.reductions import row_sums_and_max
 
 MODELS = choices.WALL_MODELS
 SLIPS = choices.WALL_SLIPS
@@ -199,9 +200,9 @@ def mdbc_density(per: dict, pairs, physics, n: int, walls_from: int) -> dict:
   walls = slice(walls_from, n)
   x_w = jnp.stack([c[walls] for c in per["x"]], axis=1)
   x_g = ghost_nodes(x_w, physics.wall_faces)
-  b = pairs[n:]
-  valid = b < n
-  bi = jnp.where(valid, b, 0)
+  ghost_rows = pairs[n:]
+  valid = ghost_rows < n
+  bi = jnp.where(valid, ghost_rows, 0)
   r = [c[bi] - x_g[:, i, None] for i, c in enumerate(per["x"])]     # x_f - x_g
   r2 = sum(ri * ri for ri in r)
   near = (valid & ~per["bd"][bi] & (r2 < (kernel.SUPPORT * physics.h) ** 2)).astype(r2.dtype)
@@ -213,8 +214,13 @@ def mdbc_density(per: dict, pairs, physics, n: int, walls_from: int) -> dict:
   dx = x_w - x_g                                                    # x_w - x_g [W, d]
   inf_norm = lambda M: jnp.max(jnp.sum(jnp.abs(M), axis=-1), axis=-1)
   rows = [w] + grad                                     # W and grad_g W, per neighbour
-  A = jnp.stack([jnp.stack([jnp.sum(vol * f * c, axis=1) for c in [1.0] + r], axis=-1)
-                 for f in rows], axis=-2)                # [W, d + 1, d + 1]
+  mass = per["m"][bi] * near                            # m_f, where the fluid is
+  # A's entries, then the right-hand side's, in one fused pass over the ghosts' rows
+  terms = [vol * f * c for f in rows for c in [1.0] + r] + [mass * f for f in rows]
+  sums, _ = row_sums_and_max(tuple(terms), jnp.zeros_like(r2))
+  k = d + 1
+  A = jnp.stack(sums[:k * k], axis=-1).reshape(-1, k, k)  # [W, d + 1, d + 1]
+  m_sums = jnp.stack(sums[k * k:], axis=-1)              # [W, d + 1]
   kernel_sum = A[:, 0, 0]                               # sum_f V_f W_gf
   full = kernel_sum >= MDBC_KERNEL_SUM_MIN
   det = jax.lax.stop_gradient(_det(A))
@@ -222,21 +228,14 @@ def mdbc_density(per: dict, pairs, physics, n: int, walls_from: int) -> dict:
   A_inv = _inverse(A_safe)
   cond = jax.lax.stop_gradient(physics.dp ** 2 * inf_norm(A_safe) * inf_norm(A_inv))
   first = full & (jnp.abs(det) >= MDBC_DET_MIN) & (cond <= MDBC_COND_MAX)
-
-  def at_wall(q, floor):
-    """The field q [N] of the fluid carried to each wall particle [W], not below floor:
-    to first order through the ghost node where A allows it, else Shepard's sum at the
-    ghost (floor where no fluid is within 2 h of it)."""
-    vq = vol * q[bi]
-    u = jnp.einsum("wij,wj->wi", A_inv,
-                   jnp.stack([jnp.sum(vq * f, axis=1) for f in rows], axis=-1))
-    shepard = jnp.sum(vq * w, axis=1) / jnp.where(kernel_sum > 0, kernel_sum, 1.0)
-    out = jnp.where(first, u[:, 0] + jnp.sum(dx * u[:, 1:], axis=1),
-                    jnp.where(kernel_sum > 0, shepard, floor))
-    return jnp.maximum(out, floor)
-
+  u = jnp.einsum("wij,wj->wi", A_inv, m_sums)            # [rho_g, grad rho_g]
+  shepard = m_sums[:, 0] / jnp.where(kernel_sum > 0, kernel_sum, 1.0)
+  rho0 = physics.rho0_water
+  # to first order through the ghost where A allows it, else Shepard's density at the
+  # ghost (rho0 where no fluid is within 2 h of it); never below rho0
+  rho = jnp.maximum(jnp.where(first, u[:, 0] + jnp.sum(dx * u[:, 1:], axis=1),
+                              jnp.where(kernel_sum > 0, shepard, rho0)), rho0)
   into = lambda v: neighbours.rows_into(v, walls, n)
-  rho = at_wall(per["rho"], physics.rho0_water)
   return {"rho_wall": into(rho), "has_wall": into(jnp.ones(n - walls_from, bool)),
           "p_wall": into(tait_pressure(rho, physics.rho0_water, physics.B,
                                        physics.gamma_water, physics.p_background))}
