@@ -97,6 +97,11 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
   PEC = partition.PartitionErrorCode
 
   n_cells = int(np.prod(ncell))
+  # ghost points (they only query) sort after every particle, each by its cell, so the
+  # strips the rows read hold particles alone: a ghost's key is its cell + n_cells
+  ghost = code == GHOST_CODE
+  n_keys = n_cells * (2 if ghost.any() else 1)
+  ghost_offset = ghost.astype(np.int32) * np.int32(n_cells)
 
   def cell_key(xp, x):
     """[N] int32: each particle's cell index (row-major, x fastest; clipped to the usable
@@ -106,13 +111,17 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
                 xp.asarray(ncell - 2, xp.int32))
     return xp.sum(c * xp.asarray(stride, xp.int32), axis=1, dtype=xp.int32)
 
+  def sort_key(xp, x):
+    """[N] int32: the cell index, plus n_cells for a ghost point (``cell_key``)."""
+    return cell_key(xp, x) + xp.asarray(ghost_offset)
+
   def sorted_strips(x):
     """order [N] (sorted position -> particle), lo, hi [N, strips] (ranges in sorted
     order) and each particle's own sorted position [N], on the host (the allocation)."""
-    key = cell_key(np, x)
+    key = sort_key(np, x)
     order = np.argsort(key, kind="stable").astype(np.int32)
-    start = np.searchsorted(key[order], np.arange(n_cells + 1), side="left")
-    first = key[:, None] + row_shift[None, :]
+    start = np.searchsorted(key[order], np.arange(n_keys + 1), side="left")
+    first = (key % n_cells)[:, None] + row_shift[None, :]      # the particles' strips
     own = np.empty(n, np.int32)
     own[order] = np.arange(n, dtype=np.int32)
     return order, start[first].astype(np.int32), start[first + 3].astype(np.int32), own
@@ -139,8 +148,9 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
   n_usable = int(np.prod(ncell - 2))         # the cells a particle can be in (clipped)
   # a cell of m particles holds ceil(m / LANES) blocks: at most n / LANES + (LANES - 1)
   # / LANES per occupied cell, so this many blocks never overflow
-  n_blocks = int(math.ceil((n + (LANES - 1) * min(n_usable, n)) / LANES))
-  key_bits = n_cells.bit_length()            # bits of a cell index, 0 .. n_cells - 1
+  n_blocks = int(math.ceil((n + (LANES - 1) * min(n_usable * (n_keys // n_cells), n))
+                           / LANES))
+  key_bits = n_keys.bit_length()             # bits of a key, 0 .. n_keys - 1
   id_bits = max((n - 1).bit_length(), 1)      # bits of a particle id, 0 .. n - 1
 
   def by_strip(v, s):
@@ -162,20 +172,20 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
 
   def rows_of(x, S, K):
     """idx [N, K] (padding N), the most particles of a strip, the most pairs of a row."""
-    key = cell_key(jnp, x)
+    key = sort_key(jnp, x)
     order = sort_by_cell(key)
-    start = jnp.searchsorted(key[order], jnp.arange(n_cells + 1, dtype=jnp.int32),
+    start = jnp.searchsorted(key[order], jnp.arange(n_keys + 1, dtype=jnp.int32),
                              side="left").astype(jnp.int32)
     # the blocks: cell by cell, ceil(m / LANES) of them for a cell of m particles
     per_cell = (start[1:] - start[:-1] + (LANES - 1)) // LANES
     blocks_to = jnp.cumsum(per_cell, dtype=jnp.int32)
     b = jnp.arange(n_blocks, dtype=jnp.int32)
     bcell = jnp.minimum(jnp.searchsorted(blocks_to, b, side="right").astype(jnp.int32),
-                        n_cells - 1)
+                        n_keys - 1)
     first = start[bcell] + (b - blocks_to[bcell] + per_cell[bcell]) * LANES
     lane = first[:, None] + jnp.arange(LANES, dtype=jnp.int32)[None, :]   # sorted positions
     lane = jnp.where(lane < start[bcell + 1][:, None], lane, n)            # n: no particle
-    strip_cell = bcell[:, None] + jnp.asarray(row_shift, jnp.int32)[None, :]
+    strip_cell = (bcell % n_cells)[:, None] + jnp.asarray(row_shift, jnp.int32)[None, :]
     lo, hi = start[strip_cell], start[strip_cell + 3]                      # [blocks, strips]
     # the candidates: slot j of strip j // S, its (j % S)-th particle (n: none)
     W = math.ceil(n_strips * S / WORD)
