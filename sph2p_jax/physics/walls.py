@@ -79,8 +79,7 @@ import numpy as np
 from sph2p_jax.physics import choices, kernel
 from sph2p_jax.physics.eos import density_from_pressure, tait_pressure
 from sph2p_jax.physics.state import fluid_of
-from sph2p_jax.numerics import neighbours
-from sph2p_jax.numerics.reductions import row_sums_and_max
+from sph2p_jax.numerics import neighbours, reductions
 
 MODELS = choices.WALL_MODELS
 SLIPS = choices.WALL_SLIPS
@@ -217,7 +216,7 @@ def mdbc_density(per: dict, pairs, physics, n: int, walls_from: int) -> dict:
   mass = per["m"][bi] * near                            # m_f, where the fluid is
   # A's entries, then the right-hand side's, in one fused pass over the ghosts' rows
   terms = [vol * f * c for f in rows for c in [1.0] + r] + [mass * f for f in rows]
-  sums, _ = row_sums_and_max(tuple(terms), jnp.zeros_like(r2))
+  sums, _ = reductions.row_sums_and_max(tuple(terms), jnp.zeros_like(r2))
   k = d + 1
   A = jnp.stack(sums[:k * k], axis=-1).reshape(-1, k, k)  # [W, d + 1, d + 1]
   m_sums = jnp.stack(sums[k * k:], axis=-1)              # [W, d + 1]
