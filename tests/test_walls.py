@@ -353,7 +353,8 @@ def test_mdbc_density_is_first_order_the_fluid_density_carried_to_the_wall():
                   mass=jnp.asarray(np.where(np.asarray(st.kind) == FLUID, rho * 0.02**2,
                                             np.asarray(st.mass)), st.mass.dtype))
   per = rhs._per_particle(st, eos.particle_fields(st, sc.physics))
-  out = walls.mdbc_density(per, search.allocate(st.position).idx, sc.physics, n, nf)
+  out = jax.jit(lambda per, idx: walls.mdbc_density(per, idx, sc.physics, n, nf))(
+      per, search.allocate(st.position).idx)
   rho_w = np.asarray(out["rho_wall"])[nf:]
   xw = x[nf:]
   floor = (xw[:, 1] < 0) & (xw[:, 0] > 0.1) & (xw[:, 0] < 0.3)     # ghosts deep in water
@@ -389,22 +390,36 @@ def test_mdbc_is_refused_where_it_cannot_run():
 
 
 def test_mdbc_wall_density_has_a_finite_gradient():
-  """The calibration differentiates rollouts: the mdbc wall densities of a tank whose
-  ghosts span full, truncated and empty supports (the free surface, the lid's ghosts in
-  the empty top) have finite gradients with respect to every fluid position."""
-  sc, search = _mdbc_tank(dp=0.04)
-  st = sc.state
-  idx = search.allocate(st.position).idx
-  nf, n = search.fluid_rows, st.n
+  """The calibration differentiates rollouts: the mdbc density of wall particles whose
+  ghosts have a full support, one cut by the water's edge and none
+  (rho0) has finite gradients with respect to every position. Three wall particles under
+  a block of water, their ghost rows written out (all fluid listed)."""
+  dp = 0.02
+  fx, fy = np.meshgrid((np.arange(8) + 0.5) * dp, (np.arange(4) + 0.5) * dp)
+  fluid = np.stack([fx.ravel(), fy.ravel()], axis=1)            # 32 water particles
+  wall = np.array([[0.08, -0.01], [0.17, -0.03], [0.6, -0.01]])   # full, edge, none
+  x = np.concatenate([fluid, wall])
+  n, nf = len(x), len(fluid)
+  rho = np.where(np.arange(n) < nf, 1002.0 - 5.0 * x[:, 1], 1000.0)   # denser below
+  st = make_state(x, np.zeros_like(x), rho, rho * dp**2, np.full(n, WATER),
+                  np.array([FLUID] * nf + [BOUNDARY] * 3), jnp.float32)
+  ph = params.make_physics(dim=2, dp=dp, gravity=(0.0, -9.81), water_depth=0.08,
+                           two_phase=False, wall_model="mdbc", tank=(0.62, 0.3))
+  rows = np.full((n + 3, nf), n, np.int32)
+  rows[n:] = np.arange(nf)                                        # every ghost: all fluid
+  pairs = jnp.asarray(rows)
 
-  def total(x):
-    s = st.replace(position=x)
-    per = rhs._per_particle(s, eos.particle_fields(s, sc.physics))
-    return jnp.sum(walls.mdbc_density(per, idx, sc.physics, n, nf)["rho_wall"])
+  def rho_wall(pos):
+    s = st.replace(position=pos)
+    per = rhs._per_particle(s, eos.particle_fields(s, ph))
+    return walls.mdbc_density(per, pairs, ph, n, nf)["rho_wall"][nf:]
 
-  g = jax.grad(total)(st.position)
+  rho = np.asarray(jax.jit(rho_wall)(st.position))
+  assert rho[0] == pytest.approx(1002.0 + 5.0 * 0.01, rel=1e-5)    # the line at y = -0.01
+  assert rho[1] > 1000.0 and rho[2] == 1000.0                     # Shepard's; no fluid
+  g = jax.jit(jax.jacrev(rho_wall))(st.position)         # [3 walls, N, 2]
   assert bool(jnp.all(jnp.isfinite(g)))
-  assert float(jnp.max(jnp.abs(g[:nf]))) > 0.0          # the fluid moves the walls' density
+  assert float(jnp.max(jnp.abs(g[0, :nf]))) > 0.0        # the fluid moves the wall's density
 
 
 def test_mdbc_small_matrix_inverse_and_determinant_are_numpys():
@@ -416,3 +431,25 @@ def test_mdbc_small_matrix_inverse_and_determinant_are_numpys():
   inv = np.asarray(walls._inverse(jnp.asarray(A, jnp.float32)))
   np.testing.assert_allclose(det, np.linalg.det(A), rtol=1e-5)
   np.testing.assert_allclose(inv, np.linalg.inv(A), rtol=1e-4, atol=1e-5)
+
+
+def test_mdbc_list_round_trips_through_a_checkpoint(tmp_path):
+  """A checkpoint saves the mdbc list with its ghost rows and gives it back as it was
+  (a resumed run goes on with the same list, bit for bit); the restored list updates as
+  the original."""
+  from sph2p_jax.io import checkpoint
+  from sph2p_jax.numerics import health
+  sc, search = _mdbc_tank(dp=0.04)
+  st = sc.state
+  nbrs = search.allocate(st.position)
+  path = str(tmp_path / "checkpoint.h5")
+  checkpoint.save(path, state=st, nbrs=nbrs, health=health.initial(0.0, st.density.dtype),
+                  next_output=1, snapshots=0, config_toml="", stats={}, search=search)
+  nb = checkpoint.to_neighbours(checkpoint.load(path), search)
+  np.testing.assert_array_equal(np.asarray(nb.idx), np.asarray(nbrs.idx))
+  np.testing.assert_array_equal(np.asarray(nb.reference_position),
+                                np.asarray(nbrs.reference_position))
+  moved = st.position + jnp.asarray(0.004 * (np.asarray(st.kind) == FLUID)[:, None],
+                                    st.position.dtype)
+  np.testing.assert_array_equal(np.asarray(search.update(moved, nb).idx),
+                                np.asarray(search.update(moved, nbrs).idx))
