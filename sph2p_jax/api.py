@@ -20,6 +20,7 @@ from sph2p_jax.io.output import read_run  # noqa: F401
 from sph2p_jax.measure import probes as probes_mod
 from sph2p_jax.numerics import driver as simulate_mod, neighbours, reductions
 from sph2p_jax.physics import walls
+from sph2p_jax.physics.state import BOUNDARY
 
 
 def load_scene(path, overrides=()) -> dict:
@@ -48,17 +49,12 @@ def make_search(scene: scene_mod.Scene) -> neighbours.NeighbourSearch:
 
 
 def _ghost_nodes(scene: scene_mod.Scene):
-  """[W, d] the ghost nodes of the scene's walls, in their order, under mdbc; else None."""
+  """[W, d] the ghost nodes of the scene's walls (the particles after its fluid, as
+  scene.build orders them) under mdbc; else None. config.validate has checked the list's
+  format, and rhs checks the rows it is given."""
   if scene.physics.wall_model != "mdbc":
     return None
-  kind = np.asarray(scene.state.kind)
-  nf = neighbours.fluid_rows_of(kind)
-  if nf is None:
-    raise ValueError("walls.model = \"mdbc\" needs the fluid particles before the walls "
-                     "(as scene.build orders them)")
-  if scene.spec.numerics.neighbour_format != "dense":
-    raise ValueError("walls.model = \"mdbc\" needs numerics.neighbour_format = "
-                     f"\"dense\", not {scene.spec.numerics.neighbour_format!r}")
+  nf = int(np.sum(np.asarray(scene.state.kind) != BOUNDARY))
   wall = np.asarray(scene.state.position, float)[nf:]
   return walls.ghost_nodes(wall, scene.physics.wall_faces)
 

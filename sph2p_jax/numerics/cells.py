@@ -71,8 +71,10 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
          row_multiple: int = 1):
   """(allocate_fn, update_fn) of a dense list over positions in [0, box] (the search's
   padded box, a cell of room on every side); boundary [N] bool (boundary-boundary pairs
-  are left out), or [N] int codes (``FLUID_CODE``, ``WALL_CODE``, ``GHOST_CODE``:
-  points that only query, as mDBC's ghost nodes, walls.py; ``listed``); cutoff: 2h; pairs are kept within cutoff + skin. ``partition`` is
+  are left out), or [N] int codes (``FLUID_CODE``, ``WALL_CODE``, ``GHOST_CODE``: points
+  that only query, as mDBC's ghost nodes, walls.py; who lists whom: ``listed_codes``;
+  ghosts sort after every particle, so no strip holds one); cutoff: 2h; pairs are kept
+  within cutoff + skin. ``partition`` is
   jax-md's module (for its NeighborList and error codes). row_multiple: rows are
   allocated a multiple of this many slots wide (the pair loop's group,
   reductions.ROW_LANES, where it reads rows in groups: the slots up to the next multiple
@@ -130,7 +132,7 @@ def make(box, cutoff: float, skin: float, boundary, capacity_multiplier: float, 
     """The candidates c (ids: strip c // S, its (c % S)-th particle) of the rows whose
     positions x, strips lo, hi, own sorted positions and codes are given (x_all,
     wall_all: every particle's, order: the sort), on the host: their sorted positions
-    and whether each is a neighbour (within 2h + skin, not itself, ``listed``), the
+    and whether each is a neighbour (within 2h + skin, not itself, ``listed_codes``), the
     test ``rows_of`` makes compiled."""
     strip, off = np.minimum(c // S, n_strips - 1), c % S
     pos = lo[:, strip] + off

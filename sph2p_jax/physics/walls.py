@@ -77,7 +77,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from sph2p_jax.physics import choices, kernel
-from sph2p_jax.physics.eos import density_from_pressure, tait_pressure
+from sph2p_jax.physics.eos import tait_pressure
 from sph2p_jax.physics.state import fluid_of
 from sph2p_jax.numerics import neighbours, reductions
 
@@ -131,13 +131,13 @@ def slip(viscous_term, fluid_pair, physics):
 
 
 SHEPARD_MIN = 1e-6      # of the kernel's peak value: below it a Shepard sum is empty
-# mdbc's choice between the first-order density and Shepard's, DualSPHysics' (v5.4,
-# JSphCpu_mdbc.cpp): first order where the ghost's kernel sum is at least 0.1, det A at
-# least 1e-3 and the condition number dp^2 |A|_inf |A^-1|_inf at most 50; Shepard's
-# otherwise, not below rho0 where the kernel sum is under 0.1
 MDBC_SINGLE_PHASE = ("walls.model = \"mdbc\" is single-phase (a dam break's two-phase "
                      "front is drawn into its walls, docs/model.md): set walls.model = "
                      "\"adami\" for a scene with air")
+# mdbc's choice between the first-order density and Shepard's, DualSPHysics' (v5.4,
+# JSphCpu_mdbc.cpp): first order where the ghost's kernel sum is at least 0.1, det A at
+# least 1e-3 and the condition number dp^2 |A|_inf |A^-1|_inf at most 50, Shepard's
+# otherwise; either floored at rho0
 MDBC_KERNEL_SUM_MIN = 0.1
 MDBC_DET_MIN = 1e-3
 MDBC_COND_MAX = 50.0
