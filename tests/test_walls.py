@@ -391,21 +391,27 @@ def test_mdbc_is_refused_where_it_cannot_run():
 
 def test_mdbc_wall_density_has_a_finite_gradient():
   """The calibration differentiates rollouts: the mdbc density of wall particles whose
-  ghosts have a full support, one cut by the water's edge and none
-  (rho0) has finite gradients with respect to every position. Three wall particles under
-  a block of water, their ghost rows written out (all fluid listed)."""
+  ghosts have a full support, one cut by the water's edge, none (rho0), and only one
+  particle at the very edge of the support has finite gradients with respect to every
+  position. Wall particles under a block of water and beside a lone particle, their
+  ghost rows written out (all fluid listed)."""
   dp = 0.02
   fx, fy = np.meshgrid((np.arange(8) + 0.5) * dp, (np.arange(4) + 0.5) * dp)
   fluid = np.stack([fx.ravel(), fy.ravel()], axis=1)            # 32 water particles
-  wall = np.array([[0.08, -0.01], [0.17, -0.03], [0.6, -0.01]])   # full, edge, none
+  wall = np.array([[0.08, -0.01], [0.17, -0.03], [0.95, -0.01]])  # full, cut, none
+  # a fourth wall particle whose ghost (0.45, 0.01) has one water particle at the very
+  # edge of its support (Shepard weight about 1e-23 of the peak: its square underflows)
+  lone = np.array([[0.45 + 2.0 * 2.0 * dp * (1.0 - 1e-6), 0.01]])
+  fluid = np.concatenate([fluid, lone])
+  wall = np.concatenate([wall, [[0.45, -0.01]]])
   x = np.concatenate([fluid, wall])
   n, nf = len(x), len(fluid)
   rho = np.where(np.arange(n) < nf, 1002.0 - 5.0 * x[:, 1], 1000.0)   # denser below
   st = make_state(x, np.zeros_like(x), rho, rho * dp**2, np.full(n, WATER),
-                  np.array([FLUID] * nf + [BOUNDARY] * 3), jnp.float32)
+                  np.array([FLUID] * nf + [BOUNDARY] * 4), jnp.float32)
   ph = params.make_physics(dim=2, dp=dp, gravity=(0.0, -9.81), water_depth=0.08,
-                           two_phase=False, wall_model="mdbc", tank=(0.62, 0.3))
-  rows = np.full((n + 3, nf), n, np.int32)
+                           two_phase=False, wall_model="mdbc", tank=(1.0, 0.3))
+  rows = np.full((n + 4, nf), n, np.int32)
   rows[n:] = np.arange(nf)                                        # every ghost: all fluid
   pairs = jnp.asarray(rows)
 
@@ -416,8 +422,8 @@ def test_mdbc_wall_density_has_a_finite_gradient():
 
   rho = np.asarray(jax.jit(rho_wall)(st.position))
   assert rho[0] == pytest.approx(1002.0 + 5.0 * 0.01, rel=1e-5)    # the line at y = -0.01
-  assert rho[1] > 1000.0 and rho[2] == 1000.0                     # Shepard's; no fluid
-  g = jax.jit(jax.jacrev(rho_wall))(st.position)         # [3 walls, N, 2]
+  assert rho[1] > 1000.0 and rho[2] == 1000.0 and rho[3] == 1000.0  # cut; none; lone
+  g = jax.jit(jax.jacrev(rho_wall))(st.position)         # [4 walls, N, 2]
   assert bool(jnp.all(jnp.isfinite(g)))
   assert float(jnp.max(jnp.abs(g[0, :nf]))) > 0.0        # the fluid moves the wall's density
 

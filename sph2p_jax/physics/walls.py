@@ -143,6 +143,21 @@ MDBC_DET_MIN = 1e-3
 MDBC_COND_MAX = 50.0
 
 
+def shepard(num, den, den_min):
+  """(num / den, has) of a Shepard sum: where den is at most den_min the sum counts as
+  empty (has False, value 0). den's denominator is replaced before the division, not
+  clipped, so that d(num/den)/d den = -num/den^2 stays finite in float32 (a den of
+  1e-20 made the gradient of a whole rollout NaN)."""
+  has = den > den_min
+  return jnp.where(has, num / jnp.where(has, den, 1.0), 0.0), has
+
+
+def empty_below(physics):
+  """A W-sum's den_min for ``shepard``: SHEPARD_MIN of the kernel's peak value (one
+  particle at the edge of the support, q > 1.97, weighs less)."""
+  return SHEPARD_MIN * kernel.value(jnp.zeros(()), physics.h, physics.dim)
+
+
 def wall_faces(tank, lid: bool, dim: int) -> tuple:
   """The tank's inner sizes as built [d] m (+inf above an open top): mdbc's ghost nodes
   mirror across the faces x = 0 and x = wall_faces on each axis."""
@@ -221,19 +236,21 @@ def mdbc_density(per: dict, pairs, physics, n: int, walls_from: int) -> dict:
   A = jnp.stack(sums[:k * k], axis=-1).reshape(-1, k, k)  # [W, d + 1, d + 1]
   m_sums = jnp.stack(sums[k * k:], axis=-1)              # [W, d + 1]
   kernel_sum = A[:, 0, 0]                               # sum_f V_f W_gf
-  full = kernel_sum >= MDBC_KERNEL_SUM_MIN
   det = jax.lax.stop_gradient(_det(A))
-  A_safe = jnp.where((full & (jnp.abs(det) >= MDBC_DET_MIN))[:, None, None], A, eye)
+  invertible = (kernel_sum >= MDBC_KERNEL_SUM_MIN) & (jnp.abs(det) >= MDBC_DET_MIN)
+  A_safe = jnp.where(invertible[:, None, None], A, eye)
   A_inv = _inverse(A_safe)
   cond = jax.lax.stop_gradient(physics.dp ** 2 * inf_norm(A_safe) * inf_norm(A_inv))
-  first = full & (jnp.abs(det) >= MDBC_DET_MIN) & (cond <= MDBC_COND_MAX)
+  first = invertible & (cond <= MDBC_COND_MAX)
   u = jnp.einsum("wij,wj->wi", A_inv, m_sums)            # [rho_g, grad rho_g]
-  shepard = m_sums[:, 0] / jnp.where(kernel_sum > 0, kernel_sum, 1.0)
+  # Shepard's density at the ghost; a V W sum, so its empty bound is a W-sum's times V
+  rho_shepard, has = shepard(m_sums[:, 0], kernel_sum,
+                             empty_below(physics) * physics.dp ** physics.dim)
   rho0 = physics.rho0_water
   # to first order through the ghost where A allows it, else Shepard's density at the
-  # ghost (rho0 where no fluid is within 2 h of it); never below rho0
+  # ghost (rho0 where no fluid weighs in within 2 h of it); never below rho0
   rho = jnp.maximum(jnp.where(first, u[:, 0] + jnp.sum(dx * u[:, 1:], axis=1),
-                              jnp.where(kernel_sum > 0, shepard, rho0)), rho0)
+                              jnp.where(has, rho_shepard, rho0)), rho0)
   into = lambda v: neighbours.rows_into(v, walls, n)
   return {"rho_wall": into(rho), "has_wall": into(jnp.ones(n - walls_from, bool)),
           "p_wall": into(tait_pressure(rho, physics.rho0_water, physics.B,
@@ -268,20 +285,12 @@ def adami_pressure(per: dict, pairs, physics, layout: str, n: int,
 
   tot = neighbours.reduce_pairs(per, pairs, layout, n, sums, rows=rows)
 
-  # a wall particle whose fluid of a phase weighs less than SHEPARD_MIN of the kernel's
-  # peak (one particle at the edge of the support, q > 1.97) has none: the mirror
-  # pressure is used. Its denominator is replaced before the division, not clipped, so
-  # that d(num/den)/d den = -num/den^2 stays finite in float32 (a den of 1e-20 makes
-  # the gradient of a whole rollout NaN)
-  den_min = SHEPARD_MIN * kernel.value(jnp.zeros(()), physics.h, physics.dim)
-
-  def shepard(num, den):
-    has = den > den_min
-    return jnp.where(has, num / jnp.where(has, den, 1.0), 0.0), has
-
-  out = dict(zip(("p_wall", "has_wall"), shepard(tot[0], tot[1])))
+  # where the fluid of a phase weighs less than SHEPARD_MIN of the peak the wall has
+  # none of it (``shepard``): the mirror pressure is used
+  den_min = empty_below(physics)
+  out = dict(zip(("p_wall", "has_wall"), shepard(tot[0], tot[1], den_min)))
   if physics.two_phase:
-    out.update(zip(("p_wall_air", "has_wall_air"), shepard(tot[2], tot[3])))
+    out.update(zip(("p_wall_air", "has_wall_air"), shepard(tot[2], tot[3], den_min)))
   return out
 
 
