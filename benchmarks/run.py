@@ -316,6 +316,7 @@ def _peers_round(dp: float, pdir: str) -> dict:
   ours = {}
   for hf, prec in ((1.3, "float64"), (1.5, "float64"), (1.3, "float32")):
     r = timed_steps([f"scene.dp={dp}", "scene.air=false", "scene.tank=[4.0,4.0]",
+                     "probes.pressure=[]",   # the Zhou sensors lie off this tank's walls
                      "scene.water=[{origin=[0.0,0.0],size=[1.0,2.0]}]",
                      f"scene.h_factor={hf}", f'numerics.precision="{prec}"',
                      "scene.lid=false"], steps=1024)

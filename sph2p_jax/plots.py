@@ -27,7 +27,8 @@ import numpy as np  # noqa: E402
 
 from sph2p_jax.io import config, data  # noqa: E402
 from sph2p_jax.io.output import read_run  # noqa: E402
-from sph2p_jax.measure.metrics import zhou_gauges, zhou_reference_probes  # noqa: E402
+from sph2p_jax.measure.metrics import (zhou_face_probe, zhou_gauges,  # noqa: E402
+                                       zhou_reference_probes)
 from sph2p_jax.io.spec import of as spec_of  # noqa: E402
 
 PROFILE_TIMES = (0.3, 0.6, 0.9, 1.2, 1.5)
@@ -57,7 +58,7 @@ def plot_run(run_dir: str, compare: str | None = None) -> list[str]:
   names = [p.name for p in spec.probes.pressure]
   if pname or names:
     files.append(pressure(runs, pname or names[0], os.path.join(fig_dir, "pressure.png"),
-                          zhou=pname is not None))
+                          zhou=pname is not None, face=zhou_face_probe(spec)))
   levels = [p.name for p in spec.probes.level]
   if levels:
     files.append(level(runs, levels, gauges, os.path.join(fig_dir, "levels.png")))
@@ -103,7 +104,9 @@ def profiles(runs, path) -> str:
   return path
 
 
-def pressure(runs, name, path, zhou: bool) -> str:
+def pressure(runs, name, path, zhou: bool, face: str | None = None) -> str:
+  """The pressure at probe ``name`` over t, each run; ``face``, a probe with a sensor
+  face at the same point, dashed beside it."""
   fig, ax = plt.subplots(figsize=(7, 3.8))
   if zhou:
     z, b = data.load("zhou-P"), data.load("buchner-P1")
@@ -111,7 +114,10 @@ def pressure(runs, name, path, zhou: bool) -> str:
     ax.plot(b.t, b.value / 1e3, "k-", lw=1, label="Buchner 2002 (P1)")
   for d, run in runs:
     pr = run["probes"]
-    ax.plot(pr["t"], pr[name] / 1e3, lw=1.2, label=_label(run, d))
+    line, = ax.plot(pr["t"], pr[name] / 1e3, lw=1.2, label=_label(run, d))
+    if face and face in pr:
+      ax.plot(pr["t"], pr[face] / 1e3, "--", lw=0.9, c=line.get_color(),
+              label=f"{_label(run, d)}, {face} (sensor face)")
   ax.set_xlabel("t [s]")
   ax.set_ylabel(f"gauge pressure at {name} [kPa]")
   ax.legend(fontsize=7)

@@ -84,20 +84,23 @@ def test_every_output_file_exists(run_dir):
 
 
 def test_probes_csv(probe_rows):
-  assert probe_rows[0] == ["t", "P", "P2", "P006", "P030", "P060", "H1", "S1", "front", "F"]
+  head = probe_rows[0]
+  assert head == ["t", "P", "P_D90", "P2", "P006", "P030", "P060", "H1", "S1", "front", "F"]
   body = np.array([[float(x) for x in r] for r in probe_rows[1:]])
-  assert body.shape == (N_ROWS, 10)
+  assert body.shape == (N_ROWS, len(head))
+  col = lambda *names: body[:, [head.index(n) for n in names]]
   np.testing.assert_allclose(body[:, 0], EVERY * np.arange(1, N_ROWS + 1), rtol=0, atol=1e-9)
   assert np.all(np.isfinite(body))
   # in 0.05 s the front has barely left x = 1.2 m: the gauges at 2.2 m and 2.7 m are dry,
   # and the impact wall feels only the air (|p| << rho g H = 5.9 kPa)
-  front = body[:, 8]
+  front = col("front")[:, 0]
   assert np.all(np.abs(front - 1.2) < 0.06), front
   assert np.all(np.diff(front) >= -1e-6), "the front must not recede while it collapses"
-  np.testing.assert_array_equal(body[:, 6:8], 0.0)
-  assert np.all(np.abs(body[:, 1:6]) < 500.0), body[:, 1:6]
+  np.testing.assert_array_equal(col("H1", "S1"), 0.0)
+  wall = col("P", "P_D90", "P2", "P006", "P030", "P060")
+  assert np.all(np.abs(wall) < 500.0), wall
   # the force on the impact wall: the air's alone, against rho g H^2 / 2 = 1.8 kN/m of water
-  assert np.all(np.abs(body[:, 9]) < 100.0), body[:, 9]
+  assert np.all(np.abs(col("F")) < 100.0), col("F")
 
 
 def test_summary(summary):

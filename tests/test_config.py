@@ -653,8 +653,34 @@ def test_the_impact_force_fragment_adds_one_force_probe_on_the_impact_wall():
         {k: v for k, v in base["probes"].items() if k != "force"}
     assert {s: cfg[s] for s in cfg if s != "probes"} == {s: base[s] for s in base if s != "probes"}
   sc = api.build(cfg)
-  assert set(probes.from_config(sc.config, sc.physics)) == {"P", "P2", "P006", "P030", "P060",
-                                                            "H1", "S1", "front", "F"}
+  assert set(probes.from_config(sc.config, sc.physics)) == {"P", "P_D90", "P2", "P006", "P030",
+                                                            "P060", "H1", "S1", "front", "F"}
+
+
+@pytest.mark.parametrize("point, diameter, message", [
+    ([3.0, 0.16], 0.09, "probes.pressure[P].diameter: a sensor face needs its point on one "
+     "wall of the tank (one coordinate 0 or the tank's size); [3.0, 0.16] is on no wall: "
+     "move the point, or set diameter = 0 for a point"),
+    ([3.22, 0.0], 0.09, "probes.pressure[P].diameter: a sensor face needs its point on one "
+     "wall of the tank (one coordinate 0 or the tank's size); [3.22, 0.0] is on a corner "
+     "of the tank: move the point, or set diameter = 0 for a point"),
+    ([3.22, 0.03], 0.09, "probes.pressure[P].diameter: the face of 0.09 m at [3.22, 0.03] "
+     "reaches past the wall's edge along axis 1 (the tank spans [0, 1] m): make it smaller "
+     "or move the point"),
+    ([3.22, 0.16], -0.01, "probes.pressure[0].diameter: must be at least 0, got -0.01"),
+])
+def test_a_sensor_face_lies_on_one_wall(point, diameter, message):
+  raw = _raw()
+  raw["probes"]["pressure"] = [{"name": "P", "point": point, "diameter": diameter}]
+  assert _validate_error(raw) == message
+
+
+def test_a_pressure_probe_is_a_point_unless_given_a_face():
+  raw = _raw()
+  raw["probes"]["pressure"] = [{"name": "P", "point": [3.22, 0.16]},
+                               {"name": "PD", "point": [3.22, 0.16], "diameter": 0.09}]
+  cfg = config.validate(copy.deepcopy(raw))
+  assert [p["diameter"] for p in cfg["probes"]["pressure"]] == [0.0, 0.09]
 
 
 def test_force_probe_on_the_top_needs_a_lid():

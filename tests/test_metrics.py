@@ -110,9 +110,27 @@ def test_the_shipped_scenes_probe_every_height_of_the_simulated_reference(scene)
   assert metrics.zhou_reference_probes(cfg) == {
       "P": "trixi-H400-P160", "P006": "trixi-H400-P006", "P030": "trixi-H400-P030",
       "P060": "trixi-H400-P060"}
-  other = config.load_scene(os.path.join(ROOT, "configs", scene),
-                            ["scene.tank=[3.5, 1.0]"])     # not the Zhou tank
+  # not the Zhou tank (its face probe, off the wall there, made a point)
+  raw = config.read_scene(os.path.join(ROOT, "configs", scene), ["scene.tank=[3.5, 1.0]"])
+  for p in raw["probes"]["pressure"]:
+    p.pop("diameter", None)
+  other = config.validate(raw)
   assert metrics.zhou_reference_probes(other) == {}
+  assert metrics.zhou_face_probe(other) is None
+  # the probe with a sensor face at P goes beside P, not in P's place
+  assert metrics.zhou_gauges(cfg)[0] == "P"
+  assert metrics.zhou_face_probe(cfg) == "P_D90"
+
+
+def test_a_face_probe_at_p_is_reported_beside_the_point():
+  t = np.linspace(0.0, 1.8, 721)
+  scale = data.RHO_WATER * data.G * data.H_COLUMN
+  p = _synthetic(data.nondimensional_time(t)) * scale
+  out = metrics.zhou_metrics(t, {"P": p, "F": 0.5 * p}, "P", {}, face_probe="F")
+  assert out["pressure_face"]["probe"] == "F"
+  assert out["pressure_face"]["plateau_p_star"] == pytest.approx(
+      0.5 * out["pressure"]["plateau_p_star"], rel=1e-6)
+  assert "pressure_face" not in metrics.zhou_metrics(t, {"P": p}, "P", {})
 
 
 def test_air_compression_reads_the_mach_number_and_density_change_of_the_air():

@@ -127,8 +127,80 @@ def test_from_config_builds_the_scene_probes():
   phys = make_physics(dim=2, dp=0.03, gravity=[0.0, -G], water_depth=0.6, two_phase=True,
                       h_factor=1.5, wall_model="mirror")
   fns = probes.from_config(cfg, phys)
-  assert list(fns) == ["P", "P2", "P006", "P030", "P060", "H1", "S1", "front"]
+  assert list(fns) == ["P", "P_D90", "P2", "P006", "P030", "P060", "H1", "S1", "front"]
   assert all(callable(f) for f in fns.values())
+
+
+@pytest.mark.parametrize("diameter, spacing", [(0.09, 0.005), (0.09, 0.03), (0.02, 0.05)])
+def test_a_2d_sensor_face_weighs_each_strip_by_the_disk_area_in_it(diameter, spacing):
+  pts, w = probes.sensor_face([3.22, 0.16], 0, diameter, spacing)
+  r = diameter / 2
+  assert w.sum() == pytest.approx(1.0, abs=1e-12) and (w > 0).all()
+  np.testing.assert_allclose(pts[:, 0], 3.22)                    # on the wall
+  assert len(pts) == max(2, int(np.ceil(diameter / spacing)))
+  assert np.diff(pts[:, 1]).max() <= spacing + 1e-12
+  assert pts[:, 1].min() > 0.16 - r and pts[:, 1].max() < 0.16 + r
+  s = (pts[:, 1] - 0.16) / r
+  assert np.sum(w * s) == pytest.approx(0.0, abs=1e-12)          # linear: the centre's value
+  if len(pts) >= 18:
+    # the mean of s^2 over a disk seen edge-on is 1/4 (its value at the strips' middles,
+    # within the midpoint rule's error)
+    assert np.sum(w * s * s) == pytest.approx(0.25, rel=0.01)
+  # each strip's weight is the disk's area in it: the middle strips weigh the most
+  assert w[len(w) // 2] == w.max()
+
+
+def test_a_3d_sensor_face_is_the_disk_on_the_wall():
+  pts, w = probes.sensor_face([0.5, 0.3, 0.2], 0, 0.1, 0.005)
+  assert w.sum() == pytest.approx(1.0, abs=1e-12)
+  np.testing.assert_allclose(pts[:, 0], 0.5)
+  u, v = (pts[:, 1] - 0.3) / 0.05, (pts[:, 2] - 0.2) / 0.05
+  assert np.sum(w * u) == pytest.approx(0.0, abs=1e-12)
+  assert np.sum(w * v) == pytest.approx(0.0, abs=1e-12)
+  assert np.sum(w * (u * u + v * v)) == pytest.approx(0.5, rel=0.02)   # over a disk, r^2 / 2
+  assert (u * u + v * v).max() < (1 + 0.1 * np.sqrt(2)) ** 2           # cells touching the disk
+
+
+def test_a_face_probe_reads_the_mean_of_its_points(single):
+  """Over still water the pressure is linear in height: the face reads its centre's
+  hydrostatic pressure; and it is the weighted mean of point probes at its points."""
+  state, phys = single
+  face = probes.sensor_face([0.3, 0.2], 0, 0.09, DP / 2)
+  p = float(jax.jit(probes.pressure_probe([0.3, 0.2], phys, face=face))(state))
+  assert p == pytest.approx(RHO_W * G * (H - 0.2), rel=0.01)
+  each = jax.jit(jax.vmap(lambda q: probes.pressure_probe(q, phys)(state)))(face[0])
+  assert p == pytest.approx(float(np.sum(face[1] * np.asarray(each))), rel=1e-5)
+  # a face reaching past the surface reads more than its centre: the water below the
+  # centre weighs more than the dry part above takes away (beyond 2 h of the water
+  # it reads 0 gauge pressure, not the tension a line continued upwards would)
+  top = probes.sensor_face([0.3, H - 0.01], 0, 0.2, DP / 2)
+  p_top = float(jax.jit(probes.pressure_probe([0.3, H - 0.01], phys, face=top))(state))
+  p_mid = float(probes.pressure_probe([0.3, H - 0.01], phys)(state))
+  assert 0 < p_mid and p_top > 1.5 * p_mid
+
+
+def test_from_config_puts_a_sensor_face_on_the_built_wall():
+  """A face probe at P on the Zhou tank (dp 0.03: the impact wall built at 3.21 m) reads
+  its points on the built wall: the same as pressure_probe over sensor_face there."""
+  cfg = config.load_scene(os.path.join(ROOT, "configs", "zhou1999_single_phase.toml"),
+                          ["scene.dp=0.03"])
+  cfg["probes"]["pressure"] = [dict(cfg["probes"]["pressure"][0], name="F90", diameter=0.09)]
+  cfg = config.validate(cfg)
+  phys = make_physics(dim=2, dp=0.03, gravity=[0.0, -G], water_depth=0.6, two_phase=False,
+                      h_factor=1.5)
+  fn = probes.from_config(cfg, phys)["F90"]
+  xs = np.arange(0.015, 3.21, 0.03)
+  ys = np.arange(0.015, 0.6, 0.03)
+  X, Y = np.meshgrid(xs, ys, indexing="ij")
+  pos = np.stack([X.ravel(), Y.ravel()], -1)
+  rho = np.asarray(eos.density_from_pressure(RHO_W * G * (0.6 - pos[:, 1]), RHO_W,
+                                             float(phys.B), 7.0, 0.0))
+  state = make_state(pos, np.zeros_like(pos), rho, np.full(len(pos), RHO_W * 0.03**2),
+                     np.full(len(pos), WATER), np.full(len(pos), FLUID))
+  face = probes.sensor_face([3.21, 0.16], 0, 0.09, 0.015)
+  expect = float(probes.pressure_probe([3.21, 0.16], phys, face=face)(state))
+  assert float(fn(state)) == pytest.approx(expect, rel=1e-6)
+  assert float(fn(state)) == pytest.approx(RHO_W * G * (0.6 - 0.16), rel=0.03)
 
 
 # --------------------------------------------------------------------------- level

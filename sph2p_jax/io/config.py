@@ -177,7 +177,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
                           "interpolated: kernel interpolation h inside the tank"),
         "clip_negative": Key("bool", False,
                              doc="read each particle's gauge pressure as at least 0 "
-                                 "(a wall sensor does not feel the fluid's tension)")}),
+                                 "(a wall sensor does not feel the fluid's tension)"),
+        "diameter": Key("float", 0.0, lo=0.0, hi=10.0,
+                        doc="the sensor's face [m]: a circular transducer of this "
+                            "diameter centred at point on a tank wall reads the mean "
+                            "pressure over its face; 0: a point")}),
     "level": Key("table_list", [], item={
         "name": Key("str", required=True), "x": Key("float", required=True)}),
     "front": Key("table_list", [], item={
@@ -415,6 +419,30 @@ def _check_force_patch(p: dict, tank, dim: int, eps: float, lid: bool) -> None:
                            "of the face")
 
 
+def sensor_face_axis(point, tank, eps: float) -> list[int]:
+  """The axes along which ``point`` lies on a face of the tank (0 or the tank's size,
+  within eps)."""
+  return [i for i, v in enumerate(point) if abs(v) <= eps or abs(v - tank[i]) <= eps]
+
+
+def _check_sensor_face(p: dict, tank, eps: float) -> None:
+  """A pressure probe with a face (diameter > 0) sits on one wall of the tank, and its
+  face lies on that wall."""
+  key = f"probes.pressure[{p['name']}].diameter"
+  axes = sensor_face_axis(p["point"], tank, eps)
+  if len(axes) != 1:
+    where = "on no wall" if not axes else "on a corner of the tank"
+    raise ConfigError(key, f"a sensor face needs its point on one wall of the tank (one "
+                           f"coordinate 0 or the tank's size); {list(p['point'])} is "
+                           f"{where}: move the point, or set diameter = 0 for a point")
+  r = p["diameter"] / 2
+  for i, v in enumerate(p["point"]):
+    if i != axes[0] and (v - r < -eps or v + r > tank[i] + eps):
+      raise ConfigError(key, f"the face of {p['diameter']:g} m at {list(p['point'])} reaches "
+                             f"past the wall's edge along axis {i} (the tank spans "
+                             f"[0, {tank[i]:g}] m): make it smaller or move the point")
+
+
 def _check_vector(key: str, vec, dim: int):
   if len(vec) != dim:
     raise ConfigError(key, f"must have {dim} components (scene.dim = {dim}), got {len(vec)}")
@@ -462,6 +490,8 @@ def _check_geometry(cfg: dict) -> None:
     for i, v in enumerate(p["point"]):
       if v < -eps or v > tank[i] + eps:
         raise ConfigError(key, f"component {i} = {v:g} m is outside the tank [0, {tank[i]:g}] m")
+    if p["diameter"] > 0:
+      _check_sensor_face(p, tank, eps)
   for p in cfg["probes"]["level"]:
     if not -eps <= p["x"] <= tank[0] + eps:
       raise ConfigError(f"probes.level[{p['name']}].x",

@@ -123,6 +123,7 @@ class PressureProbe:
   point: Vector
   method: str
   clip_negative: bool
+  diameter: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -146,20 +146,28 @@ def reference_rmse(t, p, name: str) -> float | None:
   return rmse_against(ts, np.asarray(p) / scale, rs, rv, RMSE_WINDOW)
 
 
-def _impact_wall_probes(spec: RunSpec) -> dict:
-  """Pressure probe name -> height [m] of each probe on the impact wall (x = tank length)
-  of a Zhou-like tank, in the scene's order; {} for another tank."""
+def _impact_wall_probes(spec: RunSpec, faces: bool = False) -> dict:
+  """Pressure probe name -> height [m] of each point probe (``faces``: each probe with a
+  sensor face, probes.pressure[].diameter > 0) on the impact wall (x = tank length) of a
+  Zhou-like tank, in the scene's order; {} for another tank."""
   tank = spec.scene.tank
   if abs(tank[0] - ZHOU_TANK_LENGTH) > 1e-6:
     return {}
   return {p.name: p.point[-1] for p in spec.probes.pressure
-          if abs(p.point[0] - tank[0]) < 1e-6}
+          if abs(p.point[0] - tank[0]) < 1e-6 and (p.diameter > 0) == faces}
 
 
-def _probe_at(spec: RunSpec, height: float) -> str | None:
-  """The first pressure probe on the impact wall at ``height`` (within 1 mm), if any."""
-  return next((n for n, y in _impact_wall_probes(spec).items() if abs(y - height) < 1e-3),
-              None)
+def _probe_at(spec: RunSpec, height: float, faces: bool = False) -> str | None:
+  """The first point probe (``faces``: probe with a face) on the impact wall at
+  ``height`` (within 1 mm), if any."""
+  return next((n for n, y in _impact_wall_probes(spec, faces).items()
+               if abs(y - height) < 1e-3), None)
+
+
+def zhou_face_probe(cfg: RunSpec | dict) -> str | None:
+  """The first pressure probe with a sensor face centred at P, if any: its metrics go
+  beside the point probe's (``zhou_metrics``), which stays the one compared first."""
+  return _probe_at(spec_of(cfg), ZHOU_P_HEIGHT, faces=True)
 
 
 def zhou_reference_probes(cfg: RunSpec | dict) -> dict:
@@ -192,13 +200,18 @@ def zhou_gauges(cfg: RunSpec | dict) -> tuple[str | None, dict]:
 
 def zhou_metrics(times, series: dict, pressure_probe: str | None,
                  gauges: dict, p2_probe: str | None = None,
-                 references: dict | None = None) -> dict:
+                 references: dict | None = None, face_probe: str | None = None) -> dict:
   """Metrics for the probes present; gauges maps probe name -> data set (zhou-H1/H2);
   p2_probe, the probe at Buchner's P2 (``zhou_p2_probe``); references, probe name ->
   simulated reference (``zhou_reference_probes``), reported under "vs_sph_H400" as the
   RMSE of p* over t* in RMSE_WINDOW keyed by the reference's name; with them, the
-  probe at P against the second simulated reference (``data.DECOURCY_P``)."""
+  probe at P against the second simulated reference (``data.DECOURCY_P``); face_probe,
+  a probe with a sensor face at P (``zhou_face_probe``), under "pressure_face" with the
+  point probe's metrics."""
   out = {}
+  if face_probe and face_probe in series:
+    out["pressure_face"] = {"probe": face_probe,
+                            **pressure_metrics(times, series[face_probe])}
   if references:
     out["vs_sph_H400"] = {ds: reference_rmse(times, series[name], ds)
                           for name, ds in references.items() if name in series}
@@ -232,7 +245,7 @@ def scene_zhou_metrics(cfg: RunSpec | dict, times, series: dict) -> dict:
   spec = spec_of(cfg)
   pname, gauges = zhou_gauges(spec)
   return zhou_metrics(times, series, pname, gauges, zhou_p2_probe(spec),
-                      zhou_reference_probes(spec))
+                      zhou_reference_probes(spec), zhou_face_probe(spec))
 
 
 def run_metrics(run_dir: str) -> dict:

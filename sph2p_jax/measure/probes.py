@@ -13,7 +13,9 @@ pressure_probe  the fluid pressure at a point, by one of two methods:
                 Reports gauge pressure: p - p_ambient, with p_ambient = p_background, or
                 (two-phase) the air pressure interpolated at the ambient point (below the
                 lid, see ambient_point; p_background where scene.air_top leaves the air
-                a free surface).
+                a free surface). With a face (probes.pressure[].diameter): the mean of
+                that reading over a circular transducer's face on the wall
+                (``sensor_face``), as a sensor of that size reads.
 level_probe     the wetted length of the vertical line x (where the water fraction is
                 at least 1/2, linear between samples: ``wetted_length``), as a wire
                 wave gauge reads it; two-phase,
@@ -41,7 +43,7 @@ import numpy as np
 from sph2p_jax.physics import choices, kernel
 from sph2p_jax.physics.params import Physics
 from sph2p_jax.physics.eos import particle_fields
-from sph2p_jax.io.config import ConfigError
+from sph2p_jax.io.config import ConfigError, sensor_face_axis
 from sph2p_jax.io.scene import built_tank
 from sph2p_jax.io.spec import RunSpec, of as spec_of
 from sph2p_jax.physics.state import AIR, FLUID, WATER
@@ -90,21 +92,63 @@ def interpolated_pressure(state, point, physics: Physics, phase=None,
 
 
 def pressure_probe(point, physics: Physics, ambient_point=None,
-                   method: str = "extrapolated", clip_negative: bool = False):
+                   method: str = "extrapolated", clip_negative: bool = False,
+                   face=None, batch: int = 32):
   """fn(state) -> gauge pressure [Pa] at ``point`` (for "interpolated", already offset
-  off the wall; for "extrapolated", the sensor point itself)."""
+  off the wall; for "extrapolated", the sensor point itself). ``face``: (points [M, d],
+  weights [M] summing to 1), a sensor's face (``sensor_face``, its points placed as
+  ``point`` is): the reading is the weighted mean over them, read ``batch`` at a time."""
   if method not in PRESSURE_METHODS:
     raise ValueError(f"pressure probe method must be one of {PRESSURE_METHODS}, "
                      f"got {method!r}")
   point = jnp.asarray(point)
   extrapolate = method == "extrapolated"
+  if face is not None:
+    pts, wts = jnp.asarray(face[0]), jnp.asarray(face[1])
 
   def fn(state):
     ref = _ambient(state, physics, ambient_point)
-    return _gauge(state, point.astype(state.position.dtype), ref, physics, extrapolate,
-                  clip_negative)
+    if face is None:
+      return _gauge(state, point.astype(state.position.dtype), ref, physics, extrapolate,
+                    clip_negative)
+    one = lambda pt: _gauge(state, pt, ref, physics, extrapolate, clip_negative)
+    p = jax.lax.map(one, pts.astype(state.position.dtype), batch_size=batch)
+    return jnp.sum(wts.astype(p.dtype) * p)
 
   return fn
+
+
+def sensor_face(point, axis: int, diameter: float, spacing: float):
+  """The sample points of a circular transducer face and each one's share of its area
+  (the weights sum to 1): the face, of ``diameter``, is centred at ``point`` on the
+  tank face normal to ``axis``. 2-D: the disk seen edge-on, strips of at most
+  ``spacing`` along the wall, each weighted by the disk's area in it (the exact chord
+  integral), read at the strip's middle; 3-D: square cells of at most ``spacing`` on
+  the face, each weighted by the disk's area in it (8 x 8 sub-cells), read at the
+  cell's centre. A pressure linear along the wall averages to its value at the
+  centre."""
+  c = np.asarray(point, float)
+  tangents = [i for i in range(c.size) if i != axis]
+  r = diameter / 2.0
+  m = max(2, int(np.ceil(diameter / spacing - 1e-9)))
+  edges = np.linspace(-1.0, 1.0, m + 1)
+  mids = 0.5 * (edges[:-1] + edges[1:])
+  if len(tangents) == 1:
+    area = lambda s: 0.5 * (s * np.sqrt(1.0 - s * s) + np.arcsin(s))   # int sqrt(1 - s^2)
+    w = np.diff(area(edges))
+    offs = [mids[:, None]]
+  else:
+    sub = (np.arange(8) + 0.5) / 8.0
+    lo = edges[:-1, None] + (edges[1] - edges[0]) * sub[None, :]       # [m, 8]
+    a, b = np.meshgrid(np.arange(m), np.arange(m), indexing="ij")
+    su = lo[a.ravel()][:, :, None] ** 2 + lo[b.ravel()][:, None, :] ** 2   # [m^2, 8, 8]
+    w = np.mean(su <= 1.0, axis=(1, 2))
+    offs = [mids[a.ravel()][:, None], mids[b.ravel()][:, None]]
+  keep = w > 0
+  points = np.repeat(c[None, :], int(keep.sum()), axis=0)
+  for t, o in zip(tangents, offs):
+    points[:, t] += r * o[keep, 0]
+  return points, w[keep] / w[keep].sum()
 
 
 def _ambient(state, physics: Physics, ambient_point):
@@ -316,9 +360,15 @@ def from_config(cfg: RunSpec | dict, physics: Physics) -> dict:
   amb = ambient_point(built, physics) if sc.air and sc.air_top is None else None
   for p in pr.pressure:
     pt = on_built_wall(p.point, tank, built)
+    face = None
+    if p.diameter > 0:
+      axis = sensor_face_axis(p.point, tank, FACE_TOLERANCE * max(tank.max(), 1.0))[0]
+      face = sensor_face(pt, axis, p.diameter, sc.dp / 2)
     if p.method != "extrapolated":
       pt = wall_offset_point(pt, built, physics.h)
-    out[p.name] = pressure_probe(pt, physics, amb, p.method, p.clip_negative)
+      if face is not None:
+        face = (np.stack([wall_offset_point(q, built, physics.h) for q in face[0]]), face[1])
+    out[p.name] = pressure_probe(pt, physics, amb, p.method, p.clip_negative, face)
   for p in pr.level:
     out[p.name] = level_probe(p.x, built[-1], sc.dp, physics)
   for p in pr.front:
