@@ -46,6 +46,9 @@ def _parser() -> argparse.ArgumentParser:
   m.add_argument("--windows", metavar="T0,T1,...",
                  help="instead: the RMSE of p* at P against Buchner's P1 over each window "
                       "between these t* edges and over the whole (docs/validation.md)")
+  m.add_argument("--probe", metavar="NAME",
+                 help="read this pressure probe as the one at P (for example P_D90, the "
+                      "sensor face of the Zhou scenes)")
   ms = sub.add_parser("measure", help="probes read on a run's snapshots after the run "
                                       "(DualSPHysics' MeasureTool): DIR/measure.csv")
   ms.add_argument("dir")
@@ -222,7 +225,7 @@ def _metrics(args) -> int:
         raise metrics.WindowError(f"not numbers: {args.windows!r}") from None
       for d in args.dirs:
         output.require_run_dir(d)
-      lines = metrics.window_table(args.dirs, edges)
+      lines = metrics.window_table(args.dirs, edges, args.probe)
     except metrics.WindowError as err:
       return _error(f"--windows: {err}")
     except (FileNotFoundError, ValueError, config.ConfigError) as err:
@@ -233,8 +236,8 @@ def _metrics(args) -> int:
   for d in args.dirs:
     try:
       output.require_run_dir(d)
-      rows.append(metrics.run_table_row(d))
-    except (FileNotFoundError, config.ConfigError) as err:
+      rows.append(metrics.run_table_row(d, args.probe))
+    except (FileNotFoundError, ValueError, config.ConfigError) as err:
       return _error(f"{d}: {err}")
   print("| " + " | ".join(metrics.TABLE_COLUMNS) + " |")
   print("|" + "---|" * len(metrics.TABLE_COLUMNS))

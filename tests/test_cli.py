@@ -315,7 +315,8 @@ def test_metrics_row_of_a_run_that_reads_the_experiment(tmp_path, capsys):
   cols = {"P": data.load("buchner-P1"), "P2": data.load("buchner-P2"),
           "P006": data.load("trixi-H400-P006"), "P030": data.load("trixi-H400-P030"),
           "P060": data.load("trixi-H400-P060"),
-          "H1": data.load("zhou-H1"), "S1": data.load("zhou-H2")}
+          "H1": data.load("zhou-H1"), "S1": data.load("zhou-H2"),
+          "P_D90": data.load("trixi-H400-P160")}      # the face probe: another series
   vals = {k: np.interp(t, s.t, s.value) for k, s in cols.items()}
   lines = [",".join(["t", *cols, "front"])] + [",".join(repr(float(v)) for v in (
       a, *(vals[k][i] for k in cols), 0.0)) for i, a in enumerate(t)]
@@ -358,6 +359,20 @@ def test_metrics_row_of_a_run_that_reads_the_experiment(tmp_path, capsys):
   # a window from t* 0: probes.csv starts one output interval in, within the tolerance
   assert cli.main(["metrics", str(tmp_path), "--windows", "0,2.2,7"]) == 0
   assert "-" not in capsys.readouterr().out.splitlines()[2].split("|")[2]
+  # --probe: another pressure probe read as P's, the simulated reference at P's height
+  # with it (here the reference itself: ~0 against it, its own miss of the experiment)
+  assert cli.main(["metrics", str(tmp_path), "--probe", "P_D90"]) == 0
+  cells = [c.strip() for c in capsys.readouterr().out.splitlines()[2].strip("|").split("|")]
+  assert cells[0] == f"{tmp_path.name} (P_D90)"
+  assert float(cells[5]) == pytest.approx(0.329, abs=0.01)   # docs/validation.md's row
+  assert float(cells[10].split(" (")[0]) < 0.02
+  assert cli.main(["metrics", str(tmp_path), "--probe", "P_D90", "--windows", "2.2,7"]) == 0
+  row = capsys.readouterr().out.splitlines()[2]
+  assert row.startswith(f"| {tmp_path.name} (P_D90) |") and float(row.split("|")[2]) > 0.25
+  for args in (["--probe", "H1"], ["--probe", "nope"], ["--probe", "nope", "--windows", "2.2,7"]):
+    assert cli.main(["metrics", str(tmp_path), *args]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no pressure probe" in err and "P_D90" in err, err
 
 
 def test_calibrate_is_a_command_of_both_entry_points(capsys):

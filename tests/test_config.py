@@ -675,6 +675,19 @@ def test_a_sensor_face_lies_on_one_wall(point, diameter, message):
   assert _validate_error(raw) == message
 
 
+def test_faces_of_a_point_within_the_one_tolerance():
+  """config.faces_of: the faces a point lies on, within face_tolerance (1e-9 of the
+  tank's largest size, at least 1 m), the one test the checks and the probes' placing use."""
+  tank = [3.22, 1.0]
+  assert config.face_tolerance(tank) == pytest.approx(3.22e-9)
+  assert config.face_tolerance([0.3, 0.2]) == pytest.approx(1e-9)
+  assert config.faces_of([3.22, 0.16], tank) == [(0, 3.22)]
+  assert config.faces_of([3.22, 0.0], tank) == [(0, 3.22), (1, 0.0)]
+  assert config.faces_of([1.0, 1.0 + 3e-9], tank) == [(1, 1.0)]
+  assert config.faces_of([1.0, 1.0 + 4e-9], tank) == []
+  assert config.faces_of([0.0, 0.5, 0.2], [1.0, 1.0, 0.2]) == [(0, 0.0), (2, 0.2)]
+
+
 def test_a_pressure_probe_is_a_point_unless_given_a_face():
   raw = _raw()
   raw["probes"]["pressure"] = [{"name": "P", "point": [3.22, 0.16]},

@@ -395,6 +395,24 @@ def _resolve_air_rule(ph: dict) -> None:
   ph["c_air_rule"] = rule
 
 
+FACE_TOLERANCE = 1e-9     # of the tank's largest size (at least 1 m): a coordinate this
+                          # near a face of the tank lies on it
+
+
+def face_tolerance(tank) -> float:
+  """How near [m] a coordinate must be to a face of ``tank`` to lie on it (the one
+  tolerance of the config's checks and the probes' placing)."""
+  return FACE_TOLERANCE * max(max(float(t) for t in tank), 1.0)
+
+
+def faces_of(point, tank) -> list[tuple[int, float]]:
+  """The faces of the tank [0, tank] that ``point`` lies on (within ``face_tolerance``),
+  as (axis, side) with side 0.0 or the tank's size along that axis."""
+  eps = face_tolerance(tank)
+  return [(i, side) for i, v in enumerate(point) for side in (0.0, float(tank[i]))
+          if abs(v - side) <= eps]
+
+
 def _check_force_patch(p: dict, tank, dim: int, eps: float, lid: bool) -> None:
   """A force probe's patch lies on one face of the tank (the top only under a lid),
   inside it, and is not empty."""
@@ -405,8 +423,7 @@ def _check_force_patch(p: dict, tank, dim: int, eps: float, lid: bool) -> None:
       if v < -eps or v > tank[i] + eps:
         raise ConfigError(f"{key}.{end}",
                           f"component {i} = {v:g} m is outside the tank [0, {tank[i]:g}] m")
-  faces = [i for i in range(dim) for side in (0.0, tank[i])
-           if abs(p["start"][i] - side) <= eps and abs(p["end"][i] - side) <= eps]
+  faces = sorted(i for i, _ in set(faces_of(p["start"], tank)) & set(faces_of(p["end"], tank)))
   if not faces:
     raise ConfigError(key, "start and end must lie on one face of the tank (one coordinate "
                            "equal to 0 or the tank's size in both; got "
@@ -419,17 +436,11 @@ def _check_force_patch(p: dict, tank, dim: int, eps: float, lid: bool) -> None:
                            "of the face")
 
 
-def sensor_face_axis(point, tank, eps: float) -> list[int]:
-  """The axes along which ``point`` lies on a face of the tank (0 or the tank's size,
-  within eps)."""
-  return [i for i, v in enumerate(point) if abs(v) <= eps or abs(v - tank[i]) <= eps]
-
-
 def _check_sensor_face(p: dict, tank, eps: float) -> None:
   """A pressure probe with a face (diameter > 0) sits on one wall of the tank, and its
   face lies on that wall."""
   key = f"probes.pressure[{p['name']}].diameter"
-  axes = sensor_face_axis(p["point"], tank, eps)
+  axes = [i for i, _ in faces_of(p["point"], tank)]
   if len(axes) != 1:
     where = "on no wall" if not axes else "on a corner of the tank"
     raise ConfigError(key, f"a sensor face needs its point on one wall of the tank (one "
@@ -471,7 +482,7 @@ def _check_geometry(cfg: dict) -> None:
     if top < 2 * dp:
       raise ConfigError("scene.air_top", f"{top:g} m holds less than two layers of air at "
                                          f"dp = {dp:g} m")
-  eps = 1e-9 * max(tank)
+  eps = face_tolerance(tank)
   for b, block in enumerate(sc["water"]):
     key = f"scene.water[{b}]"
     _check_vector(f"{key}.origin", block["origin"], dim)

@@ -238,20 +238,32 @@ TABLE_COLUMNS = ("run", "impact t*", "1st peak p* (t*)", "plateau p*", "2nd peak
                  "wall s / sim s")
 
 
-def scene_zhou_metrics(cfg: RunSpec | dict, times, series: dict) -> dict:
+def scene_zhou_metrics(cfg: RunSpec | dict, times, series: dict,
+                       at_p: str | None = None) -> dict:
   """``zhou_metrics`` of a run's series with the scene's own probes (``zhou_gauges``,
   ``zhou_p2_probe``, ``zhou_reference_probes``): what run.py's summary.json and
-  ``run_metrics`` both report."""
+  ``run_metrics`` both report. ``at_p``: another pressure probe of the scene read as
+  the one at P (the metrics at P and the simulated references at P's height), for
+  example one with a sensor face."""
   spec = spec_of(cfg)
   pname, gauges = zhou_gauges(spec)
-  return zhou_metrics(times, series, pname, gauges, zhou_p2_probe(spec),
-                      zhou_reference_probes(spec), zhou_face_probe(spec))
+  refs = zhou_reference_probes(spec)
+  if at_p is not None:
+    names = [p.name for p in spec.probes.pressure]
+    if at_p not in names:
+      raise ValueError(f"no pressure probe {at_p!r} in the scene (its pressure probes: "
+                       f"{', '.join(names) or 'none'})")
+    refs = {(at_p if n == pname else n): ds for n, ds in refs.items()}
+    pname = at_p
+  return zhou_metrics(times, series, pname, gauges, zhou_p2_probe(spec), refs,
+                      None if at_p else zhou_face_probe(spec))
 
 
-def run_metrics(run_dir: str) -> dict:
+def run_metrics(run_dir: str, at_p: str | None = None) -> dict:
   """The metrics of one run directory, from its probes.csv (Zhou metrics, as
-  ``zhou_metrics``), its snapshots (the largest entrapped-air area and its time) and its
-  summary.json (status, wall seconds per simulated second, dp, whether air is modelled)."""
+  ``zhou_metrics``; ``at_p``, the probe read as P's: ``scene_zhou_metrics``), its
+  snapshots (the largest entrapped-air area and its time) and its summary.json (status,
+  wall seconds per simulated second, dp, whether air is modelled)."""
   import json
   import os
   from sph2p_jax.measure import mixing
@@ -260,9 +272,10 @@ def run_metrics(run_dir: str) -> dict:
   sc = spec.scene
   probes = output.read_probes(run_dir)
   series = {k: v for k, v in probes.items() if k != "t"}
-  out = {"run": os.path.basename(os.path.normpath(run_dir)), "dp": sc.dp,
+  name = os.path.basename(os.path.normpath(run_dir))
+  out = {"run": name if at_p is None else f"{name} ({at_p})", "dp": sc.dp,
          "air": sc.air, "gauges": zhou_gauges(spec)[1],
-         **scene_zhou_metrics(spec, probes["t"], series)}
+         **scene_zhou_metrics(spec, probes["t"], series, at_p)}
   area, top = (None, None), (None, None)
   air = {"mach": None, "density_change": None}
   physics = None
@@ -372,9 +385,10 @@ def window_rmse(t, p, edges) -> list:
           for w in _windows(edges)]
 
 
-def window_table(run_dirs, edges) -> list[str]:
-  """``window_rmse`` of each run directory's probe at P as a markdown table (lines): a
-  column per window, headed by its t* and the count of Buchner's samples in it."""
+def window_table(run_dirs, edges, at_p: str | None = None) -> list[str]:
+  """``window_rmse`` of each run directory's probe at P (``at_p``: that pressure probe
+  instead) as a markdown table (lines): a column per window, headed by its t* and the
+  count of Buchner's samples in it."""
   import os
   from sph2p_jax.io import output, spec as spec_mod
   edges = [float(e) for e in edges]
@@ -386,20 +400,25 @@ def window_table(run_dirs, edges) -> list[str]:
   lines = ["| run | " + " | ".join(head) + " |", "|" + "---|" * (len(head) + 1)]
   for d in run_dirs:
     spec = spec_mod.load_stored(os.path.join(d, output.CONFIG))
-    pname = zhou_gauges(spec)[0]
+    pname = zhou_gauges(spec)[0] if at_p is None else at_p
     if pname is None:
       raise ValueError(f"{d}: the scene has no pressure probe at P (a Zhou tank's impact "
                        f"wall, {ZHOU_P_HEIGHT} m up)")
     probes = output.read_probes(d)
+    if pname not in probes or pname not in [p.name for p in spec.probes.pressure]:
+      raise ValueError(f"{d}: no pressure probe {pname!r} in the run (its pressure probes: "
+                       f"{', '.join(p.name for p in spec.probes.pressure) or 'none'})")
     vals = window_rmse(probes["t"], probes[pname], edges)
-    lines.append(f"| {os.path.basename(os.path.normpath(d))} | "
+    label = os.path.basename(os.path.normpath(d)) + ("" if at_p is None else f" ({at_p})")
+    lines.append(f"| {label} | "
                  + " | ".join("-" if v is None else f"{v:.3f}" for v in vals) + " |")
   return lines
 
 
-def run_table_row(run_dir: str) -> list[str]:
-  """One row of docs/validation.md's table (TABLE_COLUMNS) for a run directory."""
-  m = run_metrics(run_dir)
+def run_table_row(run_dir: str, at_p: str | None = None) -> list[str]:
+  """One row of docs/validation.md's table (TABLE_COLUMNS) for a run directory (``at_p``:
+  ``run_metrics``)."""
+  m = run_metrics(run_dir, at_p)
   p = m.get("pressure", {})
   fmt = lambda v, f=".3f": "-" if v is None else format(v, f)
   pair = lambda a, b: "-" if p.get(a) is None else f"{p[a]:.2f} ({p[b]:.2f})"

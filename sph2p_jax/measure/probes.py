@@ -43,7 +43,7 @@ import numpy as np
 from sph2p_jax.physics import choices, kernel
 from sph2p_jax.physics.params import Physics
 from sph2p_jax.physics.eos import particle_fields
-from sph2p_jax.io.config import ConfigError, sensor_face_axis
+from sph2p_jax.io.config import ConfigError, faces_of
 from sph2p_jax.io.scene import built_tank
 from sph2p_jax.io.spec import RunSpec, of as spec_of
 from sph2p_jax.physics.state import AIR, FLUID, WATER
@@ -61,13 +61,8 @@ def _weights(state, point, physics: Physics, mask):
 def wall_offset_point(point, tank, offset: float):
   """Moves a point lying on a tank wall by ``offset`` along the inward normal."""
   p = np.asarray(point, float).copy()
-  tank = np.asarray(tank, float)
-  tol = 1e-9 * max(tank.max(), 1.0)
-  for i in range(p.size):
-    if abs(p[i]) <= tol:
-      p[i] = offset
-    elif abs(p[i] - tank[i]) <= tol:
-      p[i] = tank[i] - offset
+  for i, side in faces_of(p, tank):
+    p[i] = offset if side == 0.0 else side - offset
   return p
 
 
@@ -314,19 +309,15 @@ def front_probe(length: float, dp: float, min_particles: int = 3):
   return fn
 
 
-FACE_TOLERANCE = 1e-9     # of the tank's largest size: a coordinate this near a face is on it
-
-
 def on_built_wall(point, tank, built):
   """A point that lies on a face of the tank as the scene gives it, moved onto that face
   as the lattice builds it (scene.built_tank): a sensor on the wall stays on the wall
   (Zhou at dp = 0.03: P at x = 3.22 m reads at 3.21 m, where the wall is built, not
   1 cm inside it). Other coordinates are kept."""
   p = np.asarray(point, float).copy()
-  tank, built = np.asarray(tank, float), np.asarray(built, float)
-  tol = FACE_TOLERANCE * max(tank.max(), 1.0)
-  on_face = np.abs(p - tank) <= tol
-  p[on_face] = built[on_face]
+  for i, side in faces_of(p, tank):
+    if side != 0.0:
+      p[i] = built[i]
   return p
 
 
@@ -339,11 +330,8 @@ def force_patch(scene, p) -> tuple[np.ndarray, np.ndarray]:
   tank = np.asarray(scene.tank, float)
   built = built_tank(tank, scene.dp)
   start, end = np.array(p.start, float), np.array(p.end, float)
-  tol = FACE_TOLERANCE * max(tank.max(), 1.0)
-  for i in range(tank.size):
-    for side, wall in ((0.0, 0.0), (tank[i], built[i])):
-      if abs(start[i] - side) <= tol and abs(end[i] - side) <= tol:
-        start[i] = end[i] = wall
+  for i, side in set(faces_of(start, tank)) & set(faces_of(end, tank)):
+    start[i] = end[i] = 0.0 if side == 0.0 else built[i]
   return np.clip(start, 0.0, built), np.clip(end, 0.0, built)
 
 
@@ -362,7 +350,7 @@ def from_config(cfg: RunSpec | dict, physics: Physics) -> dict:
     pt = on_built_wall(p.point, tank, built)
     face = None
     if p.diameter > 0:
-      axis = sensor_face_axis(p.point, tank, FACE_TOLERANCE * max(tank.max(), 1.0))[0]
+      axis = faces_of(p.point, tank)[0][0]
       face = sensor_face(pt, axis, p.diameter, sc.dp / 2)
     if p.method != "extrapolated":
       pt = wall_offset_point(pt, built, physics.h)
