@@ -65,10 +65,37 @@ def plot_run(run_dir: str, compare: str | None = None) -> list[str]:
   refs = zhou_reference_probes(spec)
   if refs:
     files.append(wall_pressure(runs, refs, os.path.join(fig_dir, "wall_pressure.png")))
+  if any(len(r["snapshots"]) > 1 for _, r in runs):
+    files.append(pocket(runs, os.path.join(fig_dir, "pocket.png")))
   forces = [p.name for p in spec.probes.force]
   if forces:
     files.append(force(runs, forces, spec.scene.dim, os.path.join(fig_dir, "forces.png")))
   return files
+
+
+def pocket(runs, path) -> str:
+  """The pocket under the plunging wave over t: the area the water encloses
+  (``mixing.enclosed_void_area``, single-phase too), and dashed the air inside it
+  (``mixing.entrapped_air_area``) where a run has air, from each run's snapshots."""
+  from sph2p_jax.measure import mixing
+  fig, ax = plt.subplots(figsize=(7, 3.4))
+  for d, run in runs:
+    spec = _spec(run)
+    snaps = run["snapshots"]
+    t = [s["time"] for s in snaps]
+    v = [mixing.enclosed_void_area(s["position"], s["phase"], s["kind"], spec.scene.dp,
+                                   up=spec.scene.up) for s in snaps]
+    line, = ax.plot(t, v, "-o", ms=2.5, lw=1.2, label=f"{_label(run, d)}: enclosed by water")
+    if spec.scene.air:
+      a = [mixing.entrapped_air_area(s["position"], s["phase"], s["kind"], spec.scene.dp,
+                                     up=spec.scene.up) for s in snaps]
+      ax.plot(t, a, "--", lw=0.9, c=line.get_color(), label=f"{_label(run, d)}: its air")
+  ax.set_xlabel("t [s]")
+  ax.set_ylabel("pocket area [m^2]" if runs and _spec(runs[0][1]).scene.dim == 2
+                else "pocket volume [m^3]")
+  ax.legend(fontsize=7)
+  ax.grid(alpha=0.3)
+  return _save(fig, path)
 
 
 def profiles(runs, path) -> str:
@@ -122,10 +149,7 @@ def pressure(runs, name, path, zhou: bool, face: str | None = None) -> str:
   ax.set_ylabel(f"gauge pressure at {name} [kPa]")
   ax.legend(fontsize=7)
   ax.grid(alpha=0.3)
-  fig.tight_layout()
-  fig.savefig(path, dpi=130)
-  plt.close(fig)
-  return path
+  return _save(fig, path)
 
 
 def _series(runs, names, ylabel, path, scale: float = 1.0, reference=None) -> str:

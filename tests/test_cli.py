@@ -268,7 +268,8 @@ def test_plot_writes_the_figures(run_dir, capsys):
   out, _ = run_dir
   assert cli.main(["plot", out]) == 0
   stdout = capsys.readouterr().out
-  for name in ("profiles.png", "pressure.png", "levels.png", "wall_pressure.png", "forces.png"):
+  for name in ("profiles.png", "pressure.png", "levels.png", "wall_pressure.png", "forces.png",
+               "pocket.png"):
     path = os.path.join(out, "figures", name)
     assert os.path.isfile(path), name
     with open(path, "rb") as f:
@@ -341,7 +342,7 @@ def test_metrics_row_of_a_run_that_reads_the_experiment(tmp_path, capsys):
   assert 0.25 < float(vs_p) < 0.4
   assert all(float(v) < 0.02 for v in low.rstrip(")").split(" / "))
   # no snapshots (entrapped air, the air's Mach number, the highest water), no summary
-  assert len(cells) == len(metrics.TABLE_COLUMNS) and cells[11:] == ["-"] * 5
+  assert len(cells) == len(metrics.TABLE_COLUMNS) and cells[11:] == ["-"] * 6
   assert cli.main(["metrics", str(tmp_path / "missing")]) == 2
   capsys.readouterr()
   # by window of t*: the experiment read against itself, ~0 in each; the header counts
@@ -395,6 +396,10 @@ def test_metrics_of_the_run_read_its_snapshots(run_dir):
   assert 0.0 < m["air_mach_max"] < 0.05 and 0.0 < m["air_density_change_max"] < 0.01
   assert m["highest_water_m"] == pytest.approx(0.6 - 0.03, abs=0.01)
   assert m["entrapped_air_max_m2"] == 0.0 and m["tank_height_m"] == 1.0
+  # the pocket as the water encloses it, at every snapshot: none yet
+  from sph2p_jax.io import output
+  assert len(m["enclosed_void"]) == len(output.snapshot_files(run_dir[0])) > 1
+  assert m["enclosed_void_max_m2"] == 0.0 and m["enclosed_void"][0] == [0.0, 0.0]
   # nothing has reached a wall's first layer yet (the lattice sits dp / 2 inside)
   assert 0.0 <= m["into_walls_max_dp"] < 0.5 and m["into_walls_past_first_layer_max"] == 0
 

@@ -64,3 +64,26 @@ def test_interface_gap_of_the_lattice_and_of_an_air_lifted_off_it():
   assert (gap.median, gap.p10, gap.p90) == pytest.approx((1.5, 1.5, 1.5), abs=1e-9)
   none = interface_gap(pos, np.full(len(pos), WATER), kind, dp)
   assert none.count == 0 and np.isnan(none.median)
+
+
+def test_the_enclosed_void_is_read_from_the_water_alone():
+  """mixing.enclosed_void_area: the pocket as the water encloses it, the same whether air
+  fills it (two-phase) or nothing does (single-phase: the air particles dropped); the
+  free surface and spray above it enclose nothing."""
+  from sph2p_jax.measure.mixing import enclosed_void, enclosed_void_area
+  pos, phase, kind, dp = _box()
+  area = 0.12 * 0.12
+  assert enclosed_void_area(pos, phase, kind, dp) == pytest.approx(area, rel=1e-9)
+  water_only = (phase == WATER) | (kind != FLUID)
+  assert enclosed_void_area(pos[water_only], phase[water_only], kind[water_only], dp) == \
+      pytest.approx(area, rel=1e-9)
+  pts = enclosed_void(pos[water_only], phase[water_only], kind[water_only], dp)
+  assert np.all(np.abs(pts - 0.2) < 0.06)                  # inside the pocket, no other
+  assert enclosed_void_area(*_box(pocket=False)) == 0.0
+  assert enclosed_void_area(*_box(pocket=False, spray=True)) == 0.0
+  assert enclosed_void_area(*_box(spray=True)) == pytest.approx(area, rel=1e-9)
+  # jittered water (a quarter of dp) is not read as void; the pocket still is
+  rng = np.random.default_rng(0)
+  jit = pos + rng.uniform(-0.125, 0.125, pos.shape) * dp * (kind == FLUID)[:, None]
+  assert enclosed_void_area(jit, *_box(pocket=False)[1:]) == 0.0
+  assert enclosed_void_area(jit, phase, kind, dp) == pytest.approx(area, rel=0.35)

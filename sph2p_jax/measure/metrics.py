@@ -232,7 +232,8 @@ def zhou_metrics(times, series: dict, pressure_probe: str | None,
 TABLE_COLUMNS = ("run", "impact t*", "1st peak p* (t*)", "plateau p*", "2nd peak p* (t*)",
                  "RMSE [2.2, 7]", "RMSE [2.2, 5.5]", "RMSE P2 [2.2, 7]", "RMSE H1 [m]",
                  "RMSE S1 [m]", "vs SPH H/400: P (6 / 30 / 60 mm)",
-                 "max entrapped air [m^2] (t)", "air: max Mach, max density change",
+                 "max entrapped air [m^2] (t)", "max enclosed void [m^2] (t)",
+                 "air: max Mach, max density change",
                  "highest water [m] (t)",
                  "fluid into the walls [dp] (t), past the first layer",
                  "wall s / sim s")
@@ -262,7 +263,9 @@ def scene_zhou_metrics(cfg: RunSpec | dict, times, series: dict,
 def run_metrics(run_dir: str, at_p: str | None = None) -> dict:
   """The metrics of one run directory, from its probes.csv (Zhou metrics, as
   ``zhou_metrics``; ``at_p``, the probe read as P's: ``scene_zhou_metrics``), its
-  snapshots (the largest entrapped-air area and its time) and its summary.json (status,
+  snapshots (the largest entrapped-air area and its time; the pocket as the water
+  encloses it, ``mixing.enclosed_void_area``, at each snapshot: "enclosed_void" [[t s,
+  m^2], ...], single-phase too, and its largest) and its summary.json (status,
   wall seconds per simulated second, dp, whether air is modelled)."""
   import json
   import os
@@ -284,8 +287,11 @@ def run_metrics(run_dir: str, at_p: str | None = None) -> dict:
     physics = physics_of(spec)
   built = built_tank(sc.tank, sc.dp)
   deep, past = (None, None), None
+  void = []
   for _, path in output.snapshot_files(run_dir):
     snap = output.read_snapshot(path)
+    void.append([snap["time"], mixing.enclosed_void_area(snap["position"], snap["phase"],
+                                                         snap["kind"], sc.dp, up=sc.up)])
     y = highest_water(snap, up=sc.up)
     if y is not None and (top[0] is None or y > top[0]):
       top = (y, snap["time"])
@@ -305,6 +311,9 @@ def run_metrics(run_dir: str, at_p: str | None = None) -> dict:
   out["into_walls_max_t_s"] = deep[1]
   out["into_walls_past_first_layer_max"] = past
   out["entrapped_air_max_m2"], out["entrapped_air_max_t_s"] = area
+  out["enclosed_void"] = void
+  big = max(void, key=lambda tv: tv[1]) if void else (None, None)
+  out["enclosed_void_max_m2"], out["enclosed_void_max_t_s"] = big[1], big[0]
   out["highest_water_m"], out["highest_water_t_s"] = top
   out["tank_height_m"] = sc.tank[-1]
   out["air_mach_max"], out["air_density_change_max"] = air["mach"], air["density_change"]
@@ -440,6 +449,8 @@ def run_table_row(run_dir: str, at_p: str | None = None) -> list[str]:
           fmt(m.get("pressure_P2", {}).get("rmse_p_star_2.2_7")), fmt(level.get("zhou-H1")),
           fmt(level.get("zhou-H2")), vs_sph,
           "-" if area is None else f"{area:.4f} ({m['entrapped_air_max_t_s']:.2f} s)",
+          "-" if m["enclosed_void_max_m2"] is None
+          else f"{m['enclosed_void_max_m2']:.4f} ({m['enclosed_void_max_t_s']:.2f} s)",
           "-" if m["air_mach_max"] is None
           else f"{m['air_mach_max']:.2f}, {m['air_density_change_max']:.3f}",
           "-" if m["highest_water_m"] is None
