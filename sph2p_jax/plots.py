@@ -78,13 +78,15 @@ def pocket(runs, path) -> str:
   (``mixing.enclosed_void_area``, single-phase too), and dashed the air inside it
   (``mixing.entrapped_air_area``) where a run has air, from each run's snapshots."""
   from sph2p_jax.measure import mixing
+  from sph2p_jax.io.scene import built_tank
   fig, ax = plt.subplots(figsize=(7, 3.4))
   for d, run in runs:
     spec = _spec(run)
     snaps = run["snapshots"]
     t = [s["time"] for s in snaps]
+    top = built_tank(spec.scene.tank, spec.scene.dp)[spec.scene.up]
     v = [mixing.enclosed_void_area(s["position"], s["phase"], s["kind"], spec.scene.dp,
-                                   up=spec.scene.up) for s in snaps]
+                                   up=spec.scene.up, top=top) for s in snaps]
     line, = ax.plot(t, v, "-o", ms=2.5, lw=1.2, label=f"{_label(run, d)}: enclosed by water")
     if spec.scene.air:
       a = [mixing.entrapped_air_area(s["position"], s["phase"], s["kind"], spec.scene.dp,

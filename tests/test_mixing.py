@@ -69,21 +69,32 @@ def test_interface_gap_of_the_lattice_and_of_an_air_lifted_off_it():
 def test_the_enclosed_void_is_read_from_the_water_alone():
   """mixing.enclosed_void_area: the pocket as the water encloses it, the same whether air
   fills it (two-phase) or nothing does (single-phase: the air particles dropped); the
-  free surface and spray above it enclose nothing."""
+  free surface, the gap under a spray drop, and a pocket open to the air above enclose
+  nothing."""
   from sph2p_jax.measure.mixing import enclosed_void, enclosed_void_area
   pos, phase, kind, dp = _box()
-  area = 0.12 * 0.12
-  assert enclosed_void_area(pos, phase, kind, dp) == pytest.approx(area, rel=1e-9)
+  area, top = 0.12 * 0.12, 0.6
+  assert enclosed_void_area(pos, phase, kind, dp, top=top) == pytest.approx(area, rel=1e-9)
   water_only = (phase == WATER) | (kind != FLUID)
-  assert enclosed_void_area(pos[water_only], phase[water_only], kind[water_only], dp) == \
-      pytest.approx(area, rel=1e-9)
-  pts = enclosed_void(pos[water_only], phase[water_only], kind[water_only], dp)
+  dry = (pos[water_only], phase[water_only], kind[water_only], dp)
+  assert enclosed_void_area(*dry, top=top) == pytest.approx(area, rel=1e-9)
+  pts = enclosed_void(*dry, top=top)
   assert np.all(np.abs(pts - 0.2) < 0.06)                  # inside the pocket, no other
-  assert enclosed_void_area(*_box(pocket=False)) == 0.0
-  assert enclosed_void_area(*_box(pocket=False, spray=True)) == 0.0
-  assert enclosed_void_area(*_box(spray=True)) == pytest.approx(area, rel=1e-9)
+  assert enclosed_void_area(*_box(pocket=False), top=top) == 0.0
+  assert enclosed_void_area(*_box(pocket=False, spray=True), top=top) == 0.0
+  assert enclosed_void_area(*_box(spray=True), top=top) == pytest.approx(area, rel=1e-9)
+  # the pocket opened to the air by a channel 2 dp wide through the water above it
+  chan = (np.abs(pos[:, 0] - 0.2) < 0.02) & (pos[:, 1] > 0.2) & (kind == FLUID)
+  opened = np.where(chan, AIR, phase)
+  assert enclosed_void_area(pos, opened, kind, dp, top=top) == 0.0
+  # one particle missing inside the water is a gap, not a pocket (fewer than 2^d points)
+  k = np.argmin(np.sum((pos - [0.31, 0.11]) ** 2, axis=1))
+  holed = np.ones(len(pos), bool)
+  holed[k] = False
+  assert enclosed_void_area(pos[holed], phase[holed], kind[holed], dp, top=top) == \
+      pytest.approx(area, rel=1e-9)
   # jittered water (a quarter of dp) is not read as void; the pocket still is
   rng = np.random.default_rng(0)
   jit = pos + rng.uniform(-0.125, 0.125, pos.shape) * dp * (kind == FLUID)[:, None]
-  assert enclosed_void_area(jit, *_box(pocket=False)[1:]) == 0.0
-  assert enclosed_void_area(jit, phase, kind, dp) == pytest.approx(area, rel=0.35)
+  assert enclosed_void_area(jit, *_box(pocket=False)[1:], top=top) == 0.0
+  assert enclosed_void_area(jit, phase, kind, dp, top=top) == pytest.approx(area, rel=0.35)

@@ -290,8 +290,8 @@ def run_metrics(run_dir: str, at_p: str | None = None) -> dict:
   void = []
   for _, path in output.snapshot_files(run_dir):
     snap = output.read_snapshot(path)
-    void.append([snap["time"], mixing.enclosed_void_area(snap["position"], snap["phase"],
-                                                         snap["kind"], sc.dp, up=sc.up)])
+    void.append([snap["time"], mixing.enclosed_void_area(
+        snap["position"], snap["phase"], snap["kind"], sc.dp, up=sc.up, top=built[sc.up])])
     y = highest_water(snap, up=sc.up)
     if y is not None and (top[0] is None or y > top[0]):
       top = (y, snap["time"])

@@ -193,60 +193,60 @@ def interface_gap(position, phase, kind, dp: float, within: float = 3.0) -> Inte
                       float(np.percentile(d, 90)), int(d.size))
 
 
-VOID_DISTANCE = 0.9     # x dp: a lattice point this far from every water particle is void
+VOID_DISTANCE = 0.9     # x dp: a lattice point this far from every water and wall particle is void
+OPEN_BAND = 2.5         # x dp: a void region reaching this near the top is open
 
 
 def enclosed_void(position, phase, kind, dp: float, up: int = -1,
-                  min_water: int = 3) -> np.ndarray:
-  """[M, d] the points of a dp lattice that no water holds and that water encloses from
-  above and below: the pocket under a plunging wave, read from the water alone, so that
-  a single-phase run (whose pocket is empty space) and a two-phase one (whose pocket
-  holds air) are measured alike.
+                  top: float | None = None) -> np.ndarray:
+  """[M, d] the points of a dp lattice that no water or wall holds and that the water and
+  the walls close off from the air above: the pocket under a plunging wave, read from the
+  water alone, so that a single-phase run (whose pocket is empty space) and a two-phase
+  one (whose pocket holds air) are measured alike.
 
-  The lattice spans the water's bounding box, dp apart from its lowest corner; a point is
-  out of the water where its nearest water particle is farther than VOID_DISTANCE dp
-  (inside water no point of a lattice of dp is farther than 0.71 dp from a particle of
-  a lattice of dp; a void's edge row, dp from the water, counts); it is enclosed where, in its column of width 2 dp along the other axes, at
-  least ``min_water`` water particles lie above it and as many below it (as
-  ``entrapped_air`` counts the air). Host side (NumPy and SciPy), on a snapshot."""
+  The lattice spans the particles' bounding box (walls included) and upwards to ``top``
+  [m] (the tank's top as built: under a lid its inner face; default the highest
+  particle), dp apart from its lowest corner; a point is void where its nearest water or
+  wall particle is farther than VOID_DISTANCE dp (inside water no point of a lattice of
+  dp is farther than 0.71 dp from a particle of a lattice of dp; a void's edge row, dp
+  from the water, counts). The void points fall into connected regions (neighbours
+  along the axes); a region that reaches within OPEN_BAND dp of ``top`` is the air over
+  the water, and so is a gap under spray or a pocket not yet closed; a region of fewer
+  than 2^d points is a gap between particles; the others are enclosed. Host side
+  (NumPy and SciPy), on a snapshot."""
+  from scipy import ndimage
   from scipy.spatial import cKDTree
   x = np.asarray(position, float)
-  water = (np.asarray(kind) == FLUID) & (np.asarray(phase) == WATER)
-  w = x[water]
+  kind, phase = np.asarray(kind), np.asarray(phase)
+  solid = ((kind == FLUID) & (phase == WATER)) | (kind != FLUID)
   dim = x.shape[1]
-  if len(w) < 2 * min_water:
+  if not np.any((kind == FLUID) & (phase == WATER)):
     return np.zeros((0, dim))
-  lo, hi = w.min(axis=0), w.max(axis=0)
-  axes = [lo[i] + dp * np.arange(int(np.floor((hi[i] - lo[i]) / dp + 1e-9)) + 1)
-          for i in range(dim)]
-  pts = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, dim)
-  dist, _ = cKDTree(w).query(pts, distance_upper_bound=VOID_DISTANCE * dp)
-  pts = pts[~np.isfinite(dist)]                  # no water particle that near
-  if not len(pts):
-    return pts
   up = up % dim
-  lateral = [i for i in range(dim) if i != up]
-  key = lambda v: np.floor((v[:, lateral] - lo[lateral]) / (2.0 * dp)).astype(np.int64)
-  cols_w, cols_p = key(w), key(pts)
-  both = np.concatenate([cols_w, cols_p])
-  _, inv = np.unique(both, axis=0, return_inverse=True)
-  inv = inv.ravel()
-  col_w, col_p = inv[:len(w)], inv[len(w):]
-  order = np.lexsort((w[:, up], col_w))                 # water by column, then height
-  yw, cw = w[order, up], col_w[order]
-  start = np.searchsorted(cw, col_p, side="left")
-  stop = np.searchsorted(cw, col_p, side="right")
-  # in each point's column: how many water particles lie below it
-  below = np.array([np.searchsorted(yw[a:b], y) for a, b, y in zip(start, stop, pts[:, up])],
-                   dtype=np.int64)
-  keep = (below >= min_water) & ((stop - start) - below >= min_water)
-  return pts[keep]
+  lo, hi = x.min(axis=0), x.max(axis=0)
+  if top is not None:
+    hi[up] = top
+  shape = tuple(int(np.floor((hi[i] - lo[i]) / dp + 1e-9)) + 1 for i in range(dim))
+  axes = [lo[i] + dp * np.arange(shape[i]) for i in range(dim)]
+  pts = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, dim)
+  dist, _ = cKDTree(x[solid]).query(pts, distance_upper_bound=VOID_DISTANCE * dp)
+  void = ~np.isfinite(dist).reshape(shape)
+  if not void.any():
+    return np.zeros((0, dim))
+  labels, _ = ndimage.label(void)
+  height = np.asarray(axes[up])
+  near_top = np.moveaxis(labels, up, -1)[..., height >= hi[up] - OPEN_BAND * dp]
+  sizes = np.bincount(labels.ravel())
+  small = np.nonzero(sizes < 2 ** dim)[0]        # a gap between particles, not a pocket
+  enclosed = void & ~np.isin(labels, np.unique(near_top[near_top > 0])) & \
+      ~np.isin(labels, small)
+  return pts[enclosed.ravel()]
 
 
 def enclosed_void_area(position, phase, kind, dp: float, up: int = -1,
-                       min_water: int = 3) -> float:
+                       top: float | None = None) -> float:
   """The area (2-D, m^2; volume in 3-D) of ``enclosed_void``: each point stands for dp^d."""
-  return len(enclosed_void(position, phase, kind, dp, up, min_water)) * \
+  return len(enclosed_void(position, phase, kind, dp, up, top)) * \
       dp ** np.asarray(position).shape[1]
 
 
