@@ -74,27 +74,23 @@ def plot_run(run_dir: str, compare: str | None = None) -> list[str]:
 
 
 def pocket(runs, path) -> str:
-  """The pocket under the plunging wave over t: the area the water encloses
-  (``mixing.enclosed_void_area``, single-phase too), and dashed the air inside it
-  (``mixing.entrapped_air_area``) where a run has air, from each run's snapshots."""
+  """The pocket under the plunging wave over t: the area the water and the walls close
+  off from the air above (``mixing.enclosed_void_area``, read from the water alone, so
+  single-phase too), from each run's snapshots."""
   from sph2p_jax.measure import mixing
   from sph2p_jax.io.scene import built_tank
   fig, ax = plt.subplots(figsize=(7, 3.4))
   for d, run in runs:
-    spec = _spec(run)
+    sc = _spec(run).scene
+    top = built_tank(sc.tank, sc.dp)[sc.up]
     snaps = run["snapshots"]
-    t = [s["time"] for s in snaps]
-    top = built_tank(spec.scene.tank, spec.scene.dp)[spec.scene.up]
-    v = [mixing.enclosed_void_area(s["position"], s["phase"], s["kind"], spec.scene.dp,
-                                   up=spec.scene.up, top=top) for s in snaps]
-    line, = ax.plot(t, v, "-o", ms=2.5, lw=1.2, label=f"{_label(run, d)}: enclosed by water")
-    if spec.scene.air:
-      a = [mixing.entrapped_air_area(s["position"], s["phase"], s["kind"], spec.scene.dp,
-                                     up=spec.scene.up) for s in snaps]
-      ax.plot(t, a, "--", lw=0.9, c=line.get_color(), label=f"{_label(run, d)}: its air")
+    ax.plot([s["time"] for s in snaps],
+            [mixing.enclosed_void_area(s["position"], s["phase"], s["kind"], sc.dp,
+                                       up=sc.up, top=top) for s in snaps],
+            "-o", ms=2.5, lw=1.2, label=_label(run, d))
   ax.set_xlabel("t [s]")
-  ax.set_ylabel("pocket area [m^2]" if runs and _spec(runs[0][1]).scene.dim == 2
-                else "pocket volume [m^3]")
+  ax.set_ylabel("enclosed pocket [m^2]" if runs and _spec(runs[0][1]).scene.dim == 2
+                else "enclosed pocket [m^3]")
   ax.legend(fontsize=7)
   ax.grid(alpha=0.3)
   return _save(fig, path)
