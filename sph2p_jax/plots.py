@@ -27,8 +27,8 @@ import numpy as np  # noqa: E402
 
 from sph2p_jax.io import config, data  # noqa: E402
 from sph2p_jax.io.output import read_run  # noqa: E402
-from sph2p_jax.measure.metrics import (zhou_face_probe, zhou_gauges,  # noqa: E402
-                                       zhou_reference_probes)
+from sph2p_jax.measure.metrics import (enclosed_void_of, zhou_face_probe,  # noqa: E402
+                                       zhou_gauges, zhou_reference_probes)
 from sph2p_jax.io.spec import of as spec_of  # noqa: E402
 
 PROFILE_TIMES = (0.3, 0.6, 0.9, 1.2, 1.5)
@@ -77,16 +77,11 @@ def pocket(runs, path) -> str:
   """The pocket under the plunging wave over t: the area the water and the walls close
   off from the air above (``mixing.enclosed_void_area``, read from the water alone, so
   single-phase too), from each run's snapshots."""
-  from sph2p_jax.measure import mixing
-  from sph2p_jax.io.scene import built_tank
   fig, ax = plt.subplots(figsize=(7, 3.4))
   for d, run in runs:
     sc = _spec(run).scene
-    top = built_tank(sc.tank, sc.dp)[sc.up]
     snaps = run["snapshots"]
-    ax.plot([s["time"] for s in snaps],
-            [mixing.enclosed_void_area(s["position"], s["phase"], s["kind"], sc.dp,
-                                       up=sc.up, top=top) for s in snaps],
+    ax.plot([s["time"] for s in snaps], [enclosed_void_of(s, sc) for s in snaps],
             "-o", ms=2.5, lw=1.2, label=_label(run, d))
   ax.set_xlabel("t [s]")
   ax.set_ylabel("enclosed pocket [m^2]" if runs and _spec(runs[0][1]).scene.dim == 2

@@ -290,8 +290,7 @@ def run_metrics(run_dir: str, at_p: str | None = None) -> dict:
   void = []
   for _, path in output.snapshot_files(run_dir):
     snap = output.read_snapshot(path)
-    void.append([snap["time"], mixing.enclosed_void_area(
-        snap["position"], snap["phase"], snap["kind"], sc.dp, up=sc.up, top=built[sc.up])])
+    void.append([snap["time"], enclosed_void_of(snap, sc)])
     y = highest_water(snap, up=sc.up)
     if y is not None and (top[0] is None or y > top[0]):
       top = (y, snap["time"])
@@ -326,6 +325,16 @@ def run_metrics(run_dir: str, at_p: str | None = None) -> dict:
     if s.get("wall_s") and s.get("t_end_s"):
       out["wall_s_per_sim_s"] = s["wall_s"] / s["t_end_s"]
   return out
+
+
+def enclosed_void_of(snap: dict, scene) -> float:
+  """The pocket a snapshot's water and walls enclose [m^2 in 2-D, m^3 in 3-D]
+  (``mixing.enclosed_void_area``, open to the tank's top as built). scene: spec.Scene."""
+  from sph2p_jax.measure import mixing
+  from sph2p_jax.io.scene import built_tank
+  top = built_tank(scene.tank, scene.dp)[scene.up]
+  return mixing.enclosed_void_area(snap["position"], snap["phase"], snap["kind"], scene.dp,
+                                   up=scene.up, top=top)
 
 
 def highest_water(snap: dict, up: int = -1) -> float | None:
