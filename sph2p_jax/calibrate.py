@@ -40,7 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from sph2p_jax.api import make_search
-from sph2p_jax.io import data as data_mod, scene as scene_mod, spec as spec_mod
+from sph2p_jax.io import config, data as data_mod, scene as scene_mod, spec as spec_mod
 from sph2p_jax.measure import probes
 from sph2p_jax.numerics import compiler, driver, health, integrator
 
@@ -59,28 +59,39 @@ def to_unconstrained(name, value: float) -> float:
   return float(math.log(value / (1 - value)))
 
 
-PROBE_KINDS = ("pressure", "level", "front", "force")     # the spec.Probes tables
+PROBE_KINDS = ("pressure", "level", "front", "velocity", "force")   # the spec.Probes tables
+
+
+def _series_names(spec, kind: str) -> list:
+  """The series (probes.csv columns) of a scene's probes of one kind: a velocity gauge's
+  are its components (config.velocity_columns), every other probe's its name."""
+  if kind == "velocity":
+    return [c for p in spec.probes.velocity
+            for c in config.velocity_columns(p.name, spec.scene.dim)]
+  return [p.name for p in getattr(spec.probes, kind)]
 
 
 def probe_names(spec) -> list:
-  """Every probe of a scene by name, sorted."""
-  return sorted(p.name for kind in PROBE_KINDS for p in getattr(spec.probes, kind))
+  """Every probe series of a scene by name, sorted."""
+  return sorted(n for kind in PROBE_KINDS for n in _series_names(spec, kind))
 
 
 def probe_kind(spec, probe: str) -> str | None:
-  """The kind of a scene's probe (one of PROBE_KINDS; None where the scene has no probe
-  of that name)."""
+  """The kind of a scene's probe series (one of PROBE_KINDS; None where the scene has no
+  series of that name)."""
   for kind in PROBE_KINDS:
-    if probe in {p.name for p in getattr(spec.probes, kind)}:
+    if probe in _series_names(spec, kind):
       return kind
   return None
 
 
 def probe_unit(spec, probe: str) -> str:
-  """The unit of a probe's series: Pa, m, or (a force) N/m in 2-D and N in 3-D."""
+  """The unit of a probe's series: Pa, m, m/s, or (a force) N/m in 2-D and N in 3-D."""
   kind = probe_kind(spec, probe)
   if kind in ("level", "front"):
     return "m"
+  if kind == "velocity":
+    return "m/s"
   if kind == "force":
     return "N/m" if spec.scene.dim == 2 else "N"
   return "Pa"
@@ -90,14 +101,18 @@ def probe_scale(spec, physics, probe: str) -> tuple[float, str]:
   """(scale, unit) of a probe's series: the loss is the mean square of (run - data) /
   scale. H is the deepest water block's height, rho the water's rho0 and g |gravity|
   (``physics``, the built scene's): a pressure probe's scale is rho g H [Pa], a level's
-  or a front's H [m], a force probe's rho g H times the length (2-D, N/m) or area (3-D,
-  N) of its patch on the tank as built (the one the probe integrates over,
-  ``probes.force_patch``), the hydrostatic force of a head H on it."""
+  or a front's H [m], a velocity's sqrt(g H) [m/s], a force probe's rho g H times the
+  length (2-D, N/m) or area (3-D, N) of its patch on the tank as built (the one the
+  probe integrates over, ``probes.force_patch``), the hydrostatic force of a head H on
+  it."""
   H = max(b.size[-1] for b in spec.scene.water)
-  rho_g = float(physics.rho0_water) * float(jnp.linalg.norm(physics.gravity))
+  g = float(jnp.linalg.norm(physics.gravity))
+  rho_g = float(physics.rho0_water) * g
   unit = probe_unit(spec, probe)
   if unit == "m":
     return H, unit
+  if unit == "m/s":
+    return (g * H) ** 0.5, unit
   for p in spec.probes.force:
     if p.name == probe:
       start, end = probes.force_patch(spec.scene, p)

@@ -730,6 +730,7 @@ def _probe_kinds_cfg(**scene):
   # face x = 0) the left wall's lower half
   raw["probes"]["force"] = [{"name": "F", "start": [0.48, 0.0], "end": [0.48, 0.32]},
                             {"name": "G", "start": [0.0, 0.0], "end": [1e-10, 0.16]}]
+  raw["probes"]["velocity"] = [{"name": "U", "point": [0.3, 0.05]}]
   return config.validate(raw)
 
 
@@ -757,6 +758,12 @@ def test_each_probe_kind_has_the_loss_scale_of_its_unit():
   assert start.tolist() == [0.0, 0.0] and end.tolist() == [0.0, 0.16]
   assert calibrate.probe_scale(spec, physics, "G") == (pytest.approx(rho_g_H * 0.16), "N/m")
   assert {"F", "G"} <= set(probes.from_config(spec, physics))
+  # a velocity gauge's components, by sqrt(g H)
+  assert calibrate.probe_scale(spec, physics, "U_velx") == (pytest.approx((9.81 * 0.2) ** 0.5),
+                                                            "m/s")
+  assert calibrate.probe_kind(spec, "U_vely") == "velocity"
+  assert calibrate.probe_kind(spec, "U") is None
+  assert set(calibrate.probe_names(spec)) <= set(probes.from_config(spec, physics))
   # rho and g are the scene's: under a gravity of 4.9 m/s^2 the scale halves
   spec = calibrate.spec_mod.of(_probe_kinds_cfg(dp=0.035, gravity=[0.0, -4.905]))
   physics = scene_mod.build(spec).physics
@@ -773,7 +780,8 @@ def test_data_of_another_unit_than_the_probe_are_refused(tmp_path, capsys):
       (["--probe", "L", "--data", "zhou-P"], "zhou-P is a series in Pa and probe 'L' reads m"),
       (["--probe", "F", "--data", "buchner-P1"], "probe 'F' reads N/m"),
       (["--probe", "P", "--data", "zhou-H1"], "zhou-H1 is a series in m and probe 'P' reads Pa"),
-      (["--probe", "Typo", "--data", "zhou-H1"], "'Typo' is not a probe of the scene (its probes: ['F', 'G', 'L', 'P'])")):
+      (["--probe", "U_velx", "--data", "zhou-P"], "probe 'U_velx' reads m/s"),
+      (["--probe", "Typo", "--data", "zhou-H1"], "'Typo' is not a probe of the scene (its probes: ['F', 'G', 'L', 'P', 'U_velx', 'U_vely'])")):
     assert cli.calibrate_main([str(scene), "--out", str(out)] + args) == 2
     assert message in capsys.readouterr().err
   assert not out.exists()

@@ -696,6 +696,20 @@ def test_a_pressure_probe_is_a_point_unless_given_a_face():
   assert [p["diameter"] for p in cfg["probes"]["pressure"]] == [0.0, 0.09]
 
 
+def test_a_velocity_gauge_lies_in_the_tank_and_its_columns_are_new_names():
+  raw = _raw()
+  raw["probes"]["velocity"] = [{"name": "U", "point": [3.5, 0.2]}]
+  assert _validate_error(raw) == ("probes.velocity[U].point: component 0 = 3.5 m is outside "
+                                  "the tank [0, 3.22] m")
+  raw["probes"]["velocity"] = [{"name": "U", "point": [2.0, 0.2]}]
+  raw["probes"]["pressure"] = [{"name": "U_vely", "point": [3.22, 0.16]}]
+  assert _validate_error(raw) == "probes: probe name 'U_vely' is used twice"
+  raw["probes"]["pressure"] = [{"name": "P", "point": [3.22, 0.16]}]
+  cfg = config.validate(copy.deepcopy(raw))
+  assert cfg["probes"]["velocity"] == [{"name": "U", "point": [2.0, 0.2]}]
+  assert config.velocity_columns("U", 3) == ["U_velx", "U_vely", "U_velz"]
+
+
 def test_force_probe_on_the_top_needs_a_lid():
   raw = _raw()
   raw["scene"]["lid"] = False

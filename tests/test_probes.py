@@ -320,6 +320,36 @@ def test_front_ignores_air(two):
   assert abs(front - W) <= DP
 
 
+def test_a_velocity_gauge_reads_the_fluid_velocity_at_its_point(single, two):
+  """probes.velocity_probe: a uniform flow read exactly, a shear flow at its point's value
+  (Shepard interpolation is exact for a linear field inside a lattice), 0 where no fluid
+  is within 2 h; two-phase the phase that wets the point."""
+  state, phys = single
+  pos = np.asarray(state.position)
+  shear = np.stack([1.5 + 2.0 * pos[:, 1], -0.5 * np.ones(len(pos))], -1)
+  st = state.replace(velocity=jax.numpy.asarray(shear, state.velocity.dtype))
+  u = [float(jax.jit(probes.velocity_probe([0.3, 0.2], a, phys))(st)) for a in (0, 1)]
+  assert u == pytest.approx([1.5 + 2.0 * 0.2, -0.5], rel=1e-5)
+  assert float(probes.velocity_probe([0.3, H + 0.2], 0, phys)(st)) == 0.0   # dry
+  state, phys = two
+  air = np.asarray(state.phase) == AIR
+  v = np.where(air[:, None], [-3.0, 0.25], [1.0, 0.0])
+  st = state.replace(velocity=jax.numpy.asarray(v, state.velocity.dtype))
+  read = lambda pt, a: float(jax.jit(probes.velocity_probe(pt, a, phys))(st))
+  assert read([0.3, H - 2 * DP], 0) == pytest.approx(1.0, rel=1e-5)     # wet: the water
+  assert read([0.3, H + 2 * DP], 0) == pytest.approx(-3.0, rel=1e-5)    # the air
+  assert read([0.3, H + 2 * DP], 1) == pytest.approx(0.25, rel=1e-5)
+
+
+def test_from_config_names_a_velocity_gauge_by_its_components():
+  cfg = config.load_scene(os.path.join(ROOT, "configs", "zhou1999_single_phase.toml"),
+                          ["scene.dp=0.05", "probes.velocity=[{name=\"U\", point=[2.0, 0.05]}]"])
+  phys = make_physics(dim=2, dp=0.05, gravity=[0.0, -G], water_depth=0.6, two_phase=False,
+                      h_factor=1.5)
+  fns = probes.from_config(cfg, phys)
+  assert list(fns)[-2:] == ["U_velx", "U_vely"] and "U" not in fns
+
+
 def test_clip_negative_reads_tension_as_zero(single):
   """Water in tension (density 1 % below rho0) reads about -B (1 - 0.99^7) without the
   clip and 0 with it; the clip leaves a compressed reading alone."""

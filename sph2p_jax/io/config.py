@@ -188,6 +188,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "name": Key("str", required=True),
         "min_particles": Key("int", 3, lo=1, hi=10**6,
                              doc="a front cell needs this many water particles")}),
+    "velocity": Key("table_list", [], item={
+        "name": Key("str", required=True),
+        "point": Key(_VEC, required=True,
+                     doc="the gauge's point [m]; probes.csv gets NAME_velx, NAME_vely "
+                         "(and NAME_velz in 3-D): the fluid velocity there, kernel-"
+                         "interpolated (DualSPHysics' GaugeVel)")}),
     "force": Key("table_list", [], item={
         "name": Key("str", required=True),
         "start": Key(_VEC, required=True,
@@ -454,6 +460,18 @@ def _check_sensor_face(p: dict, tank, eps: float) -> None:
                              f"[0, {tank[i]:g}] m): make it smaller or move the point")
 
 
+def _check_point_in_tank(key: str, point, tank, dim: int, eps: float) -> None:
+  _check_vector(key, point, dim)
+  for i, v in enumerate(point):
+    if v < -eps or v > tank[i] + eps:
+      raise ConfigError(key, f"component {i} = {v:g} m is outside the tank [0, {tank[i]:g}] m")
+
+
+def velocity_columns(name: str, dim: int) -> list[str]:
+  """The probes.csv columns of velocity gauge ``name``: one a component."""
+  return [f"{name}_vel{c}" for c in "xyz"[:dim]]
+
+
 def _check_vector(key: str, vec, dim: int):
   if len(vec) != dim:
     raise ConfigError(key, f"must have {dim} components (scene.dim = {dim}), got {len(vec)}")
@@ -495,12 +513,10 @@ def _check_geometry(cfg: dict) -> None:
       if o < -eps or o + s > tank[i] + eps:
         raise ConfigError(key, f"lies outside the tank: axis {i} spans [{o:g}, {o + s:g}] m, "
                                f"the tank [0, {tank[i]:g}] m")
+  for kind in ("pressure", "velocity"):
+    for p in cfg["probes"][kind]:
+      _check_point_in_tank(f"probes.{kind}[{p['name']}].point", p["point"], tank, dim, eps)
   for p in cfg["probes"]["pressure"]:
-    key = f"probes.pressure[{p['name']}].point"
-    _check_vector(key, p["point"], dim)
-    for i, v in enumerate(p["point"]):
-      if v < -eps or v > tank[i] + eps:
-        raise ConfigError(key, f"component {i} = {v:g} m is outside the tank [0, {tank[i]:g}] m")
     if p["diameter"] > 0:
       _check_sensor_face(p, tank, eps)
   for p in cfg["probes"]["level"]:
@@ -509,8 +525,9 @@ def _check_geometry(cfg: dict) -> None:
                         f"{p['x']:g} m is outside the tank [0, {tank[0]:g}] m")
   for p in cfg["probes"]["force"]:
     _check_force_patch(p, tank, dim, eps, sc["lid"])
-  names = [p["name"] for kind in ("pressure", "level", "front", "force")
+  names = [p["name"] for kind in ("pressure", "level", "front", "force", "velocity")
            for p in cfg["probes"][kind]]
+  names += [c for p in cfg["probes"]["velocity"] for c in velocity_columns(p["name"], dim)]
   for name in names:
     if names.count(name) > 1:
       raise ConfigError("probes", f"probe name {name!r} is used twice")

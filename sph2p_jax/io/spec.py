@@ -148,10 +148,17 @@ class ForceProbe:
 
 
 @dataclass(frozen=True)
+class VelocityProbe:
+  name: str
+  point: Vector
+
+
+@dataclass(frozen=True)
 class ProbesSpec:
   pressure: tuple[PressureProbe, ...]
   level: tuple[LevelProbe, ...]
   front: tuple[FrontProbe, ...]
+  velocity: tuple[VelocityProbe, ...]
   force: tuple[ForceProbe, ...]
 
 
@@ -181,7 +188,7 @@ SECTIONS = {"scene": SceneSpec, "walls": WallsSpec, "time": TimeSpec,
             "output": OutputSpec, "health": HealthSpec}
 ITEMS = {("scene", "water"): WaterBlock, ("probes", "pressure"): PressureProbe,
          ("probes", "level"): LevelProbe, ("probes", "front"): FrontProbe,
-         ("probes", "force"): ForceProbe}
+         ("probes", "velocity"): VelocityProbe, ("probes", "force"): ForceProbe}
 
 
 @dataclass(frozen=True)

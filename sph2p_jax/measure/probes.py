@@ -24,6 +24,10 @@ level_probe     the wetted length of the vertical line x (where the water fracti
                 tank only to scene.air_top) and single-phase, phi = sum_water V W
                 (the kernel filling, 1 inside water, 1/2 at a free surface), sampled
                 every dp/4 (DualSPHysics' gauges use the same 1/2 rule).
+velocity_probe  a component of the fluid velocity at a point, Shepard-interpolated,
+                sum_b V_b v_b W / sum_b V_b W (DualSPHysics' GaugeVel); two-phase over
+                the water where the point is wet (water fraction >= 1/2), else over the
+                air; 0 where no fluid particle is within 2 h.
 force_probe     the force of the fluid's pressure on a patch of a tank wall (a segment in
                 2-D, N/m; a rectangle in 3-D, N): the "extrapolated" reading integrated
                 over it, each particle's gauge pressure taken as at least 0 by default
@@ -43,7 +47,7 @@ import numpy as np
 from sph2p_jax.physics import choices, kernel
 from sph2p_jax.physics.params import Physics
 from sph2p_jax.physics.eos import particle_fields
-from sph2p_jax.io.config import ConfigError, faces_of
+from sph2p_jax.io.config import ConfigError, faces_of, velocity_columns
 from sph2p_jax.io.scene import built_tank
 from sph2p_jax.io.spec import RunSpec, of as spec_of
 from sph2p_jax.physics.state import AIR, FLUID, WATER
@@ -170,6 +174,29 @@ def _gauge(state, pt, ref, physics: Physics, extrapolate: bool, clip_negative: b
     p = interpolated_pressure(state, pt, physics, extrapolate=extrapolate, floor=floor,
                               empty=ref)
   return p - ref
+
+
+def velocity_probe(point, axis: int, physics: Physics):
+  """fn(state) -> the fluid velocity's component ``axis`` [m/s] at ``point`` (module
+  doc): the gauge reads the phase that wets it, as ``pressure_probe`` does."""
+  point = jnp.asarray(point)
+
+  def at(state, pt, mask):
+    w = _weights(state, pt, physics, mask)
+    den = jnp.sum(w)
+    return jnp.where(den > 0.0, jnp.sum(w * state.velocity[:, axis]) /
+                     jnp.where(den > 0.0, den, 1.0), 0.0)
+
+  def fn(state):
+    pt = point.astype(state.position.dtype)
+    fluid = state.kind == FLUID
+    if not physics.two_phase:
+      return at(state, pt, fluid)
+    wet = water_fraction(state, pt[None, :], physics)[0] >= 0.5
+    return jnp.where(wet, at(state, pt, fluid & (state.phase == WATER)),
+                     at(state, pt, fluid & (state.phase == AIR)))
+
+  return fn
 
 
 def patch_points(start, end, spacing: float):
@@ -361,6 +388,9 @@ def from_config(cfg: RunSpec | dict, physics: Physics) -> dict:
     out[p.name] = level_probe(p.x, built[-1], sc.dp, physics)
   for p in pr.front:
     out[p.name] = front_probe(built[0], sc.dp, p.min_particles)
+  for p in pr.velocity:
+    for axis, column in enumerate(velocity_columns(p.name, sc.dim)):
+      out[column] = velocity_probe(p.point, axis, physics)
   for p in pr.force:
     # on the tank as built: the face moved onto the built wall, the patch cut to the
     # built tank (a patch reaching beyond it would read inside the wall layers)
