@@ -70,6 +70,28 @@ def wall_offset_point(point, tank, offset: float):
   return p
 
 
+def _shepard(state, point, physics: Physics, phase, values, empty):
+  """sum_b V_b values_b W / sum_b V_b W over the fluid (of ``phase`` where given) at
+  ``point``; ``empty`` where no such particle is within 2 h."""
+  mask = state.kind == FLUID
+  if phase is not None:
+    mask = mask & (state.phase == phase)
+  w = _weights(state, point, physics, mask)
+  den = jnp.sum(w)
+  return jnp.where(den > 0.0, jnp.sum(w * values) / jnp.where(den > 0.0, den, 1.0), empty)
+
+
+def _by_wetting_phase(state, pt, physics: Physics, read):
+  """``read(phase)`` at one point ``pt``: single-phase over the fluid (phase None);
+  two-phase over the water where the water fraction is at least 1/2, else over the air
+  (a mixture average would dilute the water's reading with the air's, which SPH does not
+  hold continuous across the interface)."""
+  if not physics.two_phase:
+    return read(None)
+  wet = water_fraction(state, pt[None, :], physics)[0] >= 0.5
+  return jnp.where(wet, read(WATER), read(AIR))
+
+
 def interpolated_pressure(state, point, physics: Physics, phase=None,
                           extrapolate: bool = False, floor=None, empty=0.0):
   """Shepard-normalised fluid pressure at ``point`` [Pa] (absolute, not gauge); with
@@ -77,17 +99,12 @@ def interpolated_pressure(state, point, physics: Physics, phase=None,
   ``floor`` [Pa] each particle's contribution is at least that (a wall sensor does not
   feel the fluid's tension). ``empty`` [Pa]: the reading where no fluid particle is
   within 2 h of the point."""
-  mask = state.kind == FLUID
-  if phase is not None:
-    mask = mask & (state.phase == phase)
-  w = _weights(state, point, physics, mask)
   p = particle_fields(state, physics).pressure
   if extrapolate:   # p_b + rho_b g . (x - x_b)  (Adami et al. 2012, eq. 27)
     p = p + state.density * ((point - state.position) @ physics.gravity)
   if floor is not None:
     p = jnp.maximum(p, floor)
-  den = jnp.sum(w)
-  return jnp.where(den > 0.0, jnp.sum(w * p) / jnp.where(den > 0.0, den, 1.0), empty)
+  return _shepard(state, point, physics, phase, p, empty)
 
 
 def pressure_probe(point, physics: Physics, ambient_point=None,
@@ -162,17 +179,8 @@ def _gauge(state, pt, ref, physics: Physics, extrapolate: bool, clip_negative: b
   """The gauge pressure at one point ``pt`` against ``ref`` (pressure_probe); 0 where no
   fluid particle is within 2 h of the point (a dry sensor)."""
   floor = ref if clip_negative else None      # gauge pressure of each particle >= 0
-  if physics.two_phase:
-    # the wetted side reads water: where the water fraction is at least 1/2, only water
-    # particles are interpolated (a mixture average would dilute the impact pressure
-    # with the air's, which SPH does not hold continuous across the interface)
-    wet = water_fraction(state, pt[None, :], physics)[0] >= 0.5
-    p = jnp.where(wet,
-                  interpolated_pressure(state, pt, physics, WATER, extrapolate, floor, ref),
-                  interpolated_pressure(state, pt, physics, AIR, extrapolate, floor, ref))
-  else:
-    p = interpolated_pressure(state, pt, physics, extrapolate=extrapolate, floor=floor,
-                              empty=ref)
+  p = _by_wetting_phase(state, pt, physics, lambda phase: interpolated_pressure(
+      state, pt, physics, phase, extrapolate, floor, ref))
   return p - ref
 
 
@@ -181,20 +189,10 @@ def velocity_probe(point, axis: int, physics: Physics):
   doc): the gauge reads the phase that wets it, as ``pressure_probe`` does."""
   point = jnp.asarray(point)
 
-  def at(state, pt, mask):
-    w = _weights(state, pt, physics, mask)
-    den = jnp.sum(w)
-    return jnp.where(den > 0.0, jnp.sum(w * state.velocity[:, axis]) /
-                     jnp.where(den > 0.0, den, 1.0), 0.0)
-
   def fn(state):
     pt = point.astype(state.position.dtype)
-    fluid = state.kind == FLUID
-    if not physics.two_phase:
-      return at(state, pt, fluid)
-    wet = water_fraction(state, pt[None, :], physics)[0] >= 0.5
-    return jnp.where(wet, at(state, pt, fluid & (state.phase == WATER)),
-                     at(state, pt, fluid & (state.phase == AIR)))
+    return _by_wetting_phase(state, pt, physics, lambda phase: _shepard(
+        state, pt, physics, phase, state.velocity[:, axis], 0.0))
 
   return fn
 
