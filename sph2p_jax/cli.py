@@ -45,10 +45,12 @@ def _parser() -> argparse.ArgumentParser:
   m.add_argument("dirs", nargs="+", metavar="DIR")
   m.add_argument("--windows", metavar="T0,T1,...",
                  help="instead: the RMSE of p* at P against Buchner's P1 over each window "
-                      "between these t* edges and over the whole (docs/validation.md)")
+                      "between these t* edges and over the whole (docs/validation.md); "
+                      "with --probe H1 or S1, that level gauge's RMSE [m] against Zhou's")
   m.add_argument("--probe", metavar="NAME",
                  help="read this pressure probe as the one at P (for example P_D90, the "
-                      "sensor face of the Zhou scenes)")
+                      "sensor face of the Zhou scenes); with --windows also a level gauge "
+                      "at Zhou's H1 / S1")
   ms = sub.add_parser("measure", help="probes read on a run's snapshots after the run "
                                       "(DualSPHysics' MeasureTool): DIR/measure.csv")
   ms.add_argument("dir")

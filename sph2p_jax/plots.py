@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 
 from sph2p_jax.io import config, data  # noqa: E402
 from sph2p_jax.io.output import read_run  # noqa: E402
-from sph2p_jax.measure.metrics import (enclosed_void_of, zhou_face_probe,  # noqa: E402
+from sph2p_jax.measure.metrics import (LEVEL_RISE_M, enclosed_void_of, zhou_face_probe,  # noqa: E402
                                        zhou_gauges, zhou_reference_probes)
 from sph2p_jax.io.spec import of as spec_of  # noqa: E402
 
@@ -171,6 +171,9 @@ def level(runs, names, gauges, path) -> str:
       ref = data.load(gauges[name])
       ax.plot(ref.t, ref.value, ".", ms=3, c="0.3",
               label=f"Zhou et al. 1999 ({data.GAUGE_POSITION[gauges[name]]} m from wall)")
+      # the level over which metrics times the wave thrown back from the impact wall
+      ax.axhline(LEVEL_RISE_M, ls=":", lw=0.8, c="0.5",
+                 label="H/3: the wave thrown back (metrics' level rise)")
   return _series(runs, names, lambda name: f"level {name} [m]", path, reference=zhou)
 
 

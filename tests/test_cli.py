@@ -337,12 +337,16 @@ def test_metrics_row_of_a_run_that_reads_the_experiment(tmp_path, capsys):
   rt = data.nondimensional_time(ref.t)
   w = (rt >= 2.2) & (rt <= 7.0)
   gap = np.sqrt(np.mean((np.interp(ref.t[w], exp.t, exp.value) - ref.value[w]) ** 2))
-  vs_p, low = cells[10].split(" (")
+  # the wave thrown back lifts each gauge over H / 3 when the experiment's does
+  run_rise, exp_rise = (part.strip(" )").split(" / ") for part in cells[10].split(" ("))
+  assert [float(v) for v in run_rise] == pytest.approx([float(v) for v in exp_rise], abs=0.01)
+  assert [float(v) for v in exp_rise] == pytest.approx([1.357, 1.618], abs=0.002)
+  vs_p, low = cells[11].split(" (")
   assert float(vs_p) == pytest.approx(gap / data.RHO_WATER / data.G / data.H_COLUMN, abs=0.01)
   assert 0.25 < float(vs_p) < 0.4
   assert all(float(v) < 0.02 for v in low.rstrip(")").split(" / "))
   # no snapshots (entrapped air, the air's Mach number, the highest water), no summary
-  assert len(cells) == len(metrics.TABLE_COLUMNS) and cells[11:] == ["-"] * 6
+  assert len(cells) == len(metrics.TABLE_COLUMNS) and cells[12:] == ["-"] * 6
   assert cli.main(["metrics", str(tmp_path / "missing")]) == 2
   capsys.readouterr()
   # by window of t*: the experiment read against itself, ~0 in each; the header counts
@@ -366,7 +370,7 @@ def test_metrics_row_of_a_run_that_reads_the_experiment(tmp_path, capsys):
   cells = [c.strip() for c in capsys.readouterr().out.splitlines()[2].strip("|").split("|")]
   assert cells[0] == f"{tmp_path.name} (P_D90)"
   assert float(cells[5]) == pytest.approx(0.329, abs=0.01)   # docs/validation.md's row
-  assert float(cells[10].split(" (")[0]) < 0.02
+  assert float(cells[11].split(" (")[0]) < 0.02
   assert cli.main(["metrics", str(tmp_path), "--probe", "P_D90", "--windows", "2.2,7"]) == 0
   row = capsys.readouterr().out.splitlines()[2]
   assert row.startswith(f"| {tmp_path.name} (P_D90) |") and float(row.split("|")[2]) > 0.25
@@ -374,6 +378,16 @@ def test_metrics_row_of_a_run_that_reads_the_experiment(tmp_path, capsys):
     assert cli.main(["metrics", str(tmp_path), *args]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "no pressure probe" in err and "P_D90" in err, err
+    assert ("--windows" in err) == (args == ["--probe", "H1"]), err
+  # a level gauge at Zhou's H1 by window: against Zhou's H1 in m (~0, the gauge read
+  # against itself), the header counting Zhou's H1 samples
+  assert cli.main(["metrics", str(tmp_path), "--probe", "H1", "--windows", "0,5,7"]) == 0
+  head, _, row = capsys.readouterr().out.splitlines()
+  t_star = data.nondimensional_time(data.load("zhou-H1").t)
+  assert head.split("|")[2].strip() == f"[0, 5] ({int(np.sum((t_star >= 0) & (t_star <= 5)))})"
+  assert row.startswith(f"| {tmp_path.name} (H1) |")
+  # (the 5 ms samples miss a little of the steep rise at 1.36 s: 0.1 m in 15 ms)
+  assert all(float(v) < 0.02 for v in row.strip("|").split("|")[1:])
 
 
 def test_calibrate_is_a_command_of_both_entry_points(capsys):

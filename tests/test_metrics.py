@@ -197,3 +197,32 @@ def test_binned_averages_uneven_points_per_bin():
   bt, bv = metrics.binned(t, v, 0.01)
   np.testing.assert_allclose(bt, [0.0025, 0.015, 0.031])
   np.testing.assert_allclose(bv, [2.0, 5.0, 7.0])
+
+
+def test_a_level_gauge_by_window_and_the_instant_it_rises():
+  """level_window_rmse reads a gauge against Zhou's by window of t* (a window from the
+  release counts from probes.csv's first row); first_above and zhou_metrics' instant the
+  thrown-back wave lifts each gauge over H / 3."""
+  ref = data.load("zhou-H1")
+  # as probes.csv (one interval in) and at the gauge's own instants, so that the series
+  # reads the experiment exactly where it is compared
+  t = np.unique(np.r_[np.arange(0.005, 1.755, 0.005), ref.t[(ref.t > 0.005) & (ref.t < 1.75)]])
+  exact = np.interp(t, ref.t, ref.value)
+  s1 = 1.0 / math.sqrt(data.G / data.H_COLUMN)       # t* 1 in s
+  level = np.where(t < 4.0 * s1, exact + 0.02, exact)  # 2 cm high before t* 4
+  before, after, whole = metrics.level_window_rmse(t, level, "zhou-H1", [0.0, 3.9, 7.0])
+  assert before == pytest.approx(0.02, abs=1e-9) and after == pytest.approx(0.0, abs=1e-9)
+  n_before = np.sum(data.nondimensional_time(ref.t) <= 3.9)
+  assert whole == pytest.approx(0.02 * math.sqrt(n_before / np.sum(
+      data.nondimensional_time(ref.t) <= 7.0)), rel=0.05)
+  # a run that ends at t* 6 covers no window past it
+  short = t < 6.0 * s1
+  assert metrics.level_window_rmse(t[short], exact[short], "zhou-H1", [0.0, 7.0]) == [None, None]
+  assert metrics.first_above([0.0, 1.0, 2.0, 3.0], [0.0, 0.1, 0.3, 0.5], 0.2) == 2.0
+  assert metrics.first_above([0.0, 1.0], [0.0, 0.1], 0.2) is None
+  # the experiment's own instants (its digitised samples): H1 at 1.357 s, S1 at 1.618 s
+  m = metrics.zhou_metrics(t, {"H1": exact}, None, {"H1": "zhou-H1"})
+  assert m["level_rise_H1_s"]["experiment"] == pytest.approx(1.357, abs=1e-3)
+  assert m["level_rise_H1_s"]["run"] == pytest.approx(1.357, abs=0.005)
+  assert metrics.zhou_metrics(t, {"S1": np.zeros_like(t)}, None, {"S1": "zhou-H2"})[
+      "level_rise_S1_s"] == {"run": None, "experiment": pytest.approx(1.618, abs=1e-3)}

@@ -13,7 +13,9 @@ p* = p / (rho g H), t* = t sqrt(g/H), H = 0.6 m, against Buchner's P1.
                  pressure probe on the impact wall at one of its sensor heights (6, 30,
                  60, 160 mm): code-to-code verification, which should fall with dp
 In SI (kept for earlier tables): impact at 1 kPa, first peak within 0.15 s, second peak
-after t* = 4.5, RMSE [Pa] over t* in [2.2, 7]; RMSE of the level at each gauge [m].
+after t* = 4.5, RMSE [Pa] over t* in [2.2, 7]; RMSE of the level at each gauge [m], and
+the instant [s] the wave thrown back from the impact wall lifts the gauge's level over
+H / 3 (``LEVEL_RISE_M``), the run's beside the experiment's.
 """
 from __future__ import annotations
 
@@ -30,6 +32,9 @@ IMPACT_P_STAR = 0.1
 FIRST_PEAK_SPAN = 0.6       # t* after the impact
 PLATEAU_WINDOW = (3.5, 5.5)
 SECOND_PEAK_WINDOW = (5.0, 7.5)
+# the wave thrown back from the impact wall at a level gauge: the first instant its level
+# exceeds H / 3 (the front's layer stays under 0.14 m at both of Zhou's gauges)
+LEVEL_RISE_M = 0.2
 
 
 def rmse_against(t_sim, v_sim, t_ref, v_ref, window=None):
@@ -226,12 +231,22 @@ def zhou_metrics(times, series: dict, pressure_probe: str | None,
     if name in series:
       ref = data.load(ds)
       out[f"rmse_level_{name}_m"] = rmse_against(times, series[name], ref.t, ref.value)
+      out[f"level_rise_{name}_s"] = {"run": first_above(times, series[name], LEVEL_RISE_M),
+                                     "experiment": first_above(ref.t, ref.value,
+                                                               LEVEL_RISE_M)}
   return out
+
+
+def first_above(t, v, threshold: float) -> float | None:
+  """The first t [s] at which v exceeds threshold (None if it never does)."""
+  above = np.nonzero(np.asarray(v) > threshold)[0]
+  return float(np.asarray(t)[above[0]]) if above.size else None
 
 
 TABLE_COLUMNS = ("run", "impact t*", "1st peak p* (t*)", "plateau p*", "2nd peak p* (t*)",
                  "RMSE [2.2, 7]", "RMSE [2.2, 5.5]", "RMSE P2 [2.2, 7]", "RMSE H1 [m]",
-                 "RMSE S1 [m]", "vs SPH H/400: P (6 / 30 / 60 mm)",
+                 "RMSE S1 [m]", "level over H/3 at H1 / S1 [s] (experiment)",
+                 "vs SPH H/400: P (6 / 30 / 60 mm)",
                  "max entrapped air [m^2] (t)", "max enclosed void [m^2] (t)",
                  "air: max Mach, max density change",
                  "highest water [m] (t)",
@@ -252,8 +267,10 @@ def scene_zhou_metrics(cfg: RunSpec | dict, times, series: dict,
   if at_p is not None:
     names = [p.name for p in spec.probes.pressure]
     if at_p not in names:
+      level = (f"; {at_p} is a level gauge, compared by window of t* (metrics --windows "
+               f"... --probe {at_p})" if at_p in gauges else "")
       raise ValueError(f"no pressure probe {at_p!r} in the scene (its pressure probes: "
-                       f"{', '.join(names) or 'none'})")
+                       f"{', '.join(names) or 'none'}){level}")
     refs = {(at_p if n == pname else n): ds for n, ds in refs.items()}
     pname = at_p
   return zhou_metrics(times, series, pname, gauges, zhou_p2_probe(spec), refs,
@@ -390,47 +407,101 @@ def _windows(edges) -> list:
   return list(zip(edges[:-1], edges[1:])) + [(edges[0], edges[-1])]
 
 
+def _window_rmses(ts, v, rs, rv, edges) -> list:
+  """rmse_against over each of ``_windows(edges)`` (the t* of the run ts, of the
+  reference rs); None where the run does not cover a window (within 1e-3 t* at either
+  end, and a window from the release, t* <= 0, from its first row: probes.csv starts one
+  output interval in)."""
+  if ts.size < 2:
+    return [None] * len(_windows(edges))
+  lo, hi = ts.min(), ts.max()
+  start = lambda a: lo <= a + 1e-3 or (a <= 0.0 and lo <= ts[1] - ts[0] + 1e-3)
+  return [rmse_against(ts, v, rs, rv, w) if start(w[0]) and hi >= w[1] - 1e-3 else None
+          for w in _windows(edges)]
+
+
 def window_rmse(t, p, edges) -> list:
   """The RMSE of p* at P against Buchner's P1 over each window [edges[i], edges[i + 1]]
   of t* and over [edges[0], edges[-1]] (t [s], p [Pa]; None where the run does not
   cover a window): where in the record two runs part."""
   ref = data.load("buchner-P1")
   scale = data.RHO_WATER * data.G * data.H_COLUMN
-  ts, rs = data.nondimensional_time(np.asarray(t)), data.nondimensional_time(ref.t)
-  # covered within 1e-3 t* at either end (probes.csv starts one output interval in)
-  return [rmse_against(ts, np.asarray(p) / scale, rs, ref.value / scale, w)
-          if ts.size and ts.min() <= w[0] + 1e-3 and ts.max() >= w[1] - 1e-3 else None
-          for w in _windows(edges)]
+  return _window_rmses(data.nondimensional_time(np.asarray(t)), np.asarray(p) / scale,
+                       data.nondimensional_time(ref.t), ref.value / scale, edges)
+
+
+def level_window_rmse(t, level, data_set: str, edges) -> list:
+  """The RMSE [m] of a level gauge's reading against Zhou's gauge ``data_set``
+  (zhou-H1 / zhou-H2) over each window of t* as ``window_rmse`` (t [s], level [m])."""
+  ref = data.load(data_set)
+  return _window_rmses(data.nondimensional_time(np.asarray(t)), np.asarray(level),
+                       data.nondimensional_time(ref.t), ref.value, edges)
+
+
+def _window_series(run_dir: str, name: str | None):
+  """(label suffix, data set, t [s], values) of what ``window_table`` reads in a run
+  directory: the pressure probe at P (``name`` None), another pressure probe read as
+  P's, or a level gauge at one of Zhou's gauge positions (``zhou_gauges``)."""
+  import os
+  from sph2p_jax.io import output, spec as spec_mod
+  spec = spec_mod.load_stored(os.path.join(run_dir, output.CONFIG))
+  pname, gauges = zhou_gauges(spec)
+  probes = output.read_probes(run_dir)
+  if name is not None and name in gauges:
+    if name not in probes:
+      raise ValueError(f"{run_dir}: no column {name!r} in its probes.csv")
+    return f" ({name})", gauges[name], probes["t"], probes[name]
+  if name is None and pname is None:
+    raise ValueError(f"{run_dir}: the scene has no pressure probe at P (a Zhou tank's impact "
+                     f"wall, {ZHOU_P_HEIGHT} m up)")
+  pname = pname if name is None else name
+  if pname not in probes or pname not in [p.name for p in spec.probes.pressure]:
+    level = f"; its level gauges at Zhou's: {', '.join(gauges)}" if gauges else ""
+    raise ValueError(f"{run_dir}: no pressure probe {pname!r} in the run (its pressure "
+                     f"probes: {', '.join(p.name for p in spec.probes.pressure) or 'none'}"
+                     f"{level})")
+  return ("" if name is None else f" ({name})"), "buchner-P1", probes["t"], probes[pname]
 
 
 def window_table(run_dirs, edges, at_p: str | None = None) -> list[str]:
-  """``window_rmse`` of each run directory's probe at P (``at_p``: that pressure probe
-  instead) as a markdown table (lines): a column per window, headed by its t* and the
-  count of Buchner's samples in it."""
+  """``window_rmse`` of each run directory's probe at P as a markdown table (lines): a
+  column per window, headed by its t* and the count of the reference's samples in it.
+  ``at_p``: that pressure probe instead, or a level gauge at one of Zhou's positions
+  (H1, S1), read against Zhou's gauge there in m (``level_window_rmse``); every run
+  must then compare it with the same data set."""
   import os
-  from sph2p_jax.io import output, spec as spec_mod
   edges = [float(e) for e in edges]
   if len(edges) < 2 or not all(np.isfinite(edges)) or any(
       b <= a for a, b in zip(edges[:-1], edges[1:])):
     raise WindowError(f"windows need at least two finite, increasing t* edges, got {edges}")
-  rs = data.nondimensional_time(data.load("buchner-P1").t)
+  series = [_window_series(d, at_p) for d in run_dirs]
+  sets = {s[1] for s in series}
+  if len(sets) > 1:
+    raise ValueError(f"{at_p!r} is compared with different data sets in these runs "
+                     f"({', '.join(sorted(sets))}): give runs of one tank")
+  [ds] = sets
+  rs = data.nondimensional_time(data.load(ds).t)
   head = [f"[{a:g}, {b:g}] ({int(np.sum((rs >= a) & (rs <= b)))})" for a, b in _windows(edges)]
   lines = ["| run | " + " | ".join(head) + " |", "|" + "---|" * (len(head) + 1)]
-  for d in run_dirs:
-    spec = spec_mod.load_stored(os.path.join(d, output.CONFIG))
-    pname = zhou_gauges(spec)[0] if at_p is None else at_p
-    if pname is None:
-      raise ValueError(f"{d}: the scene has no pressure probe at P (a Zhou tank's impact "
-                       f"wall, {ZHOU_P_HEIGHT} m up)")
-    probes = output.read_probes(d)
-    if pname not in probes or pname not in [p.name for p in spec.probes.pressure]:
-      raise ValueError(f"{d}: no pressure probe {pname!r} in the run (its pressure probes: "
-                       f"{', '.join(p.name for p in spec.probes.pressure) or 'none'})")
-    vals = window_rmse(probes["t"], probes[pname], edges)
-    label = os.path.basename(os.path.normpath(d)) + ("" if at_p is None else f" ({at_p})")
+  for d, (suffix, ds, t, v) in zip(run_dirs, series):
+    vals = (window_rmse(t, v, edges) if ds == "buchner-P1"
+            else level_window_rmse(t, v, ds, edges))
+    label = os.path.basename(os.path.normpath(d)) + suffix
     lines.append(f"| {label} | "
                  + " | ".join("-" if v is None else f"{v:.3f}" for v in vals) + " |")
   return lines
+
+
+def _rise_cell(m: dict) -> str:
+  """The column "level over H/3 at H1 / S1": the run's instants, the experiment's
+  after them ("-" for a gauge the run lacks or whose level never reaches H / 3)."""
+  rises = [m.get(f"level_rise_{name}_s") for ds in ("zhou-H1", "zhou-H2")
+           for name, d in m["gauges"].items() if d == ds][:2]
+  if not rises:
+    return "-"
+  fmt = lambda v: "-" if v is None else f"{v:.3f}"
+  return (" / ".join(fmt(r["run"]) for r in rises) + " ("
+          + " / ".join(fmt(r["experiment"]) for r in rises) + ")")
 
 
 def run_table_row(run_dir: str, at_p: str | None = None) -> list[str]:
@@ -456,7 +527,7 @@ def run_table_row(run_dir: str, at_p: str | None = None) -> list[str]:
           pair("second_peak_p_star", "second_peak_t_star"), fmt(p.get("rmse_p_star_2.2_7")),
           fmt(p.get("rmse_p_star_2.2_5.5")),
           fmt(m.get("pressure_P2", {}).get("rmse_p_star_2.2_7")), fmt(level.get("zhou-H1")),
-          fmt(level.get("zhou-H2")), vs_sph,
+          fmt(level.get("zhou-H2")), _rise_cell(m), vs_sph,
           "-" if area is None else f"{area:.4f} ({m['entrapped_air_max_t_s']:.2f} s)",
           "-" if m["enclosed_void_max_m2"] is None
           else f"{m['enclosed_void_max_m2']:.4f} ({m['enclosed_void_max_t_s']:.2f} s)",
