@@ -59,7 +59,7 @@ def to_unconstrained(name, value: float) -> float:
   return float(math.log(value / (1 - value)))
 
 
-PROBE_KINDS = ("pressure", "level", "front", "velocity", "force")   # the spec.Probes tables
+PROBE_KINDS = ("pressure", "level", "maxz", "front", "velocity", "force")   # the spec.Probes tables
 
 
 def _series_names(spec, kind: str) -> list:
@@ -88,7 +88,7 @@ def probe_kind(spec, probe: str) -> str | None:
 def probe_unit(spec, probe: str) -> str:
   """The unit of a probe's series: Pa, m, m/s, or (a force) N/m in 2-D and N in 3-D."""
   kind = probe_kind(spec, probe)
-  if kind in ("level", "front"):
+  if kind in ("level", "maxz", "front"):
     return "m"
   if kind == "velocity":
     return "m/s"

@@ -4,7 +4,8 @@ profiles.png   particles at t = 0.3, 0.6, 0.9, 1.2, 1.5 s, coloured by phase and
                pressure (paper Fig. 4; with --compare, the second run beside the first:
                single- against two-phase, or without against with the gas correction, Fig. 5)
 pressure.png   gauge pressure at the wall probe against Zhou and Buchner P1 (Fig. 6)
-levels.png     water level at each gauge against Zhou (Fig. 7)
+levels.png     water level at each gauge against Zhou (Fig. 7), then the highest water
+               of each maxz gauge (probes.maxz: the run-up on the impact wall)
 wall_pressure.png  p* over t* at each probe on the impact wall at a height of the
                converged simulation shipped in data (trixi-H400-*: 6, 30, 60, 160 mm),
                against it (code-to-code verification; docs/validation.md)
@@ -59,7 +60,7 @@ def plot_run(run_dir: str, compare: str | None = None) -> list[str]:
   if pname or names:
     files.append(pressure(runs, pname or names[0], os.path.join(fig_dir, "pressure.png"),
                           zhou=pname is not None, face=zhou_face_probe(spec)))
-  levels = [p.name for p in spec.probes.level]
+  levels = [p.name for p in spec.probes.level] + [p.name for p in spec.probes.maxz]
   if levels:
     files.append(level(runs, levels, gauges, os.path.join(fig_dir, "levels.png")))
   refs = zhou_reference_probes(spec)
@@ -166,6 +167,10 @@ def _series(runs, names, ylabel, path, scale: float = 1.0, reference=None) -> st
 
 
 def level(runs, names, gauges, path) -> str:
+  """levels.png: each level gauge (against Zhou's where it stands at one of his), then
+  each maxz gauge (probes.maxz: the highest water over its line)."""
+  levels = {p.name for _, run in runs for p in _spec(run).probes.level}
+
   def zhou(ax, name):
     if name in gauges:
       ref = data.load(gauges[name])
@@ -174,7 +179,9 @@ def level(runs, names, gauges, path) -> str:
       # the level over which metrics times the wave thrown back from the impact wall
       ax.axhline(LEVEL_RISE_M, ls=":", lw=0.8, c="0.5",
                  label="H/3: the wave thrown back (metrics' level rise)")
-  return _series(runs, names, lambda name: f"level {name} [m]", path, reference=zhou)
+  return _series(runs, names, lambda name: (f"level {name} [m]" if name in levels
+                                            else f"highest water {name} [m]"),
+                 path, reference=zhou)
 
 
 def force(runs, names, dim: int, path) -> str:

@@ -731,6 +731,7 @@ def _probe_kinds_cfg(**scene):
   raw["probes"]["force"] = [{"name": "F", "start": [0.48, 0.0], "end": [0.48, 0.32]},
                             {"name": "G", "start": [0.0, 0.0], "end": [1e-10, 0.16]}]
   raw["probes"]["velocity"] = [{"name": "U", "point": [0.3, 0.05]}]
+  raw["probes"]["maxz"] = [{"name": "Z", "point": [0.3, 0.0]}]
   return config.validate(raw)
 
 
@@ -763,6 +764,9 @@ def test_each_probe_kind_has_the_loss_scale_of_its_unit():
                                                             "m/s")
   assert calibrate.probe_kind(spec, "U_vely") == "velocity"
   assert calibrate.probe_kind(spec, "U") is None
+  # a maxz gauge's height, by H, as a level's
+  assert calibrate.probe_scale(spec, physics, "Z") == (pytest.approx(0.2), "m")
+  assert calibrate.probe_kind(spec, "Z") == "maxz"
   assert set(calibrate.probe_names(spec)) <= set(probes.from_config(spec, physics))
   # rho and g are the scene's: under a gravity of 4.9 m/s^2 the scale halves
   spec = calibrate.spec_mod.of(_probe_kinds_cfg(dp=0.035, gravity=[0.0, -4.905]))
@@ -781,7 +785,7 @@ def test_data_of_another_unit_than_the_probe_are_refused(tmp_path, capsys):
       (["--probe", "F", "--data", "buchner-P1"], "probe 'F' reads N/m"),
       (["--probe", "P", "--data", "zhou-H1"], "zhou-H1 is a series in m and probe 'P' reads Pa"),
       (["--probe", "U_velx", "--data", "zhou-P"], "probe 'U_velx' reads m/s"),
-      (["--probe", "Typo", "--data", "zhou-H1"], "'Typo' is not a probe of the scene (its probes: ['F', 'G', 'L', 'P', 'U_velx', 'U_vely'])")):
+      (["--probe", "Typo", "--data", "zhou-H1"], "'Typo' is not a probe of the scene (its probes: ['F', 'G', 'L', 'P', 'U_velx', 'U_vely', 'Z'])")):
     assert cli.calibrate_main([str(scene), "--out", str(out)] + args) == 2
     assert message in capsys.readouterr().err
   assert not out.exists()

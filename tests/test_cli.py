@@ -85,7 +85,7 @@ def test_every_output_file_exists(run_dir):
 
 def test_probes_csv(probe_rows):
   head = probe_rows[0]
-  assert head == ["t", "P", "P_D90", "P2", "P006", "P030", "P060", "H1", "S1", "front", "F"]
+  assert head == ["t", "P", "P_D90", "P2", "P006", "P030", "P060", "H1", "S1", "runup", "front", "F"]
   body = np.array([[float(x) for x in r] for r in probe_rows[1:]])
   assert body.shape == (N_ROWS, len(head))
   col = lambda *names: body[:, [head.index(n) for n in names]]
@@ -442,7 +442,7 @@ def test_measure_reads_probes_on_the_snapshots_after_the_run(run_dir, tmp_path, 
   assert cli.main(["measure", out, "--with", str(frag), "--out", target, "--force"]) == 0
   capsys.readouterr()
   got = output.read_table(target)
-  assert list(got) == ["t", "Y120", "Q", "H1", "S1", "front", "F"]   # pressure ones replaced
+  assert list(got) == ["t", "Y120", "Q", "H1", "S1", "runup", "front", "F"]   # pressure ones replaced
   assert got["Q"][1] == pytest.approx(run["P"][i], rel=1e-5, abs=1e-3)   # P's point
   assert np.all(np.isfinite(got["Y120"]))
   assert cli.main(["measure", out, "--out", target]) == 2

@@ -654,7 +654,8 @@ def test_the_impact_force_fragment_adds_one_force_probe_on_the_impact_wall():
     assert {s: cfg[s] for s in cfg if s != "probes"} == {s: base[s] for s in base if s != "probes"}
   sc = api.build(cfg)
   assert set(probes.from_config(sc.config, sc.physics)) == {"P", "P_D90", "P2", "P006", "P030",
-                                                            "P060", "H1", "S1", "front", "F"}
+                                                            "P060", "H1", "S1", "runup", "front",
+                                                            "F"}
 
 
 @pytest.mark.parametrize("point, diameter, message", [

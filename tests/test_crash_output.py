@@ -136,7 +136,7 @@ def test_every_file_a_kill_left_opens_as_it_is(crashed):
       assert json.load(f)["package"] == "sph2p_jax"
     assert checkpoint.load(checkpoint.path_in(k))["next_output"] > 0
     lines = _whole_lines(k)
-    assert lines[0] == "t,P,P_D90,P2,P006,P030,P060,H1,S1,front"
+    assert lines[0] == "t,P,P_D90,P2,P006,P030,P060,H1,S1,runup,front"
     for i, line in enumerate(lines[1:]):
       cells = next(csv.reader([line]))
       assert len(cells) == len(lines[0].split(",")) and \

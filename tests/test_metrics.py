@@ -222,7 +222,8 @@ def test_a_level_gauge_by_window_and_the_instant_it_rises():
   assert metrics.first_above([0.0, 1.0], [0.0, 0.1], 0.2) is None
   # the experiment's own instants (its digitised samples): H1 at 1.357 s, S1 at 1.618 s
   m = metrics.zhou_metrics(t, {"H1": exact}, None, {"H1": "zhou-H1"})
-  assert m["level_rise_H1_s"]["experiment"] == pytest.approx(1.357, abs=1e-3)
-  assert m["level_rise_H1_s"]["run"] == pytest.approx(1.357, abs=0.005)
-  assert metrics.zhou_metrics(t, {"S1": np.zeros_like(t)}, None, {"S1": "zhou-H2"})[
-      "level_rise_S1_s"] == {"run": None, "experiment": pytest.approx(1.618, abs=1e-3)}
+  assert metrics.level_rise_experiment("zhou-H1") == pytest.approx(1.357, abs=1e-3)
+  assert metrics.level_rise_experiment("zhou-H2") == pytest.approx(1.618, abs=1e-3)
+  assert m["level_rise_H1_s"] == pytest.approx(1.357, abs=0.005)
+  dry = metrics.zhou_metrics(t, {"S1": np.zeros_like(t)}, None, {"S1": "zhou-H2"})
+  assert dry["level_rise_S1_s"] is None

@@ -133,7 +133,7 @@ def test_01_dam_break(monkeypatch):
   assert v["cause"] == 0 and v["step"] == v["steps"] > 100
   assert v["pname"] == "P" and v["gauges"] == {"H1": "zhou-H1", "S1": "zhou-H2"}
   probes = v["probes"]
-  assert set(probes) == {"P", "P_D90", "P2", "P006", "P030", "P060", "H1", "S1", "front"}
+  assert set(probes) == {"P", "P_D90", "P2", "P006", "P030", "P060", "H1", "S1", "runup", "front"}
   assert all(len(p) == 5 for p in probes.values())
   # 0.05 s after the release the water is 2 m from the impact wall and both gauges:
   # air only at P (pressure noise of tens of Pa), dry gauges, and no metric yet

@@ -12,7 +12,7 @@ from sph2p_jax.physics import eos
 from sph2p_jax.measure import probes
 from sph2p_jax.io import config
 from sph2p_jax.physics.params import make_physics
-from sph2p_jax.physics.state import AIR, FLUID, WATER, make_state
+from sph2p_jax.physics.state import AIR, BOUNDARY, FLUID, WATER, make_state
 
 DP = 0.02
 W, H, TOP = 0.6, 0.4, 0.6     # water block [0, W] x [0, H]; air (two-phase) up to TOP
@@ -127,7 +127,7 @@ def test_from_config_builds_the_scene_probes():
   phys = make_physics(dim=2, dp=0.03, gravity=[0.0, -G], water_depth=0.6, two_phase=True,
                       h_factor=1.5, wall_model="mirror")
   fns = probes.from_config(cfg, phys)
-  assert list(fns) == ["P", "P_D90", "P2", "P006", "P030", "P060", "H1", "S1", "front"]
+  assert list(fns) == ["P", "P_D90", "P2", "P006", "P030", "P060", "H1", "S1", "runup", "front"]
   assert all(callable(f) for f in fns.values())
 
 
@@ -348,6 +348,58 @@ def test_from_config_names_a_velocity_gauge_by_its_components():
                       h_factor=1.5)
   fns = probes.from_config(cfg, phys)
   assert list(fns)[-2:] == ["U_velx", "U_vely"] and "U" not in fns
+
+
+def test_maxz_reads_the_highest_water_near_its_line(single, two):
+  """probes.maxz_probe (DualSPHysics' GaugeMaxZ): the top water particle within distlimit
+  of the vertical line, not the air above it nor a wall particle, nor water beyond the
+  line's height or farther than distlimit; the foot's height where none is there; a
+  gradient of 1 to that particle's height."""
+  top = H - DP / 2                                   # the lattice's top row
+  for state, phys in (single, two):
+    assert float(jax.jit(probes.maxz_probe([0.3, 0.0], 1.0, DP))(state)) == pytest.approx(top)
+  state, phys = single
+  pos = np.asarray(state.position)
+  # a water drop 0.1 m over the line, another 0.05 m beside it, a wall particle higher
+  extra = np.array([[0.31, H + 0.1], [0.36, H + 0.2], [0.30, H + 0.3]])
+  st = make_state(np.concatenate([pos, extra]), np.zeros((len(pos) + 3, 2)),
+                  np.full(len(pos) + 3, RHO_W), np.full(len(pos) + 3, RHO_W * DP**2),
+                  np.full(len(pos) + 3, WATER),
+                  np.r_[np.full(len(pos) + 2, FLUID), BOUNDARY])
+  read = lambda foot, height, dist: float(probes.maxz_probe(foot, height, dist)(st))
+  assert read([0.3, 0.0], 1.0, DP) == pytest.approx(H + 0.1)
+  assert read([0.3, 0.0], 1.0, 0.07) == pytest.approx(H + 0.2)      # the second in reach
+  assert read([0.3, 0.0], H + 0.05, DP) == pytest.approx(top)       # the drop above the line
+  assert read([0.3, H + 0.15], 0.5, DP) == pytest.approx(H + 0.15)  # none: the foot
+  assert read([W + 0.2, 0.0], 1.0, DP) == pytest.approx(0.0)        # dry: the foot
+  grad = jax.grad(lambda p: probes.maxz_probe([0.3, 0.0], 1.0, DP)(st.replace(position=p)))(
+      st.position)
+  assert float(grad[len(pos), 1]) == 1.0 and float(np.abs(np.asarray(grad)).sum()) == 1.0
+
+
+def test_from_config_builds_a_maxz_gauge_on_the_tank_as_built():
+  """The foot on the impact wall moves onto the wall as built; height defaults to the
+  tank's top, distlimit to 2 dp; config refuses a foot outside the tank and a name
+  taken."""
+  maxz = "probes.maxz=[{name=\"R\", point=[3.22, 0.0]}]"
+  cfg = config.load_scene(os.path.join(ROOT, "configs", "zhou1999_single_phase.toml"),
+                          ["scene.dp=0.05", maxz])
+  phys = make_physics(dim=2, dp=0.05, gravity=[0.0, -G], water_depth=0.6, two_phase=False,
+                      h_factor=1.5)
+  fns = probes.from_config(cfg, phys)
+  assert "R" in fns
+  built = 3.2                                        # the lattice's 64 columns of 0.05 m
+  pos = np.array([[built - 0.09, 0.9], [built - 0.11, 0.95], [built - 0.01, 1.2]])
+  st = make_state(pos, np.zeros_like(pos), np.full(3, RHO_W), np.full(3, RHO_W * 0.05**2),
+                  np.full(3, WATER), np.full(3, FLUID))
+  assert float(fns["R"](st)) == pytest.approx(0.9)   # within 2 dp; the last above the lid
+  for bad, msg in (("probes.maxz=[{name=\"R\", point=[3.5, 0.0]}]",
+                    "probes.maxz[R].point: component 0 = 3.5 m is outside the tank"),
+                   ("probes.maxz=[{name=\"H1\", point=[2.0, 0.0]}]",
+                    "probes: probe name 'H1' is used twice")):
+    with pytest.raises(config.ConfigError) as err:
+      config.load_scene(os.path.join(ROOT, "configs", "zhou1999_single_phase.toml"), [bad])
+    assert str(err.value).startswith(msg), str(err.value)
 
 
 def test_clip_negative_reads_tension_as_zero(single):

@@ -184,6 +184,18 @@ SCHEMA: dict[str, dict[str, Key]] = {
                             "pressure over its face; 0: a point")}),
     "level": Key("table_list", [], item={
         "name": Key("str", required=True), "x": Key("float", required=True)}),
+    "maxz": Key("table_list", [], item={
+        "name": Key("str", required=True),
+        "point": Key(_VEC, required=True,
+                     doc="the foot of a vertical line [m] (its last coordinate the "
+                         "height it starts at); probes.csv NAME: the height of the "
+                         "highest water particle within distlimit of the line, the foot's "
+                         "height where there is none (DualSPHysics' GaugeMaxZ)"),
+        "height": Key("float", None, lo=0.0, lo_open=True,
+                      doc="the line's length upwards [m]; default to the tank's top"),
+        "distlimit": Key("float", None, lo=0.0, lo_open=True,
+                         doc="the largest horizontal distance from the line [m]; "
+                             "default 2 dp")}),
     "front": Key("table_list", [], item={
         "name": Key("str", required=True),
         "min_particles": Key("int", 3, lo=1, hi=10**6,
@@ -513,7 +525,7 @@ def _check_geometry(cfg: dict) -> None:
       if o < -eps or o + s > tank[i] + eps:
         raise ConfigError(key, f"lies outside the tank: axis {i} spans [{o:g}, {o + s:g}] m, "
                                f"the tank [0, {tank[i]:g}] m")
-  for kind in ("pressure", "velocity"):
+  for kind in ("pressure", "velocity", "maxz"):
     for p in cfg["probes"][kind]:
       _check_point_in_tank(f"probes.{kind}[{p['name']}].point", p["point"], tank, dim, eps)
   for p in cfg["probes"]["pressure"]:
@@ -525,7 +537,7 @@ def _check_geometry(cfg: dict) -> None:
                         f"{p['x']:g} m is outside the tank [0, {tank[0]:g}] m")
   for p in cfg["probes"]["force"]:
     _check_force_patch(p, tank, dim, eps, sc["lid"])
-  names = [p["name"] for kind in ("pressure", "level", "front", "force", "velocity")
+  names = [p["name"] for kind in ("pressure", "level", "maxz", "front", "force", "velocity")
            for p in cfg["probes"][kind]]
   names += [c for p in cfg["probes"]["velocity"] for c in velocity_columns(p["name"], dim)]
   for name in names:

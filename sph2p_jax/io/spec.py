@@ -133,6 +133,14 @@ class LevelProbe:
 
 
 @dataclass(frozen=True)
+class MaxZProbe:
+  name: str
+  point: Vector
+  height: float | None
+  distlimit: float | None
+
+
+@dataclass(frozen=True)
 class FrontProbe:
   name: str
   min_particles: int
@@ -157,6 +165,7 @@ class VelocityProbe:
 class ProbesSpec:
   pressure: tuple[PressureProbe, ...]
   level: tuple[LevelProbe, ...]
+  maxz: tuple[MaxZProbe, ...]
   front: tuple[FrontProbe, ...]
   velocity: tuple[VelocityProbe, ...]
   force: tuple[ForceProbe, ...]
@@ -187,7 +196,8 @@ SECTIONS = {"scene": SceneSpec, "walls": WallsSpec, "time": TimeSpec,
             "physics": PhysicsSpec, "numerics": NumericsSpec, "probes": ProbesSpec,
             "output": OutputSpec, "health": HealthSpec}
 ITEMS = {("scene", "water"): WaterBlock, ("probes", "pressure"): PressureProbe,
-         ("probes", "level"): LevelProbe, ("probes", "front"): FrontProbe,
+         ("probes", "level"): LevelProbe, ("probes", "maxz"): MaxZProbe,
+         ("probes", "front"): FrontProbe,
          ("probes", "velocity"): VelocityProbe, ("probes", "force"): ForceProbe}
 
 

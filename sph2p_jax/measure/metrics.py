@@ -231,9 +231,7 @@ def zhou_metrics(times, series: dict, pressure_probe: str | None,
     if name in series:
       ref = data.load(ds)
       out[f"rmse_level_{name}_m"] = rmse_against(times, series[name], ref.t, ref.value)
-      out[f"level_rise_{name}_s"] = {"run": first_above(times, series[name], LEVEL_RISE_M),
-                                     "experiment": first_above(ref.t, ref.value,
-                                                               LEVEL_RISE_M)}
+      out[f"level_rise_{name}_s"] = first_above(times, series[name], LEVEL_RISE_M)
   return out
 
 
@@ -495,13 +493,20 @@ def window_table(run_dirs, edges, at_p: str | None = None) -> list[str]:
 def _rise_cell(m: dict) -> str:
   """The column "level over H/3 at H1 / S1": the run's instants, the experiment's
   after them ("-" for a gauge the run lacks or whose level never reaches H / 3)."""
-  rises = [m.get(f"level_rise_{name}_s") for ds in ("zhou-H1", "zhou-H2")
-           for name, d in m["gauges"].items() if d == ds][:2]
-  if not rises:
+  pairs = [(name, ds) for ds in ("zhou-H1", "zhou-H2") for name, d in m["gauges"].items()
+           if d == ds and f"level_rise_{name}_s" in m][:2]
+  if not pairs:
     return "-"
   fmt = lambda v: "-" if v is None else f"{v:.3f}"
-  return (" / ".join(fmt(r["run"]) for r in rises) + " ("
-          + " / ".join(fmt(r["experiment"]) for r in rises) + ")")
+  return (" / ".join(fmt(m[f"level_rise_{n}_s"]) for n, _ in pairs) + " ("
+          + " / ".join(fmt(level_rise_experiment(ds)) for _, ds in pairs) + ")")
+
+
+def level_rise_experiment(data_set: str) -> float | None:
+  """The instant [s] Zhou's gauge ``data_set`` (zhou-H1 / zhou-H2) reads over H / 3, by
+  the rule a run's level_rise_* is read with (``first_above``, its digitised samples)."""
+  ref = data.load(data_set)
+  return first_above(ref.t, ref.value, LEVEL_RISE_M)
 
 
 def run_table_row(run_dir: str, at_p: str | None = None) -> list[str]:

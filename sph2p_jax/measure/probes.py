@@ -33,6 +33,12 @@ force_probe     the force of the fluid's pressure on a patch of a tank wall (a s
                 over it, each particle's gauge pressure taken as at least 0 by default
                 (DualSPHysics' ComputeForces sums the forces on a wall's particles
                 instead; a fixed wall's pressure force is the same quantity).
+maxz_probe      the height of the highest water particle within distlimit (measured
+                across the vertical, in the horizontal) of a vertical line from its foot
+                up to foot + height; the foot's height where no water is there
+                (DualSPHysics' GaugeMaxZ, which takes any fluid: here the water alone,
+                so that the air filling a two-phase tank is not read). A run-up gauge
+                on a wall, or the tip of a jet over a point.
 front_probe     the leading edge x of the water body: water particles are counted in
                 columns 2 dp wide; from the leftmost column holding at least
                 ``min_particles`` the front runs over the contiguous such columns; spray
@@ -313,6 +319,27 @@ def wetted_length(phi, step):
   return (inner + ends) * jnp.asarray(step, phi.dtype)
 
 
+def maxz_probe(foot, height: float, distlimit: float, up: int = -1):
+  """fn(state) -> the height [m] of the highest water particle within ``distlimit`` [m]
+  of the vertical line from ``foot`` [d] up to ``height`` [m] above it, the foot's
+  height where there is none (module doc). ``up``: the vertical axis."""
+  foot = np.asarray(foot, float)
+  up = up % foot.size
+  lateral = [i for i in range(foot.size) if i != up]
+  z0, z1 = float(foot[up]), float(foot[up] + height)
+
+  def fn(state):
+    water = (state.kind == FLUID) & (state.phase == WATER)
+    x = state.position
+    r2 = sum((x[:, i] - foot[i]) ** 2 for i in lateral)
+    z = x[:, up]
+    near = water & (r2 <= distlimit ** 2) & (z >= z0) & (z <= z1)
+    top = jnp.max(jnp.where(near, z, -jnp.inf))
+    return jnp.where(jnp.any(near), top, jnp.asarray(z0, z.dtype))
+
+  return fn
+
+
 def front_probe(length: float, dp: float, min_particles: int = 3):
   """fn(state) -> leading edge x [m] of the water body (see module doc)."""
   width = 2.0 * dp
@@ -384,6 +411,11 @@ def from_config(cfg: RunSpec | dict, physics: Physics) -> dict:
     out[p.name] = pressure_probe(pt, physics, amb, p.method, p.clip_negative, face)
   for p in pr.level:
     out[p.name] = level_probe(p.x, built[-1], sc.dp, physics)
+  for p in pr.maxz:
+    foot = on_built_wall(p.point, tank, built)
+    height = built[sc.up] - foot[sc.up] if p.height is None else p.height
+    out[p.name] = maxz_probe(foot, height, 2.0 * sc.dp if p.distlimit is None
+                             else p.distlimit, sc.up)
   for p in pr.front:
     out[p.name] = front_probe(built[0], sc.dp, p.min_particles)
   for p in pr.velocity:
