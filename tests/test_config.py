@@ -721,3 +721,30 @@ def test_force_probe_on_the_top_needs_a_lid():
                                   "scene.lid = true")
   raw["scene"]["lid"] = True
   assert config.validate(raw)["probes"]["force"][0]["name"] == "F"
+
+
+def test_a_moving_block_is_refused_where_the_model_does_not_hold():
+  """scene.moving: refused off the tank (from its start to its stop), over the water,
+  thinner than dp, moving across its thinnest side (the fluid meets it as a wall at
+  rest), and with mdbc walls (their ghosts mirror the tank's faces only)."""
+  zhou = os.path.join(ROOT, "configs", "zhou1999_single_phase.toml")
+  gate = lambda **kw: ("scene.moving=[{" + ", ".join(f"{k} = {v}" for k, v in {
+      "origin": "[1.2, 0.0]", "size": "[0.06, 0.62]", "velocity": "[0.0, 1.5]",
+      "duration": "0.2", **kw}.items()) + "}]")
+  cfg = config.load_scene(zhou, [gate()])
+  assert cfg["scene"]["moving"] == [{"origin": [1.2, 0.0], "size": [0.06, 0.62],
+                                     "velocity": [0.0, 1.5], "start": 0.0, "duration": 0.2}]
+  for kw, msg in (
+      ({"duration": "0.3"}, "scene.moving[0]: leaves the tank: axis 1 spans [0, 1.07] m"),
+      ({"origin": "[1.1, 0.0]"}, "scene.moving[0]: overlaps scene.water[0] at the start"),
+      ({"size": "[0.01, 0.62]"}, "scene.moving[0].size: [0.01, 0.62] m: every side must be "
+                                 "at least dp"),
+      ({"velocity": "[0.5, 1.5]"}, "scene.moving[0].velocity: [0.5, 1.5] m/s moves the "
+                                   "block across its thinnest side (axis 0)"),
+      ({"velocity": "[0.0, 1.5, 0.0]"}, "scene.moving[0].velocity: must have 2 components")):
+    with pytest.raises(config.ConfigError) as err:
+      config.load_scene(zhou, [gate(**kw)])
+    assert str(err.value).startswith(msg), str(err.value)
+  with pytest.raises(config.ConfigError) as err:
+    config.load_scene(zhou, [gate(), 'walls.model="mdbc"', 'numerics.neighbour_format="dense"'])
+  assert "mdbc's ghost nodes mirror the tank's faces only" in str(err.value)

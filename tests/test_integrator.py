@@ -188,3 +188,37 @@ def test_batched_step_runs_each_member_as_alone():
       np.asarray([0.03]), 400)
   assert int(st2.step[0]) == int(st.step[0]) and float(st2.time[0]) == float(st.time[0])
   assert float(st2.time[1]) == pytest.approx(0.03, abs=1e-12)
+
+
+def test_a_moving_block_moves_by_its_velocity_over_the_part_of_a_step_in_its_motion():
+  """integrator.wall_motion: a block of scene.moving moves by velocity x the part of
+  [t, t + dt) inside [start, stop); the tank's walls and the fluid do not; a dam break
+  behind a lifted gate keeps its water behind the gate above the gate's bottom."""
+  from sph2p_jax import api
+  from sph2p_jax.numerics.integrator import wall_motion
+  from helpers import tiny_dam_break
+  gate = {"origin": [0.16, 0.0], "size": [0.08, 0.24], "velocity": [0.0, 0.5],
+          "start": 0.01, "duration": 0.1}
+  sc = api.build(tiny_dam_break(0.06, every=0.02, scene={"moving": [gate]}))
+  [(first, end, *_)] = sc.physics.moving
+  at = lambda t, dt: np.asarray(wall_motion(sc.state.replace(time=jnp.asarray(t)), dt,
+                                            sc.physics))
+  for t, dt, moved in ((0.0, 0.005, 0.0), (0.008, 0.004, 0.002), (0.05, 0.01, 0.01),
+                       (0.105, 0.01, 0.005), (0.2, 0.01, 0.0)):
+    d = at(t, dt)
+    assert np.allclose(d[first:end], [0.0, 0.5 * moved], atol=1e-7), (t, dt)
+    assert not np.any(d[:first])
+  # to 0.2 s: the gate's lowest row rises from 0.02 to 0.07 m over [0.01, 0.11) s; the
+  # water passes under it only, and its front is held back against the same dam break
+  # without a gate (0.33 m at 0.2 s)
+  sc = api.build(tiny_dam_break(0.2, every=0.05, scene={"moving": [gate]}))
+  sol, free = api.simulate(sc), api.simulate(api.build(tiny_dam_break(0.2, every=0.05)))
+  assert int(sol.health.cause) == 0
+  pos, kind = np.asarray(sol.state.position), np.asarray(sol.state.kind)
+  assert np.allclose(pos[first:end, 1].min(), 0.07, atol=1e-5)
+  water = (kind == 0) & (np.asarray(sol.state.phase) == 0)
+  beyond = water & (pos[:, 0] > 0.18)             # past the gate's first column
+  assert beyond.sum() >= 2 and np.all(pos[beyond, 1] < 0.07), "water passed over the gate"
+  front = lambda st: float(np.max(np.asarray(st.position)[
+      (np.asarray(st.kind) == 0) & (np.asarray(st.phase) == 0), 0]))
+  assert front(free.state) - front(sol.state) > 0.05

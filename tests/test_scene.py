@@ -106,3 +106,25 @@ def test_default_float32_as_users_run_it_matches_float64():
   # and falling as the release wave passes (measured 0.86 rho g 0.16 m at 2.5 ms with
   # c_coef 20; the wave runs at c0, so a softer water reads more of the rest pressure)
   assert 0.75 * 1000.0 * 9.81 * 0.16 < p[0] < 1000.0 * 9.81 * 0.16 and np.all(np.diff(p) < 0)
+
+
+def test_a_moving_block_is_wall_particles_after_the_tank_s_walls():
+  """scene.moving: the lattice points inside the block become wall particles (no air
+  nor water there), listed after the tank's walls, their range in Physics.moving with
+  the velocity and the [start, stop) of the motion."""
+  gate = {"origin": [0.16, 0.0], "size": [0.08, 0.24], "velocity": [0.0, 0.5],
+          "start": 0.01, "duration": 0.1}
+  sc = api.build(tiny_dam_break(0.1, scene={"moving": [gate]}))
+  plain = api.build(tiny_dam_break(0.1))
+  [(first, end, vel, start, stop)] = sc.physics.moving
+  assert (vel, start, stop) == ((0.0, 0.5), 0.01, pytest.approx(0.11))
+  assert end == sc.state.n and end - first == 2 * 6      # 2 x 6 points of 0.04 m
+  kind, pos = np.asarray(sc.state.kind), np.asarray(sc.state.position)
+  assert np.all(kind[first:] == BOUNDARY) and np.all(kind[:first][:np.sum(kind == FLUID)] == FLUID)
+  assert np.allclose(np.unique(pos[first:, 0]), [0.18, 0.22])
+  # the fluid there is gone (air in the tiny tank), the rest as without the block
+  fluid = kind == FLUID
+  inside = (pos[:, 0] > 0.16) & (pos[:, 0] < 0.24) & (pos[:, 1] < 0.24)
+  assert not np.any(fluid & inside)
+  assert np.sum(fluid) == np.sum(np.asarray(plain.state.kind) == FLUID) - 12
+  assert plain.physics.moving == ()

@@ -74,6 +74,17 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "water": Key("table_list", required=True, doc="water blocks", item={
         "origin": Key(_VEC, required=True, doc="lower-left corner [m]"),
         "size": Key(_VEC, required=True, doc="extent [m]")}),
+    "moving": Key("table_list", [], doc="blocks of wall particles that move (DualSPHysics' "
+                  "mvrect), e.g. a gate lifted off a dam-break column", item={
+        "origin": Key(_VEC, required=True, doc="lower-left corner at the start [m]"),
+        "size": Key(_VEC, required=True, doc="extent [m]; the block's lattice points "
+                    "inside the tank become wall particles (no fluid there)"),
+        "velocity": Key(_VEC, required=True,
+                        doc="[m/s], along the block's faces: zero across its thinnest "
+                            "axis (the fluid meets it as a wall at rest)"),
+        "start": Key("float", 0.0, lo=0.0, doc="when it starts moving [s]"),
+        "duration": Key("float", required=True, lo=0.0, lo_open=True,
+                        doc="how long it moves [s]; then it stays")}),
   },
   "walls": {
     "model": Key("str", "adami", choices=choices.WALL_MODELS,
@@ -331,7 +342,46 @@ def validate(raw: dict) -> dict:
   resolve_defaults(cfg)
   _check_air_top(cfg)
   _check_mdbc(cfg)
+  _check_moving(cfg)
   return cfg
+
+
+def _check_moving(cfg: dict) -> None:
+  """scene.moving: each block holds lattice points, lies in the tank from its start to
+  its stop, holds no water at the start, and moves along its faces (the fluid meets it
+  as a wall at rest: a motion across its thinnest axis would push the fluid, which that
+  wall does not do); mdbc's ghost nodes mirror the tank's faces only."""
+  sc = cfg["scene"]
+  dim, dp, tank = sc["dim"], sc["dp"], sc["tank"]
+  eps = face_tolerance(tank)
+  for m, block in enumerate(sc["moving"]):
+    key = f"scene.moving[{m}]"
+    for name in ("origin", "size", "velocity"):
+      _check_vector(f"{key}.{name}", block[name], dim)
+    o, s, v = (list(map(float, block[k])) for k in ("origin", "size", "velocity"))
+    if min(s) < dp:
+      raise ConfigError(f"{key}.size", f"{s} m: every side must be at least dp = "
+                                       f"{dp:g} m (the block holds lattice points)")
+    for i in range(dim):
+      end = o[i] + v[i] * block["duration"]
+      lo, hi = min(o[i], end), max(o[i], end) + s[i]
+      if lo < -eps or hi > tank[i] + eps:
+        raise ConfigError(key, f"leaves the tank: axis {i} spans [{lo:g}, {hi:g}] m "
+                               f"from its start to its stop, the tank [0, {tank[i]:g}] m")
+    thin = [i for i in range(dim) if s[i] <= min(s) * (1 + 1e-9)]
+    if any(v[i] != 0.0 for i in thin):
+      raise ConfigError(f"{key}.velocity", f"{v} m/s moves the block across its "
+                        f"thinnest side (axis {thin[0]}): the fluid meets a "
+                        "moving block as a wall at rest, so it may only move along its "
+                        "faces (a gate lifted)")
+    for b, w in enumerate(sc["water"]):
+      wo, ws = w["origin"], w["size"]
+      if all(o[i] < wo[i] + ws[i] - eps and wo[i] < o[i] + s[i] - eps for i in range(dim)):
+        raise ConfigError(key, f"overlaps scene.water[{b}] at the start: a moving block "
+                               "holds no water")
+  if sc["moving"] and cfg["walls"]["model"] == "mdbc":
+    raise ConfigError("walls.model", "mdbc's ghost nodes mirror the tank's faces only: "
+                      "set walls.model = \"adami\" for a scene with scene.moving")
 
 
 def _check_mdbc(cfg: dict) -> None:

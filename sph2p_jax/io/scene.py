@@ -7,7 +7,9 @@ top unless set; above it the tank is empty). The tank is built on whole spacings
 TrixiParticles' lattices do; Zhou at dp = 0.03 is 3.21 x 0.99 m), and the probes put a
 sensor that the scene sets on a tank wall on the wall that is built (probes.py). Walls
 are ``boundary_layers`` layers of wall particles outside the tank on every side (the top
-too when ``scene.lid``). Masses are rho0 dp^dim of the particle's phase (walls: water's rho0).
+too when ``scene.lid``), then the lattice points inside each block of ``scene.moving``
+(wall particles that move: integrator.wall_motion; ``Physics.moving`` holds their index
+ranges). Masses are rho0 dp^dim of the particle's phase (walls: water's rho0).
 With ``scene.hydrostatic`` densities start in hydrostatic balance via the inverse EOS:
 water p = rho_w |g| (S(x) - y) + rho_a |g| (H - S(x)) with S(x) the top of the water
 column at x, air p = rho_a |g| (H - y) (H the air's height: ``scene.air_top`` or the
@@ -125,8 +127,16 @@ def build(cfg) -> Scene:
   for b in sc.water:
     o, s = np.asarray(b.origin), np.asarray(b.size)
     in_water |= np.all((pos_in > o - 1e-9 * dp) & (pos_in < o + s + 1e-9 * dp), axis=1)
+  # scene.moving: the lattice points inside each block are its wall particles
+  block_of = np.full(pos_in.shape[0], -1)
+  for m, mb in enumerate(sc.moving):
+    o, s = np.asarray(mb.origin), np.asarray(mb.size)
+    inside = np.all((pos_in > o - 1e-9 * dp) & (pos_in < o + s + 1e-9 * dp), axis=1)
+    block_of = np.where(inside & (block_of < 0), m, block_of)
+  in_water &= block_of < 0
   air_height = sc.air_height
   in_air = (~in_water) & (pos_in[:, up] < air_height) if sc.air else np.zeros_like(in_water)
+  in_air &= block_of < 0
   fluid_keep = in_water | in_air
   fluid_pos = pos_in[fluid_keep]
   fluid_phase = np.where(in_water[fluid_keep], WATER, AIR)
@@ -138,6 +148,14 @@ def build(cfg) -> Scene:
   if not sc.lid:
     outside &= k[:, up] < n_in[up]
   wall_pos = wall_pos[outside]
+  # after the tank's walls, block by block (Physics.moving holds each block's range)
+  moving, first = [], fluid_pos.shape[0] + wall_pos.shape[0]
+  for m, mb in enumerate(sc.moving):
+    count = int(np.sum(block_of == m))
+    moving.append((first, first + count, tuple(float(v) for v in mb.velocity),
+                   float(mb.start), float(mb.start + mb.duration)))
+    first += count
+  wall_pos = np.concatenate([wall_pos] + [pos_in[block_of == m] for m in range(len(moving))])
 
   position = np.concatenate([fluid_pos, wall_pos])
   n_f, n_w = fluid_pos.shape[0], wall_pos.shape[0]
@@ -146,7 +164,7 @@ def build(cfg) -> Scene:
 
   g = float(np.linalg.norm(np.asarray(sc.gravity, float)))
   dtype = precision(spec.numerics)
-  physics = physics_of(spec, dtype)
+  physics = physics_of(spec, dtype).replace(moving=tuple(moving))
 
   rho_w, rho_a = ph.rho0, ph.rho0_air
   height = air_height                 # the air's free surface (the tank's top when full)

@@ -38,6 +38,15 @@ class WaterBlock:
 
 
 @dataclass(frozen=True)
+class MovingBlock:
+  origin: Vector               # lower-left corner [m] at the start
+  size: Vector                 # extent [m]
+  velocity: Vector             # [m/s]
+  start: float                 # [s]
+  duration: float              # [s]
+
+
+@dataclass(frozen=True)
 class SceneSpec:
   dim: int
   dp: float
@@ -50,6 +59,7 @@ class SceneSpec:
   h_factor: float
   hydrostatic: bool
   water: tuple[WaterBlock, ...]
+  moving: tuple[MovingBlock, ...]
 
   @property
   def up(self) -> int:
@@ -195,7 +205,7 @@ class HealthSpec:
 SECTIONS = {"scene": SceneSpec, "walls": WallsSpec, "time": TimeSpec,
             "physics": PhysicsSpec, "numerics": NumericsSpec, "probes": ProbesSpec,
             "output": OutputSpec, "health": HealthSpec}
-ITEMS = {("scene", "water"): WaterBlock, ("probes", "pressure"): PressureProbe,
+ITEMS = {("scene", "water"): WaterBlock, ("scene", "moving"): MovingBlock, ("probes", "pressure"): PressureProbe,
          ("probes", "level"): LevelProbe, ("probes", "maxz"): MaxZProbe,
          ("probes", "front"): FrontProbe,
          ("probes", "velocity"): VelocityProbe, ("probes", "force"): ForceProbe}

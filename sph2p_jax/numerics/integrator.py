@@ -54,18 +54,39 @@ def _shift(state, position, d, velocity, dt, physics):
                                           fluid_of(state, physics.shifting), physics)
 
 
-def _fix_boundary(state, position, velocity, density, physics):
-  """Wall particles keep their position and zero velocity; their density (evolved only
-  under dbc) stays at least rho0."""
+def wall_motion(state, dt, physics):
+  """The displacement [N, d] of the wall particles over [t, t + dt): a block of
+  ``scene.moving`` moves at its velocity for the part of the interval inside its
+  [start, stop) (DualSPHysics' rectilinear motion, mvrect); every other particle 0.
+  The fluid meets a moving block as a wall at rest: it moves along its own faces (a
+  gate lifted), which a free-slip wall does not feel (config refuses other motions)."""
+  shift = jnp.zeros_like(state.position)
+  if not physics.moving:
+    return shift
+  index = jnp.arange(state.position.shape[0])
+  t = state.time
+  for first, end, vel, start, stop in physics.moving:
+    span = jnp.clip(jnp.minimum(t + dt, stop) - jnp.maximum(t, start), 0.0, None)
+    block = (index >= first) & (index < end)
+    shift = shift + jnp.where(block[:, None],
+                              jnp.asarray(vel, state.position.dtype) * span, 0.0)
+  return shift
+
+
+def _fix_boundary(state, position, velocity, density, physics, dt):
+  """Wall particles keep their position (or move by ``wall_motion`` over dt) and zero
+  velocity; their density (evolved only under dbc) stays at least rho0."""
   boundary = state.kind == BOUNDARY
-  return (jnp.where(boundary[:, None], state.position, position),
+  wall_position = state.position + wall_motion(state, dt, physics)
+  return (jnp.where(boundary[:, None], wall_position, position),
           jnp.where(boundary[:, None], 0.0, velocity),
           jnp.where(boundary, jnp.maximum(density, physics.rho0_water), density))
 
 
 def _stepped(state, position, velocity, density, dt, physics) -> ParticleState:
   """state at t^n + dt with the new fields (walls fixed), the n level kept as n-1."""
-  position, velocity, density = _fix_boundary(state, position, velocity, density, physics)
+  position, velocity, density = _fix_boundary(state, position, velocity, density, physics,
+                                              dt)
   position, velocity, velocity_prev = walls.confine(state, position, velocity,
                                                     state.velocity, physics)
   return state.replace(position=position, velocity=velocity, density=density,
@@ -91,7 +112,8 @@ def symplectic_half(state: ParticleState, d: Derivatives, dt, physics: Physics):
   """The predictor: the state at t^n + dt/2 from the rates at t^n."""
   position, velocity, density = _fix_boundary(
       state, state.position + 0.5 * dt * state.velocity,
-      state.velocity + 0.5 * dt * d.accel, state.density + 0.5 * dt * d.drho_dt, physics)
+      state.velocity + 0.5 * dt * d.accel, state.density + 0.5 * dt * d.drho_dt, physics,
+      0.5 * dt)
   return state.replace(position=position, velocity=velocity, density=density,
                        time=state.time + 0.5 * dt)
 

@@ -80,6 +80,9 @@ class Physics:
   confine_hi: tuple = dataclasses.field(metadata=dict(static=True), default=())
   wall_faces: tuple = dataclasses.field(metadata=dict(static=True), default=())
   dp: float = dataclasses.field(metadata=dict(static=True), default=0.0)
+  # scene.moving: ((first, end, velocity [d], start, stop), ...) per block of wall
+  # particles [first, end) that moves at velocity [m/s] over [start, stop) s (scene.build)
+  moving: tuple = dataclasses.field(metadata=dict(static=True), default=())
 
   def replace(self, **changes) -> "Physics":
     return dataclasses.replace(self, **changes)
