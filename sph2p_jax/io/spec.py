@@ -205,9 +205,9 @@ class HealthSpec:
 SECTIONS = {"scene": SceneSpec, "walls": WallsSpec, "time": TimeSpec,
             "physics": PhysicsSpec, "numerics": NumericsSpec, "probes": ProbesSpec,
             "output": OutputSpec, "health": HealthSpec}
-ITEMS = {("scene", "water"): WaterBlock, ("scene", "moving"): MovingBlock, ("probes", "pressure"): PressureProbe,
-         ("probes", "level"): LevelProbe, ("probes", "maxz"): MaxZProbe,
-         ("probes", "front"): FrontProbe,
+ITEMS = {("scene", "water"): WaterBlock, ("scene", "moving"): MovingBlock,
+         ("probes", "pressure"): PressureProbe, ("probes", "level"): LevelProbe,
+         ("probes", "maxz"): MaxZProbe, ("probes", "front"): FrontProbe,
          ("probes", "velocity"): VelocityProbe, ("probes", "force"): ForceProbe}
 
 
