@@ -81,7 +81,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
                     "inside the tank become wall particles (no fluid there)"),
         "velocity": Key(_VEC, required=True,
                         doc="[m/s], along the block's faces: zero across its thinnest "
-                            "axis (the fluid meets it as a wall at rest)"),
+                            "axis (a gate lifted; a piston is not measured here)"),
         "start": Key("float", 0.0, lo=0.0, doc="when it starts moving [s]"),
         "duration": Key("float", required=True, lo=0.0, lo_open=True,
                         doc="how long it moves [s]; then it stays")}),
@@ -348,9 +348,9 @@ def validate(raw: dict) -> dict:
 
 def _check_moving(cfg: dict) -> None:
   """scene.moving: each block holds lattice points, lies in the tank from its start to
-  its stop, holds no water at the start, and moves along its faces (the fluid meets it
-  as a wall at rest: a motion across its thinnest axis would push the fluid, which that
-  wall does not do); mdbc's ghost nodes mirror the tank's faces only."""
+  its stop, holds no water at the start, and moves along its faces (a gate lifted, the
+  motion measured in docs/validation.md; a piston across its thinnest axis is refused
+  until it is measured); mdbc's ghost nodes mirror the tank's faces only."""
   sc = cfg["scene"]
   dim, dp, tank = sc["dim"], sc["dp"], sc["tank"]
   eps = face_tolerance(tank)
@@ -371,9 +371,9 @@ def _check_moving(cfg: dict) -> None:
     thin = [i for i in range(dim) if s[i] <= min(s) * (1 + 1e-9)]
     if any(v[i] != 0.0 for i in thin):
       raise ConfigError(f"{key}.velocity", f"{v} m/s moves the block across its "
-                        f"thinnest side (axis {thin[0]}): the fluid meets a "
-                        "moving block as a wall at rest, so it may only move along its "
-                        "faces (a gate lifted)")
+                        f"thinnest side (axis {thin[0]}): a moving block may only move "
+                        "along its faces (a gate lifted; a piston pushing the fluid is "
+                        "not measured here)")
     for b, w in enumerate(sc["water"]):
       wo, ws = w["origin"], w["size"]
       if all(o[i] < wo[i] + ws[i] - eps and wo[i] < o[i] + s[i] - eps for i in range(dim)):

@@ -58,8 +58,8 @@ def wall_motion(state, dt, physics):
   """The displacement [N, d] of the wall particles over [t, t + dt): a block of
   ``scene.moving`` moves at its velocity for the part of the interval inside its
   [start, stop) (DualSPHysics' rectilinear motion, mvrect); every other particle 0.
-  The fluid meets a moving block as a wall at rest: it moves along its own faces (a
-  gate lifted), which a free-slip wall does not feel (config refuses other motions)."""
+  The fluid meets a moving block with its velocity (``wall_velocity``: the continuity
+  equation's u_w, the no-slip viscosity's wall velocity)."""
   shift = jnp.zeros_like(state.position)
   if not physics.moving:
     return shift
@@ -73,13 +73,28 @@ def wall_motion(state, dt, physics):
   return shift
 
 
+def wall_velocity(state, t, physics):
+  """The velocity [N, d] of the wall particles at time t: a block of ``scene.moving``
+  its velocity inside its [start, stop), every other particle 0."""
+  vel = jnp.zeros_like(state.position)
+  if not physics.moving:
+    return vel
+  index = jnp.arange(state.position.shape[0])
+  for first, end, v, start, stop in physics.moving:
+    on = (index >= first) & (index < end) & (t >= start) & (t < stop)
+    vel = vel + jnp.where(on[:, None], jnp.asarray(v, state.position.dtype), 0.0)
+  return vel
+
+
 def _fix_boundary(state, position, velocity, density, physics, dt):
-  """Wall particles keep their position (or move by ``wall_motion`` over dt) and zero
-  velocity; their density (evolved only under dbc) stays at least rho0."""
+  """Wall particles keep their position and zero velocity (a block of scene.moving moves
+  by ``wall_motion`` over dt and takes ``wall_velocity`` at t + dt); their density
+  (evolved only under dbc) stays at least rho0."""
   boundary = state.kind == BOUNDARY
   wall_position = state.position + wall_motion(state, dt, physics)
   return (jnp.where(boundary[:, None], wall_position, position),
-          jnp.where(boundary[:, None], 0.0, velocity),
+          jnp.where(boundary[:, None], wall_velocity(state, state.time + dt, physics),
+                    velocity),
           jnp.where(boundary, jnp.maximum(density, physics.rho0_water), density))
 
 

@@ -11,7 +11,8 @@ dbc     DualSPHysics' dynamic boundary particles (Crespo et al. 2007): a wall pa
         beside it feels the water-stiff wall pressure divided by its own density.
 mirror  the generalised wall of Adami, Hu & Adams (2012), evaluated per neighbour (as
         SPHinXsys does): fluid particle a sees each wall particle w as a copy of itself
-        at w's position, at rest, with a's density, phase and sound speed, and with
+        at w's position, with w's velocity (0; a block of scene.moving its own), with
+        a's density, phase and sound speed, and with
         a's pressure carried to w hydrostatically:
             p_w = p_a + rho_a g . (x_w - x_a)            (Adami et al. 2012, eq. 27)
         and the wall's volume V_w = m_w / rho_w (= dp^d: a mirror wall's density stays
@@ -26,7 +27,7 @@ adami   the generalised wall of Adami, Hu & Adams (2012) as they wrote it (and a
             p_w = sum_f [p_f + rho_f g . (x_w - x_f)] W_wf / sum_f W_wf   (eq. 27)
         and a fluid particle meets w with the p_w of its own phase (with the mirror
         pressure above where w has no fluid of that phase within 2 h), and otherwise as
-        under mirror (a's density, sound speed, EOS, zero velocity, volume V_w). The
+        under mirror (a's density, sound speed, EOS, w's velocity, volume V_w). The
         wall pressure is then a smooth field along the wall, shared by the fluid
         particles beside it, where mirror lets each particle see its own.
 mdbc    modified dynamic boundary particles (English et al. 2021; DualSPHysics'
@@ -123,8 +124,9 @@ def confine(state, position, velocity, velocity_prev, physics):
 
 def slip(viscous_term, fluid_pair, physics):
   """The viscous term of each pair under ``walls.slip``: "no_slip" keeps it for
-  fluid-wall pairs (the wall at rest drags the fluid, as DualSPHysics does); "free_slip"
-  drops it there (no shear stress at the wall, as the ghost walls of Marrone et al. 2011)."""
+  fluid-wall pairs (the wall drags the fluid towards its own velocity, 0 unless it
+  moves, as DualSPHysics does); "free_slip" drops it there (no shear stress at the
+  wall, as the ghost walls of Marrone et al. 2011)."""
   if physics.wall_slip == "no_slip":
     return viscous_term
   return jnp.where(fluid_pair, viscous_term, 0.0)
@@ -305,7 +307,8 @@ def seen_by_fluid(A: dict, B: dict, g_dot_r, physics) -> tuple[dict, dict]:
   A and B map field names to per-particle values of the two sides (``rhs._per_particle``:
   x, v, rho, inv_rho, vol, m, p, c0, rho0, gamma, bd, air); g_dot_r = g . (x_a - x_b).
   With the dbc model nothing changes. With the mirror model, where b is a wall and a is
-  fluid, b takes a's density, 1/rho, phase, sound speed and EOS constants, zero velocity,
+  fluid, b takes a's density, 1/rho, phase, sound speed and EOS constants (keeping its own
+  velocity: 0, or a moving block's),
   the mass rho_a V_w and the pressure of ``mirror_pressure``; and the same with a and b
   exchanged. Positions and the boundary flags stay, so eq. 4's diffusion stays off and
   the wall side receives no rate that is used.
@@ -314,7 +317,8 @@ def seen_by_fluid(A: dict, B: dict, g_dot_r, physics) -> tuple[dict, dict]:
     return A, B
   wall_b = B["bd"] & ~A["bd"]
   wall_a = A["bd"] & ~B["bd"]
-  return (_mirror(A, B, wall_a, -g_dot_r), _mirror(B, A, wall_b, g_dot_r))
+  moving = bool(physics.moving)
+  return (_mirror(A, B, wall_a, -g_dot_r, moving), _mirror(B, A, wall_b, g_dot_r, moving))
 
 
 def _wall_pressure(wall: dict, fluid: dict, g_dot_r):
@@ -331,11 +335,13 @@ def _wall_pressure(wall: dict, fluid: dict, g_dot_r):
   return jnp.where(has, p_w, p)
 
 
-def _mirror(wall: dict, fluid: dict, where, g_dot_r) -> dict:
+def _mirror(wall: dict, fluid: dict, where, g_dot_r, moving: bool = False) -> dict:
   """``wall``'s fields replaced, where ``where``, by the mirror of ``fluid`` (under mdbc,
   where ``wall`` carries "rho_wall", with the wall's own density and mass rho0 V_w).
 
-  g_dot_r = g . (x_fluid - x_wall)."""
+  g_dot_r = g . (x_fluid - x_wall). The wall keeps its own velocity: with ``moving``
+  (a scene with scene.moving) as it is, else the literal 0 of a fixed wall (the same
+  value, and the program of the scenes without moving walls as before, to the bit)."""
   pick = lambda mirrored, own: jnp.where(where, mirrored, own)
   vol = wall["vol"]
   if "rho_wall" in wall:             # mdbc: a boundary particle at its own density
@@ -344,7 +350,7 @@ def _mirror(wall: dict, fluid: dict, where, g_dot_r) -> dict:
     rho, inv_rho, m = fluid["rho"], fluid["inv_rho"], fluid["rho"] * vol
   return {
       **wall,
-      "v": tuple(pick(0.0, vw) for vw in wall["v"]),
+      "v": wall["v"] if moving else tuple(pick(0.0, vw) for vw in wall["v"]),
       "rho": pick(rho, wall["rho"]),
       "inv_rho": pick(inv_rho, wall["inv_rho"]),
       "m": pick(m, wall["m"]),
