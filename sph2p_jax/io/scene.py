@@ -188,11 +188,11 @@ def build(cfg) -> Scene:
     wall_rho = np.maximum(density, rho_w) if physics.wall_model == "dbc" else rho_w
     density = np.where(kind == BOUNDARY, wall_rho, density)
   mass = np.where((kind == FLUID) & (phase == AIR), rho_a, rho_w) * dp**dim
-  velocity = np.zeros_like(position)
-  for first, end, vel, start, stop in moving:   # a block moving from t = 0 has its velocity
-    if start <= 0.0 < stop:
-      velocity[first:end] = vel
-  state = make_state(position, velocity, density, mass, phase, kind, dtype)
+  state = make_state(position, np.zeros_like(position), density, mass, phase, kind, dtype)
+  if moving:                  # a block moving from t = 0 starts with its velocity
+    from sph2p_jax.numerics.integrator import wall_velocity
+    vel = wall_velocity(state, state.time, physics)
+    state = state.replace(velocity=vel, velocity_prev=vel)
 
   lo = np.full(dim, -layers * dp)
   hi = tank + layers * dp

@@ -54,6 +54,14 @@ def _shift(state, position, d, velocity, dt, physics):
                                           fluid_of(state, physics.shifting), physics)
 
 
+def _moving_blocks(state, physics):
+  """(mask [N], velocity [d], start, stop) of each block of ``scene.moving``."""
+  index = jnp.arange(state.position.shape[0])
+  for first, end, vel, start, stop in physics.moving:
+    yield ((index >= first) & (index < end), jnp.asarray(vel, state.position.dtype),
+           start, stop)
+
+
 def wall_motion(state, dt, physics):
   """The displacement [N, d] of the wall particles over [t, t + dt): a block of
   ``scene.moving`` moves at its velocity for the part of the interval inside its
@@ -61,29 +69,21 @@ def wall_motion(state, dt, physics):
   The fluid meets a moving block with its velocity (``wall_velocity``: the continuity
   equation's u_w, the no-slip viscosity's wall velocity)."""
   shift = jnp.zeros_like(state.position)
-  if not physics.moving:
-    return shift
-  index = jnp.arange(state.position.shape[0])
   t = state.time
-  for first, end, vel, start, stop in physics.moving:
+  for block, vel, start, stop in _moving_blocks(state, physics):
     span = jnp.clip(jnp.minimum(t + dt, stop) - jnp.maximum(t, start), 0.0, None)
-    block = (index >= first) & (index < end)
-    shift = shift + jnp.where(block[:, None],
-                              jnp.asarray(vel, state.position.dtype) * span, 0.0)
+    shift = shift + jnp.where(block[:, None], vel * span, 0.0)
   return shift
 
 
 def wall_velocity(state, t, physics):
   """The velocity [N, d] of the wall particles at time t: a block of ``scene.moving``
   its velocity inside its [start, stop), every other particle 0."""
-  vel = jnp.zeros_like(state.position)
-  if not physics.moving:
-    return vel
-  index = jnp.arange(state.position.shape[0])
-  for first, end, v, start, stop in physics.moving:
-    on = (index >= first) & (index < end) & (t >= start) & (t < stop)
-    vel = vel + jnp.where(on[:, None], jnp.asarray(v, state.position.dtype), 0.0)
-  return vel
+  out = jnp.zeros_like(state.position)
+  for block, vel, start, stop in _moving_blocks(state, physics):
+    on = block & (t >= start) & (t < stop)
+    out = out + jnp.where(on[:, None], vel, 0.0)
+  return out
 
 
 def _fix_boundary(state, position, velocity, density, physics, dt):
