@@ -19,13 +19,13 @@ import tomllib
 import numpy as np
 
 from sph2p_jax import api
-from sph2p_jax.numerics import compiler, health, rhs
+from sph2p_jax.numerics import compiler, health, neighbours, rhs
 from sph2p_jax.measure import metrics, probes
 from sph2p_jax.io import checkpoint, config as config_mod, output
 from sph2p_jax.numerics import driver as simulate_mod
 from sph2p_jax.io import scene as scene_mod, spec as spec_mod
 from sph2p_jax.io.spec import RunSpec
-from sph2p_jax.physics.state import counts
+from sph2p_jax.physics.state import EXCLUDED, FLUID, counts
 
 # What may differ between a checkpoint's config and the resumed run's (DIR/config.toml
 # and --set): stepping and stopping choices. Anything else would change the particles,
@@ -155,6 +155,7 @@ class _Run:
     self.ck_bytes = 0
     self.t_wall = t_wall                 # when this part of the run began (perf_counter)
     self.wall_values = {}                # rhs.wall_values compiled, by argument shapes
+    self.excluded = list(prior["excluded"])   # health.exclude: one record a particle
 
   def stats_now(self) -> dict:
     """The counters as of now (a checkpoint keeps those of its own instant)."""
@@ -162,7 +163,7 @@ class _Run:
     return {**{f: getattr(st, f) for f in STATS_FIELDS},
             "wall_s": self.prior["wall_s"] + time.perf_counter() - self.t_wall,
             "resumes": self.prior["resumes"], "checkpoint_s": self.ck_s,
-            "checkpoints": self.ck_n}
+            "checkpoints": self.ck_n, "excluded": list(self.excluded)}
 
   def save_checkpoint(self) -> None:
     """A checkpoint of the last output instant reached, unless it has one already."""
@@ -191,15 +192,42 @@ class _Run:
     key = compiler.signature(args)
     if key not in self.wall_values:
       t0 = time.perf_counter()
-      self.wall_values[key] = compiler.jit(rhs.wall_values, static_argnums=(3, 4)).lower(
+      fn = rhs.wall_values
+      if self.scene.limits.exclude:     # the walls as the step's passes see them
+        fn = lambda st, idx, ph, fmt, rows: rhs.wall_values(
+            st, neighbours.without_excluded(idx, st.kind, fmt), ph, fmt, rows)
+      self.wall_values[key] = compiler.jit(fn, static_argnums=(3, 4)).lower(
           *args, self.search.format, self.search.fluid_rows).compile()
       self.runner.stats.compile_s += time.perf_counter() - t0
     density, pressure = self.wall_values[key](*args)
     self.writer.snapshot(t, int(state.step), output.snapshot_arrays(
         state, self.scene.physics, density=density, pressure=pressure))
 
+  def note_excluded(self, t: float, state) -> None:
+    """Records the particles excluded since the last output instant (health.exclude;
+    ``t`` the instant they are first seen at) and says so on stderr."""
+    out = np.flatnonzero(np.asarray(state.kind) == EXCLUDED)
+    if out.size == len(self.excluded):
+      return
+    known = {r["id"] for r in self.excluded}
+    new = [int(i) for i in out if int(i) not in known]
+    causes = health.exclusion_causes(state, new, self.scene.limits, self.scene.physics)
+    phase = np.asarray(state.phase)
+    for i, cause in zip(new, causes):
+      self.excluded.append({"id": i, "by_t_s": round(float(t), 9), "cause": cause,
+                            "phase": "air" if phase[i] else "water"})
+    words = sorted(set(causes))
+    text = (f"excluded {len(new)} particle(s) by t = {t:.6g} s ({'; '.join(words)}): "
+            f"ids {new[:10]}{' ...' if len(new) > 10 else ''}; {len(self.excluded)} in all")
+    if self.bar is not None:
+      self.bar.write(text, file=sys.stderr)
+    else:
+      print(text, file=sys.stderr)
+
   def on_output(self, t, state, values) -> None:
     self.writer.probe_row(t, values)
+    if self.scene.limits.exclude:
+      self.note_excluded(t, state)
     self.k += 1
     if self.snapshots_on and (self.k % self.every_snap == 0 or t >= self.t_end - 1e-12):
       self.snapshot(t, state, self.runner.nbrs)
@@ -243,6 +271,8 @@ class _Run:
       summary["checkpoint"] = {"file": checkpoint.NAME, "next_output": self.saved_k}
     if self.prior["resumes"]:
       summary["resumed_from_t"] = self.prior["resumes"]
+    if self.scene.limits.exclude:
+      summary["excluded"] = excluded_summary(self.excluded)
     try:         # the run's own counters are written whatever the metrics meet
       pname, gauges = metrics.zhou_gauges(self.spec)
       series = self.writer.series()
@@ -265,7 +295,8 @@ def _execute(spec: RunSpec, out_dir: str, progress: bool, ck: dict | None) -> di
   probe_fns = probes.from_config(spec, scene.physics)
   toml = spec.to_toml()
   runner = simulate_mod.Runner(scene.physics, search, scene.limits, spec.time.chunk)
-  prior = {"wall_s": 0.0, "resumes": [], "checkpoint_s": 0.0, "checkpoints": 0}
+  prior = {"wall_s": 0.0, "resumes": [], "checkpoint_s": 0.0, "checkpoints": 0,
+           "excluded": []}
   if ck is None:
     state, nbrs, hl, saved_k = scene.state, None, None, None
     writer = output.RunWriter(out_dir, probe_fns, toml, scene.state.dim)
@@ -314,11 +345,30 @@ def _resumed_state(ck: dict, scene, search):
   """(state, neighbour list, health record) of a checkpoint, checked against the scene."""
   state = checkpoint.to_state(ck)
   for name in ("kind", "phase", "mass"):
-    if not np.array_equal(np.asarray(getattr(state, name)),
-                          np.asarray(getattr(scene.state, name))):
+    mine, theirs = np.asarray(getattr(state, name)), np.asarray(getattr(scene.state, name))
+    if name == "kind" and mine.shape == theirs.shape:   # an excluded particle was fluid
+      mine = np.where((mine == EXCLUDED) & (theirs == FLUID), FLUID, mine)
+    if not np.array_equal(mine, theirs):
       raise ResumeError(f"the checkpoint's particles ({state.n}) are not the scene's "
                         f"({scene.state.n}): its {name} differs")
+  n_out = int(np.sum(np.asarray(state.kind) == EXCLUDED))
+  if n_out and not scene.limits.exclude:
+    raise ResumeError(f"the checkpoint holds {n_out} excluded particle(s) "
+                      "(health.exclude = true): resume with --set health.exclude=true, "
+                      "or the particles would act again, frozen where they were excluded")
   return state, checkpoint.to_neighbours(ck, search), checkpoint.to_health(ck)
+
+
+def excluded_summary(records: list, listed: int = 100) -> dict:
+  """summary.json's "excluded" (health.exclude): how many, by cause and phase, the first
+  instant one was seen at, and the first ``listed`` records (id, by_t_s, cause, phase)."""
+  by_cause, by_phase = {}, {}
+  for r in records:
+    by_cause[r["cause"]] = by_cause.get(r["cause"], 0) + 1
+    by_phase[r["phase"]] = by_phase.get(r["phase"], 0) + 1
+  return {"count": len(records), "by_cause": by_cause, "by_phase": by_phase,
+          "first_by_t_s": min((r["by_t_s"] for r in records), default=None),
+          "particles": records[:listed]}
 
 
 def _progress(t_end: float, enabled: bool, t_start: float = 0.0):

@@ -243,6 +243,14 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "air_band": Key(_VEC, [0.3, 3.0], doc="allowed rho/rho0 of air"),
     "dt_floor": Key("float", 1e-3, lo=0.0, hi=1.0,
                     doc="stop when dt < dt_floor x the first dt"),
+    "exclude": Key("bool", False,
+                   doc="true: a fluid particle whose density leaves its band or that "
+                       "leaves the domain is excluded from the run (frozen, seen by no "
+                       "other particle, kind 2 in the snapshots, listed in summary.json: "
+                       "DualSPHysics' RhopOut and PartsOut) instead of stopping it"),
+    "exclude_max": Key("float", 0.005, lo=0.0, lo_open=True, hi=1.0,
+                       doc="with exclude: stop when more than this fraction of the fluid "
+                           "particles is excluded"),
   },
 }
 

@@ -202,5 +202,5 @@ def build(cfg) -> Scene:
   hc = spec.health
   limits = Limits(lo=tuple(lo.tolist()), hi=tuple(hi.tolist()),
                   water_band=tuple(hc.water_band), air_band=tuple(hc.air_band),
-                  dt_floor=hc.dt_floor)
+                  dt_floor=hc.dt_floor, exclude=hc.exclude, exclude_max=hc.exclude_max)
   return Scene(state, physics, limits, lo, hi, spec)

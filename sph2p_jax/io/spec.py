@@ -199,6 +199,8 @@ class HealthSpec:
   water_band: Vector
   air_band: Vector
   dt_floor: float
+  exclude: bool
+  exclude_max: float
 
 
 # section -> its class, and table-list key -> its item class, in the schema's order

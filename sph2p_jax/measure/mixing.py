@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sph2p_jax.physics.state import AIR, FLUID, WATER
+from sph2p_jax.physics.state import AIR, BOUNDARY, FLUID, WATER
 
 ALL_PAIRS_MAX = 4096   # N^2 distances: 16.8 M pairs, ~130 MB of float64 at most
 
@@ -218,7 +218,7 @@ def enclosed_void(position, phase, kind, dp: float, up: int = -1,
   from scipy.spatial import cKDTree
   x = np.asarray(position, float)
   kind, phase = np.asarray(kind), np.asarray(phase)
-  solid = ((kind == FLUID) & (phase == WATER)) | (kind != FLUID)
+  solid = ((kind == FLUID) & (phase == WATER)) | (kind == BOUNDARY)   # not the excluded
   dim = x.shape[1]
   if not np.any((kind == FLUID) & (phase == WATER)):
     return np.zeros((0, dim))

@@ -28,7 +28,7 @@ from sph2p_jax.numerics import compiler, health as health_mod
 from sph2p_jax.numerics import neighbours
 from sph2p_jax.numerics.integrator import make_chunk
 from sph2p_jax.physics.params import Physics
-from sph2p_jax.physics.state import ParticleState
+from sph2p_jax.physics.state import EXCLUDED, ParticleState
 
 MAX_REALLOCATIONS = 8
 REFIT_ROWS_ABOVE = 1.3   # a dense list's rows this many times a fresh list's are refitted
@@ -197,17 +197,24 @@ def retry(attempt: Callable, limit: int = MAX_REALLOCATIONS, error=RuntimeError)
 
 
 def diagnostic(state, hl, limits, physics) -> dict:
-  return failure(float(hl.bad_time), int(hl.bad_step), int(hl.cause),
-                 health_mod.offending_particles(state, limits, physics), physics)
+  cause = int(hl.cause)
+  ids = health_mod.offending_particles(state, limits, physics)
+  if cause & health_mod.EXCLUDED_MAX and not ids:       # the excluded ones, then
+    ids = np.flatnonzero(np.asarray(state.kind) == EXCLUDED)[:10].tolist()
+  return failure(float(hl.bad_time), int(hl.bad_step), cause, ids, physics,
+                 limits, health_mod.failing_count(state, limits, physics))
 
 
-def failure(time: float, step: int, cause: int, particles: list, physics) -> dict:
+def failure(time: float, step: int, cause: int, particles: list, physics,
+            limits: health_mod.Limits | None = None,
+            failing_count: int | None = None) -> dict:
   """The diagnostic of a failed run (health.SimulationUnstable's): time, step (-1 where
   not known), the cause's bits and words, the first failing particles, and the advice
-  of the measured limits the run passed (health.advice)."""
+  of the measured limits the run passed (health.advice; with limits and failing_count,
+  how many particles failed, its advice on excluding them)."""
   return {"time": time, "step": step, "cause_bits": cause,
           "cause": health_mod.describe(cause), "particles": particles,
-          "advice": health_mod.advice(cause, physics)}
+          "advice": health_mod.advice(cause, physics, limits, failing_count)}
 
 
 def output_times(t_start: float, t_end: float, every: float) -> np.ndarray:

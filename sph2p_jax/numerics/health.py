@@ -5,9 +5,18 @@ Every step sets a cause bit when:
   DENSITY      a fluid density leaves its band: rho/rho0 outside [rho_min, rho_max] of
                its phase (defaults: water 0.8-1.25, air 0.3-3.0; see Limits);
   OUTSIDE      a fluid particle is outside the domain (the tank plus its wall layers);
-  DT_COLLAPSE  the CFL time step falls below ``dt_floor`` x the first step's value.
+  DT_COLLAPSE  the CFL time step falls below ``dt_floor`` x the first step's value;
+  EXCLUDED_MAX more than ``exclude_max`` of the fluid particles have been excluded.
 The first failing step, its time and cause are kept, and the integrator stops stepping,
-so the state at hand is the state of the failure. Neighbour overflow is checked by the
+so the state at hand is the state of the failure.
+
+With ``Limits.exclude`` (the scene's ``health.exclude``) a fluid particle that fails the
+DENSITY or OUTSIDE check is excluded instead (``exclude``: DualSPHysics' excluded
+particles, RhopOut and PartsOut): its kind becomes EXCLUDED, its velocity zero, its
+density and position stay those it failed with, and the search's lists no longer hand it
+to any pass over the pairs (neighbours.without_excluded), so it neither moves nor acts;
+the run stops (EXCLUDED_MAX) once more than ``exclude_max`` of the fluid is out. A
+non-finite value always stops the run. Neighbour overflow is checked by the
 driver after each chunk (it is recoverable: the chunk is redone with a larger list).
 """
 from __future__ import annotations
@@ -18,22 +27,27 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sph2p_jax.physics.state import AIR, BOUNDARY, FLUID
+from sph2p_jax.physics.state import AIR, BOUNDARY, EXCLUDED, FLUID
 
-NONFINITE, DENSITY, OUTSIDE, DT_COLLAPSE, NEIGHBOUR_OVERFLOW = 1, 2, 4, 8, 16
+NONFINITE, DENSITY, OUTSIDE, DT_COLLAPSE, NEIGHBOUR_OVERFLOW, EXCLUDED_MAX = 1, 2, 4, 8, 16, 32
 CAUSES = {NONFINITE: "non-finite value (NaN/Inf)", DENSITY: "density outside its band",
           OUTSIDE: "particle outside the domain", DT_COLLAPSE: "time step collapsed",
-          NEIGHBOUR_OVERFLOW: "neighbour list overflow"}
+          NEIGHBOUR_OVERFLOW: "neighbour list overflow",
+          EXCLUDED_MAX: "more fluid particles excluded than health.exclude_max allows"}
 
 
 @dataclasses.dataclass(frozen=True)
 class Limits:
-  """Thresholds (static). lo/hi [d]: domain corners [m]; bands are rho/rho0 ratios."""
+  """Thresholds (static). lo/hi [d]: domain corners [m]; bands are rho/rho0 ratios;
+  exclude: a particle out of its band or the domain is excluded, not a stop; exclude_max:
+  the fraction of the fluid particles that may be excluded before the run stops."""
   lo: tuple
   hi: tuple
   water_band: tuple = (0.8, 1.25)
   air_band: tuple = (0.3, 3.0)
   dt_floor: float = 1e-3
+  exclude: bool = False
+  exclude_max: float = 0.005
 
 
 @jax.tree_util.register_dataclass
@@ -85,6 +99,26 @@ def failing(state, limits: Limits, physics):
           + jnp.where(outside, OUTSIDE, 0)).astype(jnp.int32)
 
 
+def exclude(state, limits: Limits, physics):
+  """``state`` with every fluid particle that fails the DENSITY or OUTSIDE check (and
+  holds no non-finite value) excluded: kind EXCLUDED, both velocity levels zero, both
+  density levels the one it failed with, its position kept (jittable)."""
+  bits = failing(state, limits, physics)
+  out = ((bits & (DENSITY | OUTSIDE)) != 0) & ((bits & NONFINITE) == 0)
+  zero = lambda v: jnp.where(out[:, None], 0.0, v)
+  return state.replace(kind=jnp.where(out, EXCLUDED, state.kind).astype(state.kind.dtype),
+                       velocity=zero(state.velocity), velocity_prev=zero(state.velocity_prev),
+                       density_prev=jnp.where(out, state.density, state.density_prev))
+
+
+def too_many_excluded(state, limits: Limits):
+  """[] bool: more than ``exclude_max`` of the fluid particles (the excluded counted)
+  are excluded (jittable)."""
+  n_out = jnp.sum(state.kind == EXCLUDED)
+  n_fluid = jnp.sum(state.kind != BOUNDARY)
+  return n_out > limits.exclude_max * n_fluid
+
+
 def check(hl: Health, state, dt_cfl, limits: Limits, physics, t_prev=None) -> Health:
   """Updates the record after one step (jittable). t_prev: the time before the step,
   reported when the step's own time is not finite (a NaN dt)."""
@@ -93,6 +127,8 @@ def check(hl: Health, state, dt_cfl, limits: Limits, physics, t_prev=None) -> He
   cause = sum(jnp.where(jnp.any((bits & bit) != 0), bit, 0)
               for bit in (NONFINITE, DENSITY, OUTSIDE))
   cause = cause | jnp.where(dt_cfl < limits.dt_floor * dt_first, DT_COLLAPSE, 0)
+  if limits.exclude:
+    cause = cause | jnp.where(too_many_excluded(state, limits), EXCLUDED_MAX, 0)
   cause = cause | jnp.where(jnp.isfinite(dt_cfl), 0, NONFINITE)
   first = (hl.cause == 0) & (cause != 0)
   return hl.replace(
@@ -113,11 +149,28 @@ DELTA_LIMIT_VERLET = 0.1    # the largest delta measured to run with verlet_step
 CFL_LIMIT = 0.2             # the largest cfl measured to run the Zhou scenes
 
 
-def advice(cause: int, physics) -> list:
+LONE_PARTICLES = 3   # failing particles up to this many are a lone drop's (``advice``)
+
+
+def advice(cause: int, physics, limits: Limits | None = None,
+           failing_count: int | None = None) -> list:
   """What to change after a failed check, from the limits measured in docs/stability.md
-  (host-side, physics unbatched; [] when the run was inside them). cause: the bits."""
+  (host-side, physics unbatched; [] when the run was inside them). cause: the bits;
+  limits and failing_count (how many particles failed): for the advice on excluding."""
   delta, cfl = float(physics.delta), float(physics.cfl)
   out = []
+  if (limits is not None and not limits.exclude and failing_count is not None
+      and 0 < failing_count <= LONE_PARTICLES and cause & (DENSITY | OUTSIDE)
+      and not cause & NONFINITE):
+    out.append(f"{failing_count} particle(s) failed alone (a drop thrown off the flow?): "
+               "health.exclude = true takes such particles out of the run and goes on, "
+               "as DualSPHysics excludes them (RhopOut, PartsOut); summary.json lists "
+               "them")
+  if limits is not None and cause & EXCLUDED_MAX:
+    out.append(f"more than health.exclude_max = {limits.exclude_max:g} of the fluid was "
+               "excluded: the flow itself has left its band or the tank, not a lone "
+               "drop; look at the excluded particles (kind 2 in the snapshots) before "
+               "raising it")
   if (cause & DENSITY and physics.scheme == "verlet" and physics.verlet_steps > 10
       and delta > DELTA_LIMIT_VERLET * (1 + 1e-6)):   # float32's 0.1 is 0.1000000015
     out.append(f"physics.delta = {delta:.4g} is above {DELTA_LIMIT_VERLET:g}, the largest "
@@ -135,8 +188,23 @@ def advice(cause: int, physics) -> list:
 
 def offending_particles(state, limits: Limits, physics, max_ids: int = 10) -> list:
   """Ids of the particles that fail a check (host-side)."""
-  bits = np.asarray(failing(state, limits, physics))
-  return np.nonzero(bits)[0][:max_ids].tolist()
+  return np.nonzero(np.asarray(failing(state, limits, physics)))[0][:max_ids].tolist()
+
+
+def failing_count(state, limits: Limits, physics) -> int:
+  """How many particles fail a check (host-side)."""
+  return int(np.count_nonzero(np.asarray(failing(state, limits, physics))))
+
+
+def exclusion_causes(state, ids, limits: Limits, physics) -> list:
+  """What excluded each particle of ``ids`` (host-side): the words of the checks its
+  frozen density and position fail ("density outside its band", "particle outside the
+  domain")."""
+  ids = np.asarray(ids, int)
+  kind = np.asarray(state.kind).copy()
+  kind[ids] = FLUID                  # its frozen values, checked as the fluid's
+  bits = np.asarray(failing(state.replace(kind=jnp.asarray(kind)), limits, physics))
+  return [describe(int(bits[i]) & (DENSITY | OUTSIDE)) for i in ids]
 
 
 class SimulationUnstable(RuntimeError):

@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-from sph2p_jax.numerics import compiler, health as health_mod
+from sph2p_jax.numerics import compiler, health as health_mod, neighbours
 from sph2p_jax.physics import shifting, walls
 from sph2p_jax.physics.params import Physics
 from sph2p_jax.numerics.rhs import Derivatives, rhs
@@ -145,7 +145,9 @@ def symplectic_advance(state: ParticleState, half: ParticleState, d_half: Deriva
 
 def step(state: ParticleState, nbrs, hl, physics: Physics, search,
          limits: health_mod.Limits, update_lists: bool = True):
-  """One time step (eq. 12-14): list update, rates, dt, advance, health record.
+  """One time step (eq. 12-14): list update, rates, dt, advance, health record (with
+  ``limits.exclude``, the particles that fail the density or domain check excluded first:
+  health.exclude).
 
   Returns (state, nbrs, hl). With ``update_lists=False`` the caller has brought ``nbrs``
   up to date for ``state.position`` (a batch of runs that shares its rebuild decision).
@@ -154,7 +156,10 @@ def step(state: ParticleState, nbrs, hl, physics: Physics, search,
   if update_lists:
     rebuilt = search.needs_rebuild(state.position, nbrs)   # jax-md's own test, counted
     nbrs = search.update(state.position, nbrs)
-  d = rhs(state, nbrs.idx, physics, search.format, search.fluid_rows)
+  pairs = nbrs.idx
+  if limits.exclude:               # no pass over the pairs sees an excluded particle
+    pairs = neighbours.without_excluded(pairs, state.kind, search.format)
+  d = rhs(state, pairs, physics, search.format, search.fluid_rows)
   dt_cfl = lax.stop_gradient(physics.cfl * d.dt_max)
   dt = jnp.minimum(dt_cfl, lax.stop_gradient(hl.t_target - state.time))
   if physics.scheme == "symplectic":
@@ -162,10 +167,12 @@ def step(state: ParticleState, nbrs, hl, physics: Physics, search,
     # the skin that the next step's update checks
     half = symplectic_half(state, d, dt, physics)
     new = symplectic_advance(
-        state, half, rhs(half, nbrs.idx, physics, search.format, search.fluid_rows), dt,
+        state, half, rhs(half, pairs, physics, search.format, search.fluid_rows), dt,
         physics)
   else:
     new = advance(state, d, dt, physics)
+  if limits.exclude:               # a particle out of its band or the domain: excluded
+    new = health_mod.exclude(new, limits, physics)
   hl = health_mod.check(hl, new, dt_cfl, limits, physics, t_prev=state.time)
   return new, nbrs, hl.replace(rebuilds=hl.rebuilds + rebuilt.astype(jnp.int32))
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from sph2p_jax.numerics import cells
 from sph2p_jax.physics import choices
-from sph2p_jax.physics.state import BOUNDARY
+from sph2p_jax.physics.state import BOUNDARY, EXCLUDED
 
 ALL_PAIRS_BELOW = 160   # N below which N^2 candidates cost less than 9 cells x capacity
 FORMATS = choices.NEIGHBOUR_FORMATS
@@ -185,6 +185,19 @@ def saved(nbrs, search: NeighbourSearch | None = None) -> dict:
           "error_code": int(np.asarray(nbrs.error.code)),
           "format": search.format if search is not None else "",
           "method": search.method if search is not None else ""}
+
+
+def without_excluded(idx, kind, layout: str):
+  """The list ``idx`` (any layout) with every pair that holds an excluded particle
+  (kind EXCLUDED, health.exclude) turned into padding, and an excluded particle's own
+  dense row all padding: what every pass over the pairs then sees (jittable). Rows past
+  the particles' (mDBC's ghost nodes, a wall's) are kept but for their entries."""
+  n = kind.shape[0]
+  out = jnp.concatenate([kind == EXCLUDED, jnp.ones((1,), bool)])   # index n: padding
+  if layout == "dense":
+    rows = jnp.zeros((idx.shape[0],), bool).at[:n].set(kind == EXCLUDED)
+    return jnp.where(out[idx] | rows[:, None], n, idx)
+  return jnp.where((out[idx[0]] | out[idx[1]])[None], n, idx)
 
 
 def overflowed(nbrs) -> bool:

@@ -9,13 +9,16 @@ Fields (N particles, d dimensions, dtype float32 unless float64 is chosen):
   density_prev    [N]    kg/m^3  rho^{n-1}
   mass            [N]    kg (per unit depth^(3-d))
   phase           [N]    int8    WATER = 0 or AIR = 1 (boundary particles: WATER)
-  kind            [N]    int8    FLUID = 0 or BOUNDARY = 1
+  kind            [N]    int8    FLUID = 0, BOUNDARY = 1 or EXCLUDED = 2
   time            []     s       simulated time t^n
   step            []     int32   steps taken; the Euler step fires when step % verlet_steps == 0
   dt_prev         []     s       the previous step's dt (the Verlet leap spans dt_prev + dt)
 
 Boundary particles are DualSPHysics' dynamic boundary particles: they keep their
-position and zero velocity, and only their density evolves.
+position and zero velocity, and only their density evolves. An excluded particle is a
+fluid particle taken out of the run (``health.exclude``: its density left its band or it
+left the domain; DualSPHysics' excluded particles, RhopOut and PartsOut): it keeps its
+last position and phase, its velocity is zero, and no other particle sees it.
 """
 from __future__ import annotations
 
@@ -26,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 WATER, AIR = 0, 1
-FLUID, BOUNDARY = 0, 1
+FLUID, BOUNDARY, EXCLUDED = 0, 1, 2
 
 
 @jax.tree_util.register_dataclass
@@ -82,9 +85,12 @@ def counts(state: ParticleState) -> dict:
   kind = np.asarray(state.kind)
   phase = np.asarray(state.phase)
   fluid = kind == FLUID
-  return {"total": int(kind.size), "boundary": int((~fluid).sum()),
-          "water": int((fluid & (phase == WATER)).sum()),
-          "air": int((fluid & (phase == AIR)).sum())}
+  out = {"total": int(kind.size), "boundary": int((kind == BOUNDARY).sum()),
+         "water": int((fluid & (phase == WATER)).sum()),
+         "air": int((fluid & (phase == AIR)).sum())}
+  if np.any(kind == EXCLUDED):
+    out["excluded"] = int((kind == EXCLUDED).sum())
+  return out
 
 
 def fluid_of(state: ParticleState, which: str):

@@ -1,0 +1,184 @@
+"""health.exclude: a particle out of its band or the domain is taken out of the run
+(health.exclude, neighbours.without_excluded, run.py's records), as DualSPHysics
+excludes particles (RhopOut, PartsOut), instead of stopping it.
+
+The tiny two-phase dam break of test_health.py (252 particles, 96 fluid), exclude_max
+raised to 0.05 (one particle is 1 % of its fluid).
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import os
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sph2p_jax import api, run as run_mod
+from sph2p_jax.io import config, output
+from sph2p_jax.numerics import health, neighbours
+from sph2p_jax.physics.state import AIR, EXCLUDED, FLUID, WATER, counts
+
+from helpers import tiny_dam_break
+
+RAW = tiny_dam_break(0.02, every=0.0005, snapshot_every=0.001)
+
+
+def _cfg(**health_keys):
+  raw = copy.deepcopy(RAW)
+  raw.setdefault("health", {}).update(health_keys)
+  return config.validate(raw)
+
+
+@pytest.fixture(scope="module")
+def scene():
+  return api.build(_cfg(exclude=True, exclude_max=0.05))
+
+
+def _fluid_id(scene, phase=WATER, k=5) -> int:
+  kind, ph = np.asarray(scene.state.kind), np.asarray(scene.state.phase)
+  return int(np.nonzero((kind == FLUID) & (ph == phase))[0][k])
+
+
+def _with_density(state, i, rho):
+  return state.replace(density=state.density.at[i].set(rho),
+                       density_prev=state.density_prev.at[i].set(rho))
+
+
+def test_without_excluded_pads_every_pair_of_an_excluded_particle():
+  kind = jnp.asarray([0, 2, 0, 1], jnp.int8)           # particle 1 excluded, n = 4
+  dense = jnp.asarray([[1, 2, 3, 4], [0, 2, 4, 4], [0, 1, 3, 4], [0, 1, 2, 4],
+                       [1, 2, 4, 4]])                   # row 4: a ghost node's (mDBC)
+  got = np.asarray(neighbours.without_excluded(dense, kind, "dense"))
+  np.testing.assert_array_equal(got, [[4, 2, 3, 4], [4, 4, 4, 4], [0, 4, 3, 4],
+                                      [0, 4, 2, 4], [4, 2, 4, 4]])
+  pairs = jnp.asarray([[0, 0, 1, 2, 4], [1, 2, 3, 3, 4]])
+  got = np.asarray(neighbours.without_excluded(pairs, kind, "ordered_sparse"))
+  np.testing.assert_array_equal(got, [[4, 0, 4, 2, 4], [4, 2, 4, 3, 4]])
+  same = np.asarray(neighbours.without_excluded(dense, jnp.zeros(4, jnp.int8), "dense"))
+  np.testing.assert_array_equal(same, np.asarray(dense))
+
+
+def test_a_water_particle_out_of_its_band_is_excluded_and_the_run_goes_on(scene):
+  i = _fluid_id(scene)
+  rho = 1.5 * float(scene.physics.rho0_water)           # the band is [0.8, 1.25] rho0
+  sol = api.simulate(scene, 0.01, state=_with_density(scene.state, i, rho))
+  st = sol.state
+  assert int(sol.health.cause) == 0 and float(st.time) == pytest.approx(0.01)
+  kind = np.asarray(st.kind)
+  assert kind[i] == EXCLUDED and np.sum(kind == EXCLUDED) == 1
+  # frozen after the step that found it: the velocity zero, the density it failed with
+  assert np.all(np.asarray(st.velocity[i]) == 0) and np.all(np.asarray(st.velocity_prev[i]) == 0)
+  assert float(st.density[i]) == float(st.density_prev[i])
+  assert abs(float(st.density[i]) / rho - 1) < 0.01
+  assert np.max(np.abs(np.asarray(st.position[i]) - np.asarray(scene.state.position[i]))) < 1e-3
+  assert counts(st)["excluded"] == 1 and counts(scene.state).get("excluded") is None
+  assert health.exclusion_causes(st, [i], scene.limits, scene.physics) == [
+      "density outside its band"]
+
+
+def test_no_other_particle_sees_an_excluded_one(scene):
+  """Two runs whose one excluded particle holds other densities: every other particle
+  ends the same to the bit (its pairs are padding to every pass)."""
+  i = _fluid_id(scene)
+  ends = []
+  for factor in (1.5, 3.0):
+    st = _with_density(scene.state, i, factor * float(scene.physics.rho0_water))
+    st = st.replace(kind=st.kind.at[i].set(EXCLUDED))
+    ends.append(api.simulate(scene, 0.005, state=st).state)
+  others = np.arange(scene.state.n) != i
+  for name in ("position", "velocity", "density"):
+    a, b = (np.asarray(getattr(e, name))[others] for e in ends)
+    np.testing.assert_array_equal(a, b, err_msg=name)
+  # and it is not the rest of the tank that ignores it: included, it changes them
+  st = _with_density(scene.state, i, 1.2 * float(scene.physics.rho0_water))
+  seen = api.simulate(scene, 0.005, state=st).state
+  assert not np.array_equal(np.asarray(seen.density)[others],
+                            np.asarray(ends[0].density)[others])
+
+
+def test_a_particle_off_the_domain_is_excluded_where_it_is(scene):
+  i = _fluid_id(scene, AIR)
+  far = jnp.asarray([scene.hi[0] + 1.0, scene.hi[1] + 1.0], scene.dtype)
+  st = scene.state.replace(position=scene.state.position.at[i].set(far))
+  sol = api.simulate(scene, 0.004, state=st)
+  assert int(sol.health.cause) == 0
+  assert int(sol.state.kind[i]) == EXCLUDED
+  np.testing.assert_allclose(np.asarray(sol.state.position[i]), np.asarray(far), atol=1e-3)
+  assert health.exclusion_causes(sol.state, [i], scene.limits, scene.physics) == [
+      "particle outside the domain"]
+
+
+def test_more_excluded_than_exclude_max_stops_the_run_naming_them():
+  tight = api.build(_cfg(exclude=True, exclude_max=0.005))   # 1 of 96 is over 0.5 %
+  i = _fluid_id(tight)
+  st = _with_density(tight.state, i, 1.5 * float(tight.physics.rho0_water))
+  with pytest.raises(health.SimulationUnstable) as err:
+    api.simulate(tight, 0.01, state=st)
+  d = err.value.diagnostic
+  assert d["cause_bits"] == health.EXCLUDED_MAX and d["step"] == 1
+  assert d["particles"] == [i]
+  assert any("health.exclude_max = 0.005" in line for line in d["advice"])
+
+
+def test_a_lone_failure_without_exclude_stops_and_advises_it():
+  plain = api.build(_cfg())
+  assert not plain.limits.exclude            # the default: a failure stops the run
+  i = _fluid_id(plain)
+  st = _with_density(plain.state, i, 1.5 * float(plain.physics.rho0_water))
+  with pytest.raises(health.SimulationUnstable) as err:
+    api.simulate(plain, 0.01, state=st)
+  d = err.value.diagnostic
+  assert d["cause_bits"] == health.DENSITY and d["particles"] == [i]
+  assert any(line.startswith("1 particle(s) failed alone") and "health.exclude = true" in line
+             for line in d["advice"]), d["advice"]
+  assert health.advice(health.DENSITY, plain.physics, plain.limits, 40) == []   # not alone
+  assert health.advice(health.NONFINITE | health.DENSITY, plain.physics, plain.limits,
+                       1) == []                                                # a NaN
+
+
+def test_a_run_records_its_excluded_particles_and_resumes_only_with_exclude(
+    tmp_path, monkeypatch):
+  """summary.json lists the excluded (id, cause, phase, the output instant first seen
+  at), the snapshots mark them kind 2 and their walls' values do not see them, and a
+  resume without health.exclude is refused."""
+  raw = config.stored(_cfg(exclude=True, exclude_max=0.05))
+  raw["time"]["t_end"] = 0.002
+  spec = run_mod.spec_mod.of(raw)
+  i = _fluid_id(api.build(spec))
+  build = api.build
+  runs = {}
+  for factor in (1.5, 3.0):          # the scene's particle i excluded at the start
+    def with_an_excluded_particle(s, factor=factor):
+      sc = build(s)
+      st = _with_density(sc.state, i, factor * float(sc.physics.rho0_water))
+      return dataclasses.replace(sc, state=st.replace(kind=st.kind.at[i].set(EXCLUDED)))
+    monkeypatch.setattr(api, "build", with_an_excluded_particle)
+    out = str(tmp_path / f"run{factor}")
+    runs[factor] = (out, run_mod.run(spec, out, progress=False))
+  monkeypatch.undo()
+  out, summary = runs[1.5]
+  ex = summary["excluded"]
+  assert summary["status"] == "completed" and ex["count"] == 1
+  assert ex["particles"] == [{"id": i, "by_t_s": 0.0005, "cause": "density outside its band",
+                              "phase": "water"}]
+  assert ex["by_cause"] == {"density outside its band": 1} and ex["by_phase"] == {"water": 1}
+  assert ex["first_by_t_s"] == 0.0005
+  with open(os.path.join(out, "summary.json")) as f:
+    assert json.load(f)["excluded"] == ex
+  last = [output.read_run(o)["snapshots"][-1] for o, _ in runs.values()]
+  assert all(int(snap["kind"][i]) == EXCLUDED for snap in last)
+  others = np.arange(len(last[0]["kind"])) != i
+  for name in ("position", "density", "pressure"):   # the walls' as their model reads them
+    np.testing.assert_array_equal(last[0][name][others], last[1][name][others], err_msg=name)
+  assert float(last[0]["density"][i]) != float(last[1]["density"][i])
+  with pytest.raises(run_mod.ResumeError, match="health.exclude=true"):
+    run_mod.resume(out, ["time.t_end=0.003", "health.exclude=false"], progress=False)
+  again = run_mod.resume(out, ["time.t_end=0.003"], progress=False)
+  assert again["status"] == "completed" and again["excluded"] == ex   # kept, not found anew
+  # without health.exclude a run records nothing of the kind
+  plain = run_mod.run(run_mod.spec_mod.of({**raw, "health": {}}), str(tmp_path / "plain"),
+                      progress=False)
+  assert "excluded" not in plain
