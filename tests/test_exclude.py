@@ -79,9 +79,15 @@ def test_a_water_particle_out_of_its_band_is_excluded_and_the_run_goes_on(scene)
       "density outside its band"]
 
 
-def test_no_other_particle_sees_an_excluded_one(scene):
+@pytest.mark.parametrize("fmt", ["dense", "ordered_sparse"])
+def test_no_other_particle_sees_an_excluded_one(scene, fmt):
   """Two runs whose one excluded particle holds other densities: every other particle
-  ends the same to the bit (its pairs are padding to every pass)."""
+  ends the same to the bit (its pairs are padding to every pass), in a dense list and
+  in jax-md's pairs listed once."""
+  if fmt != "dense":
+    raw = config.stored(scene.spec.to_config())
+    raw["numerics"]["neighbour_format"] = fmt
+    scene = api.build(raw)
   i = _fluid_id(scene)
   ends = []
   for factor in (1.5, 3.0):
