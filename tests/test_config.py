@@ -725,12 +725,14 @@ def test_force_probe_on_the_top_needs_a_lid():
 
 def test_a_moving_block_is_refused_where_the_model_does_not_hold():
   """scene.moving: refused off the tank (from its start to its stop), over the water,
-  thinner than dp, moving across its thinnest side (the fluid meets it as a wall at
-  rest), and with mdbc walls (their ghosts mirror the tank's faces only)."""
+  thinner than dp, and with mdbc walls (their ghosts mirror the tank's faces only); a
+  piston (moving across its thinnest side) is taken (tests/test_integrator.py)."""
   zhou = os.path.join(ROOT, "configs", "zhou1999_single_phase.toml")
   gate = lambda **kw: ("scene.moving=[{" + ", ".join(f"{k} = {v}" for k, v in {
       "origin": "[1.2, 0.0]", "size": "[0.06, 0.62]", "velocity": "[0.0, 1.5]",
       "duration": "0.2", **kw}.items()) + "}]")
+  piston = config.load_scene(zhou, [gate(origin="[1.2, 0.0]", velocity="[0.5, 0.0]")])
+  assert piston["scene"]["moving"][0]["velocity"] == [0.5, 0.0]
   cfg = config.load_scene(zhou, [gate()])
   assert cfg["scene"]["moving"] == [{"origin": [1.2, 0.0], "size": [0.06, 0.62],
                                      "velocity": [0.0, 1.5], "start": 0.0, "duration": 0.2}]
@@ -739,8 +741,6 @@ def test_a_moving_block_is_refused_where_the_model_does_not_hold():
       ({"origin": "[1.1, 0.0]"}, "scene.moving[0]: overlaps scene.water[0] at the start"),
       ({"size": "[0.01, 0.62]"}, "scene.moving[0].size: [0.01, 0.62] m: every side must be "
                                  "at least dp"),
-      ({"velocity": "[0.5, 1.5]"}, "scene.moving[0].velocity: [0.5, 1.5] m/s moves the "
-                                   "block across its thinnest side (axis 0)"),
       ({"velocity": "[0.0, 1.5, 0.0]"}, "scene.moving[0].velocity: must have 2 components")):
     with pytest.raises(config.ConfigError) as err:
       config.load_scene(zhou, [gate(**kw)])
@@ -748,3 +748,22 @@ def test_a_moving_block_is_refused_where_the_model_does_not_hold():
   with pytest.raises(config.ConfigError) as err:
     config.load_scene(zhou, [gate(), 'walls.model="mdbc"', 'numerics.neighbour_format="dense"'])
   assert "mdbc's ghost nodes mirror the tank's faces only" in str(err.value)
+
+
+def test_every_shipped_scene_and_fragment_validates():
+  """configs/*.toml, and each fragment laid over the single-phase Zhou scene."""
+  folder = os.path.join(ROOT, "configs")
+  scenes = sorted(f for f in os.listdir(folder) if f.endswith(".toml"))
+  assert {"zhou1999_single_phase.toml", "zhou1999_two_phase.toml",
+          "piston_bore.toml"} <= set(scenes)
+  for name in scenes:
+    config.load_scene(os.path.join(folder, name))
+  fragments = sorted(os.listdir(os.path.join(folder, "fragments")))
+  assert "gate.toml" in fragments and "soft_air.toml" in fragments
+  for name in fragments:
+    base = "zhou1999_two_phase.toml" if "air" in name else "zhou1999_single_phase.toml"
+    config.load_scene(os.path.join(folder, base), (),
+                      [os.path.join(folder, "fragments", name)])
+  piston = config.load_scene(os.path.join(folder, "piston_bore.toml"))
+  assert piston["scene"]["moving"][0]["velocity"] == [0.3, 0.0]   # across its faces
+

@@ -190,6 +190,44 @@ def test_batched_step_runs_each_member_as_alone():
   assert float(st2.time[1]) == pytest.approx(0.03, abs=1e-12)
 
 
+def test_a_piston_drives_the_bore_of_shallow_water_theory():
+  """A block of scene.moving pushed across its thin side into still water 0.16 m deep at
+  0.4 m/s (dp 0.02, 8 particles deep): at x = 1 m the level behind the front stands
+  within 5 % of the bore relation's rise (metrics.bore: h1 0.2147 m; measured 1.02 of
+  it, the undular bore's mean), and the front runs from x = 0.6 to 1.4 m at the
+  theory's speed (1.570 m/s; measured 1.569) within 5 %."""
+  from sph2p_jax import api
+  from sph2p_jax.io import config
+  from sph2p_jax.measure import metrics, probes
+  d, U, x = 0.16, 0.4, 1.0
+  raw = {"scene": {"dim": 2, "dp": 0.02, "tank": [2.0, 0.32], "air": False,
+                   "water": [{"origin": [0.08, 0.0], "size": [1.92, d]}],
+                   "moving": [{"origin": [0.0, 0.0], "size": [0.08, 0.32],
+                               "velocity": [U, 0.0], "duration": 1.5}]},
+         "walls": {"model": "adami", "slip": "free_slip"}, "time": {"t_end": 1.5},
+         "physics": {"delta": 0.1, "gas_alpha": 0.0, "visc_alpha": 0.02},
+         "probes": {"level": [{"name": "L", "x": x}, {"name": "La", "x": 0.6},
+                              {"name": "Lb", "x": 1.4}]},
+         "output": {"every": 0.01, "snapshots": False}}
+  sc = api.build(config.validate(raw))
+  sol = api.simulate(sc, 1.5, probes=probes.from_config(sc.spec, sc.physics), every=0.01)
+  assert int(sol.health.cause) == 0
+  t, level = sol.times, sol.probes["L"]
+  h1, speed = metrics.bore(U, d)
+  still = level[t < 0.4].mean()
+  assert abs(still - d) < 0.002                       # the gauge reads the still water
+  rise = level[(t >= 0.9) & (t <= 1.5)].mean() - still   # before the far wall's echo
+  assert abs(rise / (h1 - d) - 1.0) < 0.05, rise
+  half = still + 0.5 * (h1 - d)
+  ta, tb = (metrics.first_above(t, sol.probes[k], half) for k in ("La", "Lb"))
+  assert abs(0.8 / (tb - ta) / speed - 1.0) < 0.05, (ta, tb)
+  pos = np.asarray(sol.state.position)
+  [(first, end, *_)] = sc.physics.moving
+  assert np.allclose(pos[first:end, 0].min(), 0.01 + U * 1.5, atol=1e-4)  # it moved
+  water = np.asarray(sol.state.kind) == 0
+  assert pos[water, 0].min() > pos[first:end, 0].max()   # no water got behind it
+
+
 def test_a_moving_block_moves_by_its_velocity_over_the_part_of_a_step_in_its_motion():
   """integrator.wall_motion: a block of scene.moving moves by velocity x the part of
   [t, t + dt) inside [start, stop); the tank's walls and the fluid do not; a dam break

@@ -227,3 +227,20 @@ def test_a_level_gauge_by_window_and_the_instant_it_rises():
   assert m["level_rise_H1_s"] == pytest.approx(1.357, abs=0.005)
   dry = metrics.zhou_metrics(t, {"S1": np.zeros_like(t)}, None, {"S1": "zhou-H2"})
   assert dry["level_rise_S1_s"] is None
+
+
+def test_bore_meets_mass_and_momentum_across_its_front():
+  """metrics.bore: the depth and speed of a piston's bore (shallow-water theory) satisfy
+  h1 (W - U) = d W and U = (h1 - d) sqrt(g (h1 + d) / (2 h1 d)); weak bores tend to the
+  linear long wave (h1 - d = U d / sqrt(g d), W = sqrt(g d))."""
+  h1, W = metrics.bore(0.3, 0.3)
+  assert h1 == pytest.approx(0.35461, abs=1e-5) and W == pytest.approx(1.9482, abs=1e-4)
+  for U, d in ((0.3, 0.3), (0.6, 0.3), (0.4, 0.16), (3.0, 0.1)):
+    h1, W = metrics.bore(U, d)
+    assert h1 * (W - U) == pytest.approx(d * W, rel=1e-9)
+    assert (h1 - d) * math.sqrt(9.81 * (h1 + d) / (2 * h1 * d)) == pytest.approx(U, rel=1e-9)
+  h1, W = metrics.bore(1e-4, 0.3)
+  c = math.sqrt(9.81 * 0.3)
+  assert (h1 - 0.3) == pytest.approx(1e-4 * 0.3 / c, rel=1e-3) and W == pytest.approx(c, rel=1e-3)
+  with pytest.raises(ValueError, match="a bore needs"):
+    metrics.bore(0.0, 0.3)

@@ -75,13 +75,15 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "origin": Key(_VEC, required=True, doc="lower-left corner [m]"),
         "size": Key(_VEC, required=True, doc="extent [m]")}),
     "moving": Key("table_list", [], doc="blocks of wall particles that move (DualSPHysics' "
-                  "mvrect), e.g. a gate lifted off a dam-break column", item={
+                  "mvrect), e.g. a gate lifted off a dam-break column or a piston "
+                  "pushing the water", item={
         "origin": Key(_VEC, required=True, doc="lower-left corner at the start [m]"),
         "size": Key(_VEC, required=True, doc="extent [m]; the block's lattice points "
                     "inside the tank become wall particles (no fluid there)"),
         "velocity": Key(_VEC, required=True,
-                        doc="[m/s], along the block's faces: zero across its thinnest "
-                            "axis (a gate lifted; a piston is not measured here)"),
+                        doc="[m/s], constant; along its faces (a gate lifted) or "
+                            "across them (a piston: docs/validation.md, \"A piston's "
+                            "bore\")"),
         "start": Key("float", 0.0, lo=0.0, doc="when it starts moving [s]"),
         "duration": Key("float", required=True, lo=0.0, lo_open=True,
                         doc="how long it moves [s]; then it stays")}),
@@ -356,9 +358,9 @@ def validate(raw: dict) -> dict:
 
 def _check_moving(cfg: dict) -> None:
   """scene.moving: each block holds lattice points, lies in the tank from its start to
-  its stop, holds no water at the start, and moves along its faces (a gate lifted, the
-  motion measured in docs/validation.md; a piston across its thinnest axis is refused
-  until it is measured); mdbc's ghost nodes mirror the tank's faces only."""
+  its stop and holds no water at the start (it may move along its faces, a gate lifted,
+  or across them, a piston: both measured in docs/validation.md); mdbc's ghost nodes
+  mirror the tank's faces only."""
   sc = cfg["scene"]
   dim, dp, tank = sc["dim"], sc["dp"], sc["tank"]
   eps = face_tolerance(tank)
@@ -376,12 +378,6 @@ def _check_moving(cfg: dict) -> None:
       if lo < -eps or hi > tank[i] + eps:
         raise ConfigError(key, f"leaves the tank: axis {i} spans [{lo:g}, {hi:g}] m "
                                f"from its start to its stop, the tank [0, {tank[i]:g}] m")
-    thin = [i for i in range(dim) if s[i] <= min(s) * (1 + 1e-9)]
-    if any(v[i] != 0.0 for i in thin):
-      raise ConfigError(f"{key}.velocity", f"{v} m/s moves the block across its "
-                        f"thinnest side (axis {thin[0]}): a moving block may only move "
-                        "along its faces (a gate lifted; a piston pushing the fluid is "
-                        "not measured here)")
     for b, w in enumerate(sc["water"]):
       wo, ws = w["origin"], w["size"]
       if all(o[i] < wo[i] + ws[i] - eps and wo[i] < o[i] + s[i] - eps for i in range(dim)):

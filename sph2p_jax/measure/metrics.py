@@ -235,6 +235,24 @@ def zhou_metrics(times, series: dict, pressure_probe: str | None,
   return out
 
 
+def bore(speed: float, depth: float, g: float = 9.81) -> tuple[float, float]:
+  """(h1 [m], W [m/s]): the bore that a piston pushed at ``speed`` [m/s] into still water
+  ``depth`` [m] deep drives, in shallow-water theory (mass and momentum across the
+  front: h1 (W - U) = d W, U = (h1 - d) sqrt(g (h1 + d) / (2 h1 d))); h1 the depth
+  behind the front, W the front's speed. The reference of configs/piston_bore.toml."""
+  if speed <= 0 or depth <= 0:
+    raise ValueError(f"a bore needs a piston speed and a depth > 0, got {speed}, {depth}")
+  f = lambda h: (h - depth) * np.sqrt(g * (h + depth) / (2.0 * h * depth)) - speed
+  lo, hi = depth, depth * 2.0
+  while f(hi) < 0:
+    hi *= 2.0
+  for _ in range(200):                 # bisection: f increases with h
+    mid = 0.5 * (lo + hi)
+    lo, hi = (mid, hi) if f(mid) < 0 else (lo, mid)
+  h1 = 0.5 * (lo + hi)
+  return h1, h1 * speed / (h1 - depth)
+
+
 def first_above(t, v, threshold: float) -> float | None:
   """The first t [s] at which v exceeds threshold (None if it never does)."""
   above = np.nonzero(np.asarray(v) > threshold)[0]
