@@ -104,9 +104,9 @@ def profiles(runs, path) -> str:
       s = (snaps[-1] if t is None else
            min(snaps, key=lambda s: abs(s["time"] - t)))
       x, kind, phase = s["position"], s["kind"], s["phase"]
-      fluid = kind == 0
+      fluid, wall = kind == 0, kind == 1          # an excluded particle (2): neither
       ax = axes[row, 2 * k]
-      ax.scatter(x[~fluid, 0], x[~fluid, -1], s=0.3, c="0.5")
+      ax.scatter(x[wall, 0], x[wall, -1], s=0.3, c="0.5")
       ax.scatter(x[fluid, 0], x[fluid, -1], s=0.3,
                  c=np.where(phase[fluid] == 0, "tab:blue", "tab:orange"))
       ax.set_title(f"{_label(run, d) if row == 0 else ''}\nt = {s['time']:.2f} s, phase",

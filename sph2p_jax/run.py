@@ -332,6 +332,8 @@ def _execute(spec: RunSpec, out_dir: str, progress: bool, ck: dict | None) -> di
   except health.SimulationUnstable as err:
     summary["status"] = "unstable"
     summary["diagnostic"] = err.diagnostic
+    if scene.limits.exclude and err.state is not None:   # those since the last instant
+      session.note_excluded(err.diagnostic["time"], err.state)
     raise
   except KeyboardInterrupt:
     summary["status"] = "interrupted"

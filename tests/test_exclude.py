@@ -18,6 +18,7 @@ import pytest
 
 from sph2p_jax import api, run as run_mod
 from sph2p_jax.io import config, output
+from sph2p_jax.measure import post
 from sph2p_jax.numerics import health, neighbours
 from sph2p_jax.physics.state import AIR, EXCLUDED, FLUID, WATER, counts
 
@@ -64,15 +65,18 @@ def test_without_excluded_pads_every_pair_of_an_excluded_particle():
 def test_a_water_particle_out_of_its_band_is_excluded_and_the_run_goes_on(scene):
   i = _fluid_id(scene)
   rho = 1.5 * float(scene.physics.rho0_water)           # the band is [0.8, 1.25] rho0
-  sol = api.simulate(scene, 0.01, state=_with_density(scene.state, i, rho))
+  half = api.simulate(scene, 0.005, state=_with_density(scene.state, i, rho)).state
+  sol = api.simulate(scene, 0.01, state=half)
   st = sol.state
   assert int(sol.health.cause) == 0 and float(st.time) == pytest.approx(0.01)
   kind = np.asarray(st.kind)
   assert kind[i] == EXCLUDED and np.sum(kind == EXCLUDED) == 1
-  # frozen after the step that found it: the velocity zero, the density it failed with
+  # frozen after the step that found it: the velocity zero, the density it failed with,
+  # the position it had then (the same to the bit at 0.005 and 0.01 s)
   assert np.all(np.asarray(st.velocity[i]) == 0) and np.all(np.asarray(st.velocity_prev[i]) == 0)
-  assert float(st.density[i]) == float(st.density_prev[i])
+  assert float(st.density[i]) == float(st.density_prev[i]) == float(half.density[i])
   assert abs(float(st.density[i]) / rho - 1) < 0.01
+  np.testing.assert_array_equal(np.asarray(st.position[i]), np.asarray(half.position[i]))
   assert np.max(np.abs(np.asarray(st.position[i]) - np.asarray(scene.state.position[i]))) < 1e-3
   assert counts(st)["excluded"] == 1 and counts(scene.state).get("excluded") is None
   assert health.exclusion_causes(st, [i], scene.limits, scene.physics) == [
@@ -111,9 +115,12 @@ def test_a_particle_off_the_domain_is_excluded_where_it_is(scene):
   i = _fluid_id(scene, AIR)
   far = jnp.asarray([scene.hi[0] + 1.0, scene.hi[1] + 1.0], scene.dtype)
   st = scene.state.replace(position=scene.state.position.at[i].set(far))
-  sol = api.simulate(scene, 0.004, state=st)
+  half = api.simulate(scene, 0.002, state=st).state
+  sol = api.simulate(scene, 0.004, state=half)
   assert int(sol.health.cause) == 0
-  assert int(sol.state.kind[i]) == EXCLUDED
+  assert int(sol.state.kind[i]) == EXCLUDED and np.all(np.asarray(sol.state.velocity[i]) == 0)
+  np.testing.assert_array_equal(np.asarray(sol.state.position[i]),
+                                np.asarray(half.position[i]))          # frozen there
   np.testing.assert_allclose(np.asarray(sol.state.position[i]), np.asarray(far), atol=1e-3)
   assert health.exclusion_causes(sol.state, [i], scene.limits, scene.physics) == [
       "particle outside the domain"]
@@ -182,10 +189,33 @@ def test_a_run_records_its_excluded_particles_and_resumes_only_with_exclude(
   for name in ("position", "density", "pressure"):   # the walls' as their model reads them
     np.testing.assert_array_equal(last[0][name][others], last[1][name][others], err_msg=name)
   assert float(last[0]["density"][i]) != float(last[1]["density"][i])
+  # measure DIR (post.py) reads the snapshots with the particle excluded: its P at the
+  # snapshots is the run's own probes.csv P there
+  got = post.measure(out)
+  rows = np.genfromtxt(os.path.join(out, "probes.csv"), delimiter=",", names=True)
+  for t, p in zip(got["t"][1:], got["P"][1:]):
+    k = int(np.argmin(np.abs(rows["t"] - t)))
+    assert abs(rows["t"][k] - t) < 1e-9 and p == pytest.approx(rows["P"][k], rel=1e-5, abs=1e-3)
   with pytest.raises(run_mod.ResumeError, match="health.exclude=true"):
     run_mod.resume(out, ["time.t_end=0.003", "health.exclude=false"], progress=False)
   again = run_mod.resume(out, ["time.t_end=0.003"], progress=False)
   assert again["status"] == "completed" and again["excluded"] == ex   # kept, not found anew
+  # a run stopped by exclude_max records the particles excluded since its last instant
+  tight = run_mod.spec_mod.of({**raw, "health": {"exclude": True, "exclude_max": 0.005}})
+
+  def with_a_dense_particle(s):
+    sc = build(s)
+    return dataclasses.replace(
+        sc, state=_with_density(sc.state, i, 1.5 * float(sc.physics.rho0_water)))
+  monkeypatch.setattr(api, "build", with_a_dense_particle)
+  with pytest.raises(health.SimulationUnstable):
+    run_mod.run(tight, str(tmp_path / "tight"), progress=False)
+  monkeypatch.undo()
+  with open(os.path.join(str(tmp_path / "tight"), "summary.json")) as f:
+    stopped = json.load(f)
+  assert stopped["status"] == "unstable"
+  assert stopped["diagnostic"]["cause_bits"] == health.EXCLUDED_MAX
+  assert [r["id"] for r in stopped["excluded"]["particles"]] == [i]
   # without health.exclude a run records nothing of the kind
   plain = run_mod.run(run_mod.spec_mod.of({**raw, "health": {}}), str(tmp_path / "plain"),
                       progress=False)

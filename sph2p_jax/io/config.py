@@ -359,8 +359,9 @@ def validate(raw: dict) -> dict:
 def _check_moving(cfg: dict) -> None:
   """scene.moving: each block holds lattice points, lies in the tank from its start to
   its stop and holds no water at the start (it may move along its faces, a gate lifted,
-  or across them, a piston: both measured in docs/validation.md); mdbc's ghost nodes
-  mirror the tank's faces only."""
+  or across them, a piston: measured in 2-D for a vertical gate and a horizontal piston,
+  docs/validation.md; other directions and 3-D are taken unmeasured); mdbc's ghost
+  nodes mirror the tank's faces only."""
   sc = cfg["scene"]
   dim, dp, tank = sc["dim"], sc["dp"], sc["tank"]
   eps = face_tolerance(tank)

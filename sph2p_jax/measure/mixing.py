@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sph2p_jax.physics.state import AIR, BOUNDARY, FLUID, WATER
+from sph2p_jax.physics.state import AIR, BOUNDARY, EXCLUDED, FLUID, WATER
 
 ALL_PAIRS_MAX = 4096   # N^2 distances: 16.8 M pairs, ~130 MB of float64 at most
 
@@ -223,7 +223,8 @@ def enclosed_void(position, phase, kind, dp: float, up: int = -1,
   if not np.any((kind == FLUID) & (phase == WATER)):
     return np.zeros((0, dim))
   up = up % dim
-  lo, hi = x.min(axis=0), x.max(axis=0)
+  present = x[kind != EXCLUDED]                # an excluded particle may lie off the tank
+  lo, hi = present.min(axis=0), present.max(axis=0)
   if top is not None:
     hi[up] = top
   shape = tuple(int(np.floor((hi[i] - lo[i]) / dp + 1e-9)) + 1 for i in range(dim))

@@ -56,7 +56,7 @@ from sph2p_jax.physics.eos import particle_fields
 from sph2p_jax.io.config import ConfigError, faces_of, velocity_columns
 from sph2p_jax.io.scene import built_tank
 from sph2p_jax.io.spec import RunSpec, of as spec_of
-from sph2p_jax.physics.state import AIR, FLUID, WATER
+from sph2p_jax.physics.state import AIR, EXCLUDED, FLUID, WATER
 
 PRESSURE_METHODS = choices.PRESSURE_METHODS
 
@@ -264,10 +264,11 @@ def water_fraction(state, points, physics: Physics):
     ww = jnp.sum(jnp.where(water, w, 0.0))
     if physics.two_phase:
       phi = ww / jnp.maximum(jnp.sum(jnp.where(fluid, w, 0.0)), 1e-12)
-      # where the particles (walls too) fill less than half the kernel there is empty
-      # space, above an air that fills the tank only to scene.air_top: the filling, as
-      # single-phase (a jet there would otherwise wet its whole kernel support)
-      return jnp.where(jnp.sum(w) >= 0.5, phi, ww)
+      # where the particles (walls too, not the excluded) fill less than half the kernel
+      # there is empty space, above an air that fills the tank only to scene.air_top:
+      # the filling, as single-phase (a jet there would otherwise wet its whole support)
+      filled = jnp.sum(jnp.where(state.kind != EXCLUDED, w, 0.0))
+      return jnp.where(filled >= 0.5, phi, ww)
     return ww
   return jax.vmap(one)(points)
 

@@ -258,7 +258,7 @@ def simulate(state: ParticleState, physics: Physics, t_end: float, *,
     state, nbrs, hl = runner.advance_to(state, nbrs, hl, t, physics)
     runner.nbrs, runner.health = nbrs, hl
     if int(hl.cause):
-      raise health_mod.SimulationUnstable(diagnostic(state, hl, limits, physics))
+      raise health_mod.SimulationUnstable(diagnostic(state, hl, limits, physics), state)
     nbrs = runner.nbrs = runner.fit_rows(state, nbrs)
     values = {k: float(v) for k, v in probe_fn(state).items()}
     times.append(float(t))

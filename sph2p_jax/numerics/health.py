@@ -208,10 +208,12 @@ def exclusion_causes(state, ids, limits: Limits, physics) -> list:
 
 
 class SimulationUnstable(RuntimeError):
-  """Raised when a health check fails; ``diagnostic`` holds time, step, cause and ids."""
+  """Raised when a health check fails; ``diagnostic`` holds time, step, cause and ids;
+  ``state`` the state of the failure where the raiser had it (the driver's), else None."""
 
-  def __init__(self, diagnostic: dict):
+  def __init__(self, diagnostic: dict, state=None):
     self.diagnostic = diagnostic
+    self.state = state
     d = diagnostic
     # a differentiated rollout (calibrate) keeps neither its step count nor the ids
     # (driver.failure's step -1, no particles): said so, not printed as "step -1"
