@@ -25,7 +25,7 @@ from sph2p_jax.io import checkpoint, config as config_mod, output
 from sph2p_jax.numerics import driver as simulate_mod
 from sph2p_jax.io import scene as scene_mod, spec as spec_mod
 from sph2p_jax.io.spec import RunSpec
-from sph2p_jax.physics.state import EXCLUDED, FLUID, counts
+from sph2p_jax.physics.state import EXCLUDED, as_built, counts
 
 # What may differ between a checkpoint's config and the resumed run's (DIR/config.toml
 # and --set): stepping and stopping choices. Anything else would change the particles,
@@ -348,8 +348,8 @@ def _resumed_state(ck: dict, scene, search):
   state = checkpoint.to_state(ck)
   for name in ("kind", "phase", "mass"):
     mine, theirs = np.asarray(getattr(state, name)), np.asarray(getattr(scene.state, name))
-    if name == "kind" and mine.shape == theirs.shape:   # an excluded particle was fluid
-      mine = np.where((mine == EXCLUDED) & (theirs == FLUID), FLUID, mine)
+    if name == "kind":                                   # an excluded particle was fluid
+      mine = as_built(mine)
     if not np.array_equal(mine, theirs):
       raise ResumeError(f"the checkpoint's particles ({state.n}) are not the scene's "
                         f"({scene.state.n}): its {name} differs")

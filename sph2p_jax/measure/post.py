@@ -68,7 +68,7 @@ def run_config(run_dir: str, fragments=(), overrides=()) -> dict:
 def snapshot_states(scene, run_dir: str):
   """(t, state) of every snapshot of the run, in time order, one at a time (module doc)."""
   import jax.numpy as jnp
-  from sph2p_jax.physics.state import BOUNDARY, EXCLUDED, FLUID
+  from sph2p_jax.physics.state import BOUNDARY, as_built
   files = output.snapshot_files(run_dir)
   if not files:
     raise FileNotFoundError(f"{run_dir} holds no snapshots (output.snapshots was off): "
@@ -81,12 +81,10 @@ def snapshot_states(scene, run_dir: str):
       snap = output.read_snapshot(path)
     except (OSError, KeyError) as err:
       raise ValueError(f"{path} cannot be read ({err}): a damaged snapshot") from None
-    kind = np.asarray(snap["kind"]) if snap["position"].shape == tuple(
-        st0.position.shape) else None
-    was = None if kind is None else np.where(  # an excluded particle (health.exclude)
-        (kind == EXCLUDED) & (np.asarray(st0.kind) == FLUID), FLUID, kind)
-    if kind is None or not (np.array_equal(was, np.asarray(st0.kind))
-                            and np.array_equal(snap["phase"], np.asarray(st0.phase))):
+    kind = np.asarray(snap["kind"])            # an excluded particle (kind 2) was fluid
+    if snap["position"].shape != tuple(st0.position.shape) or not (
+        np.array_equal(as_built(kind), np.asarray(st0.kind))
+        and np.array_equal(snap["phase"], np.asarray(st0.phase))):
       raise ValueError(f"{path}: its particles are not those of the run's scene "
                        f"({snap['position'].shape[0]} against {st0.position.shape[0]}, "
                        "or another kind or phase)")

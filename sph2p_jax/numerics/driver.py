@@ -198,11 +198,10 @@ def retry(attempt: Callable, limit: int = MAX_REALLOCATIONS, error=RuntimeError)
 
 def diagnostic(state, hl, limits, physics) -> dict:
   cause = int(hl.cause)
-  ids = health_mod.offending_particles(state, limits, physics)
+  ids, count = health_mod.offending_particles(state, limits, physics)
   if cause & health_mod.EXCLUDED_MAX and not ids:       # the excluded ones, then
     ids = np.flatnonzero(np.asarray(state.kind) == EXCLUDED)[:10].tolist()
-  return failure(float(hl.bad_time), int(hl.bad_step), cause, ids, physics,
-                 limits, health_mod.failing_count(state, limits, physics))
+  return failure(float(hl.bad_time), int(hl.bad_step), cause, ids, physics, limits, count)
 
 
 def failure(time: float, step: int, cause: int, particles: list, physics,

@@ -186,14 +186,11 @@ def advice(cause: int, physics, limits: Limits | None = None,
   return out
 
 
-def offending_particles(state, limits: Limits, physics, max_ids: int = 10) -> list:
-  """Ids of the particles that fail a check (host-side)."""
-  return np.nonzero(np.asarray(failing(state, limits, physics)))[0][:max_ids].tolist()
-
-
-def failing_count(state, limits: Limits, physics) -> int:
-  """How many particles fail a check (host-side)."""
-  return int(np.count_nonzero(np.asarray(failing(state, limits, physics))))
+def offending_particles(state, limits: Limits, physics, max_ids: int = 10):
+  """(ids of the first ``max_ids`` particles that fail a check, how many fail)
+  (host-side)."""
+  failed = np.flatnonzero(np.asarray(failing(state, limits, physics)))
+  return failed[:max_ids].tolist(), int(failed.size)
 
 
 def exclusion_causes(state, ids, limits: Limits, physics) -> list:

@@ -93,6 +93,13 @@ def counts(state: ParticleState) -> dict:
   return out
 
 
+def as_built(kind):
+  """A kind array [N] (NumPy) as the scene built it: an excluded particle (EXCLUDED) was
+  a fluid one. For checking a checkpoint's or a snapshot's particles against the scene's."""
+  kind = np.asarray(kind)
+  return np.where(kind == EXCLUDED, FLUID, kind).astype(kind.dtype)
+
+
 def fluid_of(state: ParticleState, which: str):
   """[N] bool: the fluid particles that an option naming "air" or "all" chooses (the
   particle shift's ``physics.shifting``, the tank's bound ``walls.confine``)."""
