@@ -83,14 +83,21 @@ def test_a_water_particle_out_of_its_band_is_excluded_and_the_run_goes_on(scene)
       "density outside its band"]
 
 
-@pytest.mark.parametrize("fmt", ["dense", "ordered_sparse"])
-def test_no_other_particle_sees_an_excluded_one(scene, fmt):
+@pytest.mark.parametrize("variant", ["dense", "ordered_sparse", "symplectic", "mdbc"])
+def test_no_other_particle_sees_an_excluded_one(scene, variant):
   """Two runs whose one excluded particle holds other densities: every other particle
-  ends the same to the bit (its pairs are padding to every pass), in a dense list and
-  in jax-md's pairs listed once."""
-  if fmt != "dense":
+  ends the same to the bit (its pairs are padding to every pass): in a dense list, in
+  jax-md's pairs listed once, with the Symplectic scheme's half step, and with mdbc
+  walls' ghost rows (single-phase)."""
+  fmt = variant if variant == "ordered_sparse" else "dense"
+  if variant != "dense":
     raw = config.stored(scene.spec.to_config())
     raw["numerics"]["neighbour_format"] = fmt
+    if variant == "symplectic":
+      raw["time"]["scheme"] = "symplectic"
+    if variant == "mdbc":
+      raw["scene"]["air"] = False
+      raw["walls"]["model"] = "mdbc"
     scene = api.build(raw)
   i = _fluid_id(scene)
   ends = []
