@@ -109,6 +109,9 @@ class Runner:
       key = jax.tree_util.tree_structure(dataclasses.replace(nbrs, cell_list_fn=None))
       fns = self._cell_list_fns.setdefault(key, nbrs.cell_list_fn)
       nbrs = dataclasses.replace(nbrs, cell_list_fn=fns)
+    if self.limits.exclude:     # the list the steps carry holds the exclusion's mask
+      nbrs = dataclasses.replace(nbrs, idx=neighbours.without_excluded(
+          nbrs.idx, state.kind, self.search.format))
     return nbrs
 
   def fit_rows(self, state, nbrs):

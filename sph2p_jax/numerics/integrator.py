@@ -28,6 +28,7 @@ the remaining steps are skipped (``lax.cond``), so the state of the first failur
 """
 from __future__ import annotations
 
+import dataclasses
 from typing import Callable
 
 import jax
@@ -155,10 +156,12 @@ def step(state: ParticleState, nbrs, hl, physics: Physics, search,
   rebuilt = jnp.asarray(False)
   if update_lists:
     rebuilt = search.needs_rebuild(state.position, nbrs)   # jax-md's own test, counted
+    reference = nbrs.reference_position
     nbrs = search.update(state.position, nbrs)
+    if limits.exclude:             # a list built afresh lists the excluded again
+      nbrs = masked(nbrs, state.kind, search.format,
+                    jnp.any(nbrs.reference_position != reference))
   pairs = nbrs.idx
-  if limits.exclude:               # no pass over the pairs sees an excluded particle
-    pairs = neighbours.without_excluded(pairs, state.kind, search.format)
   d = rhs(state, pairs, physics, search.format, search.fluid_rows)
   dt_cfl = lax.stop_gradient(physics.cfl * d.dt_max)
   dt = jnp.minimum(dt_cfl, lax.stop_gradient(hl.t_target - state.time))
@@ -173,8 +176,23 @@ def step(state: ParticleState, nbrs, hl, physics: Physics, search,
     new = advance(state, d, dt, physics)
   if limits.exclude:               # a particle out of its band or the domain: excluded
     new = health_mod.exclude(new, limits, physics)
+    nbrs = masked(nbrs, new.kind, search.format, jnp.any(new.kind != state.kind))
   hl = health_mod.check(hl, new, dt_cfl, limits, physics, t_prev=state.time)
   return new, nbrs, hl.replace(rebuilds=hl.rebuilds + rebuilt.astype(jnp.int32))
+
+
+def masked(nbrs, kind, layout: str, when):
+  """``nbrs`` with its pairs of excluded particles made padding
+  (neighbours.without_excluded) where ``when`` ([] bool), else as it is (jittable).
+
+  Under ``health.exclude`` the list a step carries holds that mask, so that no pass over
+  the pairs sees an excluded particle: it is redone only where the list was built afresh
+  (``step``, ``make_batched_step``; the driver's host allocations, driver.Runner.allocate)
+  or a particle was excluded, not every step (a gather over every slot: measured 18-27 %
+  of a two-phase step, docs/robustness.md)."""
+  return dataclasses.replace(nbrs, idx=lax.cond(
+      when, lambda idx: neighbours.without_excluded(idx, kind, layout), lambda idx: idx,
+      nbrs.idx))
 
 
 def is_active(state: ParticleState, hl) -> jnp.ndarray:
@@ -210,6 +228,8 @@ def make_batched_step(physics: Physics, search, limits: health_mod.Limits) -> Ca
     st, nb, hl = carry
     rebuilt = search.needs_rebuild(st.position, nb)
     nb = lax.cond(rebuilt, vrebuild, lambda pos, nb: nb, st.position, nb)
+    if limits.exclude:             # the rebuilt lists list the excluded again
+      nb = jax.vmap(lambda n, k: masked(n, k, search.format, rebuilt))(nb, st.kind)
     active = jax.vmap(is_active)(st, hl)
     new_st, _, new_hl = vstep(st, nb, hl, physics)
     new_hl = new_hl.replace(rebuilds=new_hl.rebuilds + rebuilt.astype(jnp.int32))
