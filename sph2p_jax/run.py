@@ -19,7 +19,7 @@ import tomllib
 import numpy as np
 
 from sph2p_jax import api
-from sph2p_jax.numerics import compiler, health, neighbours, rhs
+from sph2p_jax.numerics import compiler, health, rhs
 from sph2p_jax.measure import metrics, probes
 from sph2p_jax.io import checkpoint, config as config_mod, output
 from sph2p_jax.numerics import driver as simulate_mod
@@ -192,11 +192,9 @@ class _Run:
     key = compiler.signature(args)
     if key not in self.wall_values:
       t0 = time.perf_counter()
-      fn = rhs.wall_values
-      if self.scene.limits.exclude:     # the walls as the step's passes see them
-        fn = lambda st, idx, ph, fmt, rows: rhs.wall_values(
-            st, neighbours.without_excluded(idx, st.kind, fmt), ph, fmt, rows)
-      self.wall_values[key] = compiler.jit(fn, static_argnums=(3, 4)).lower(
+      # (under health.exclude the run's list holds the exclusion's mask already:
+      # integrator.masked, driver.Runner.allocate)
+      self.wall_values[key] = compiler.jit(rhs.wall_values, static_argnums=(3, 4)).lower(
           *args, self.search.format, self.search.fluid_rows).compile()
       self.runner.stats.compile_s += time.perf_counter() - t0
     density, pressure = self.wall_values[key](*args)
