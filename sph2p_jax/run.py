@@ -25,7 +25,7 @@ from sph2p_jax.io import checkpoint, config as config_mod, output
 from sph2p_jax.numerics import driver as simulate_mod
 from sph2p_jax.io import scene as scene_mod, spec as spec_mod
 from sph2p_jax.io.spec import RunSpec
-from sph2p_jax.physics.state import EXCLUDED, as_built, counts
+from sph2p_jax.physics.state import AIR, EXCLUDED, as_built, counts
 
 # What may differ between a checkpoint's config and the resumed run's (DIR/config.toml
 # and --set): stepping and stopping choices. Anything else would change the particles,
@@ -213,7 +213,7 @@ class _Run:
     phase = np.asarray(state.phase)
     for i, cause in zip(new, causes):
       self.excluded.append({"id": i, "by_t_s": round(float(t), 9), "cause": cause,
-                            "phase": "air" if phase[i] else "water"})
+                            "phase": "air" if phase[i] == AIR else "water"})
     words = sorted(set(causes))
     text = (f"excluded {len(new)} particle(s) by t = {t:.6g} s ({'; '.join(words)}): "
             f"ids {new[:10]}{' ...' if len(new) > 10 else ''}; {len(self.excluded)} in all")
