@@ -313,3 +313,42 @@ def test_skin_benchmark_averages_its_states_and_counts_steps_per_rebuild(tmp_pat
     with pytest.raises(SystemExit) as info:
       skin.main(argv)
     assert info.value.code == 2 and words in capsys.readouterr().err
+
+
+def test_piston_waves_reads_a_run_s_gauges_against_linear_theory(tmp_path):
+  """benchmarks.piston_waves on a run directory of configs/piston_waves.toml whose gauges
+  hold the theory's wave (height H at the paddle's period, a second harmonic of a tenth
+  of it, still before the front): each gauge reads H1 / H = 1, H2 / H1 = 0.1, over whole
+  periods from two periods after the group velocity's front; the row and the figure."""
+  import math
+  import numpy as np
+  from benchmarks import piston_waves
+  from sph2p_jax.io import config
+  from sph2p_jax.measure import metrics
+  cfg = config.load_scene(os.path.join(os.path.dirname(__file__), "..", "configs",
+                                       "piston_waves.toml"))
+  (tmp_path / "config.toml").write_text(config.to_toml(cfg))
+  th = metrics.piston_waves(0.08, 1.2, 0.3)
+  t = np.arange(1, 1001) * 0.01
+  omega = 2 * math.pi / 1.2
+  cols = {}
+  for g in cfg["probes"]["level"]:
+    lag = (g["x"] - 0.13) / th["c"]
+    wave = 0.5 * th["H"] * np.cos(omega * (t - lag)) + 0.05 * th["H"] * np.cos(2 * omega * (t - lag))
+    cols[g["name"]] = np.where(t > (g["x"] - 0.13) / th["cg"] + 1.0, 0.3 + wave, 0.3)
+  rows = ["t," + ",".join(cols)] + [",".join([f"{ti}"] + [f"{cols[n][i]}" for n in cols])
+                                    for i, ti in enumerate(t)]
+  (tmp_path / "probes.csv").write_text("\n".join(rows) + "\n")
+  (tmp_path / "summary.json").write_text(json.dumps(
+      {"steps": 10, "run_s": 1.0, "particles": {"total": 100}}))
+  r = piston_waves.read(str(tmp_path))
+  assert r["stroke"] == pytest.approx(0.08) and r["depth"] == pytest.approx(0.3)
+  for name, g in r["gauges"].items():
+    assert g["H1"] / th["H"] == pytest.approx(1.0, abs=1e-9), name
+    assert g["H2"] / g["H1"] == pytest.approx(0.1, abs=1e-9), name
+  assert [round(g["x_from_paddle"], 6) for g in r["gauges"].values()] == [1.0, 2.0, 3.0]
+  assert piston_waves.row(r).startswith("| dp 0.02, S 0.08 m, paddle 0.08 m (gauges 1.00 / "
+                                        "2.00 / 3.00 m out) | 0.0832 (0.047) | 1.000 / ")
+  fig = tmp_path / "waves.png"
+  assert piston_waves.main([str(tmp_path), "--figure", str(fig)]) == 0
+  assert fig.stat().st_size > 0

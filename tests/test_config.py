@@ -731,11 +731,21 @@ def test_a_moving_block_is_refused_where_the_model_does_not_hold():
   gate = lambda **kw: ("scene.moving=[{" + ", ".join(f"{k} = {v}" for k, v in {
       "origin": "[1.2, 0.0]", "size": "[0.06, 0.62]", "velocity": "[0.0, 1.5]",
       "duration": "0.2", **kw}.items()) + "}]")
-  piston = config.load_scene(zhou, [gate(origin="[1.2, 0.0]", velocity="[0.5, 0.0]")])
+  piston = config.load_scene(zhou, [gate(origin="[1.2, 0.0]", size="[0.12, 0.62]",
+                                         velocity="[0.5, 0.0]")])
   assert piston["scene"]["moving"][0]["velocity"] == [0.5, 0.0]
+  # across its faces it must be the kernel's support thick (2 h = 4 dp = 0.12 m here)
+  with pytest.raises(config.ConfigError) as err:
+    config.load_scene(zhou, [gate(origin="[1.2, 0.0]", velocity="[0.5, 0.0]")])
+  assert str(err.value).startswith("scene.moving[0].size: 0.06 m along axis 0, which it "
+                                   "moves along, is 2 dp: the fluid it pushes needs the "
+                                   "kernel's support of wall behind the face, 2 h = 0.12 m")
+  assert str(err.value).endswith("make it at least 0.12 m thick there, or dp at most 0.015 m")
   cfg = config.load_scene(zhou, [gate()])
   assert cfg["scene"]["moving"] == [{"origin": [1.2, 0.0], "size": [0.06, 0.62],
-                                     "velocity": [0.0, 1.5], "start": 0.0, "duration": 0.2}]
+                                     "velocity": [0.0, 1.5], "start": 0.0, "duration": 0.2,
+                                     "motion": "linear", "amplitude": None,
+                                     "frequency": None, "phase": 0.0}]
   for kw, msg in (
       ({"duration": "0.3"}, "scene.moving[0]: leaves the tank: axis 1 spans [0, 1.07] m"),
       ({"origin": "[1.1, 0.0]"}, "scene.moving[0]: overlaps scene.water[0] at the start"),
@@ -750,12 +760,56 @@ def test_a_moving_block_is_refused_where_the_model_does_not_hold():
   assert "mdbc's ghost nodes mirror the tank's faces only" in str(err.value)
 
 
+def test_a_sinusoidal_block_needs_its_amplitude_and_frequency_and_stays_in_the_tank():
+  """scene.moving with motion = "sinusoidal" (DualSPHysics mvrectsinu): amplitude and
+  frequency required, velocity refused (and the other way round for linear); refused
+  where the motion's excursion, A [sin(theta) - sin(phase)] over the duration, leaves
+  the tank: computed from its extremes, so a short motion that turns back in time is
+  taken."""
+  zhou = os.path.join(ROOT, "configs", "zhou1999_single_phase.toml")
+  def paddle(**kw):              # a key given as None is left out
+    keys = {"origin": "[1.25, 0.0]", "size": "[0.12, 0.62]", "motion": '"sinusoidal"',
+            "amplitude": "[0.04, 0.0]", "frequency": "1.0", "duration": "2.0", **kw}
+    return ("scene.moving=[{" + ", ".join(f"{k} = {v}" for k, v in keys.items()
+                                          if v is not None) + "}]")
+  cfg = config.load_scene(zhou, [paddle()])
+  block = cfg["scene"]["moving"][0]
+  assert (block["motion"], block["amplitude"], block["frequency"], block["phase"],
+          block["velocity"]) == ("sinusoidal", [0.04, 0.0], 1.0, 0.0, None)
+  # a phase of pi / 2 starts at rest and goes A (1 - 1) .. A (-1 - 1): 0.08 m back
+  config.load_scene(zhou, [paddle(origin="[1.29, 0.0]", phase="1.5707963")])
+  for kw, msg in (
+      ({"amplitude": None}, "scene.moving[0].amplitude: is required for motion = "
+                            "\"sinusoidal\""),
+      ({"frequency": None}, "scene.moving[0].frequency: is required"),
+      ({"velocity": "[0.5, 0.0]"}, "scene.moving[0].velocity: belongs to motion = "
+                                   "\"linear\""),
+      ({"motion": '"linear"', "velocity": "[0.5, 0.0]"},
+       "scene.moving[0].amplitude: belongs to motion = \"sinusoidal\""),
+      ({"motion": '"circular"'}, "scene.moving[0].motion: must be one of"),
+      ({"amplitude": "[0.04]"}, "scene.moving[0].amplitude: must have 2 components"),
+      ({"origin": "[1.18, 0.0]"}, "scene.moving[0]: overlaps scene.water[0]"),
+      ({"amplitude": "[0.0, 0.5]"}, "scene.moving[0]: leaves the tank: axis 1 spans "
+                                    "[-0.5, 1.12] m"),
+      ({"size": "[0.09, 0.62]"}, "scene.moving[0].size: 0.09 m along axis 0, which it "
+                                 "moves along, is 3 dp"),
+      ({"frequency": "0.0"}, "scene.moving[0].frequency: must be greater than 0")):
+    with pytest.raises(config.ConfigError) as err:
+      config.load_scene(zhou, [paddle(**kw)])
+    assert str(err.value).startswith(msg), (kw, str(err.value))
+  # the excursion's extremes: a twentieth of a period goes A sin(18 deg) = -0.46 m
+  # only, half a period the whole amplitude, -1.5 m, past the left wall
+  config.load_scene(zhou, [paddle(amplitude="[-1.5, 0.0]", duration="0.05")])
+  with pytest.raises(config.ConfigError, match=r"leaves the tank: axis 0 spans \[-0.25, "):
+    config.load_scene(zhou, [paddle(amplitude="[-1.5, 0.0]", duration="0.5")])
+
+
 def test_every_shipped_scene_and_fragment_validates():
   """configs/*.toml, and each fragment laid over the single-phase Zhou scene."""
   folder = os.path.join(ROOT, "configs")
   scenes = sorted(f for f in os.listdir(folder) if f.endswith(".toml"))
   assert {"zhou1999_single_phase.toml", "zhou1999_two_phase.toml",
-          "piston_bore.toml"} <= set(scenes)
+          "piston_bore.toml", "piston_waves.toml"} <= set(scenes)
   for name in scenes:
     config.load_scene(os.path.join(folder, name))
   fragments = sorted(os.listdir(os.path.join(folder, "fragments")))
@@ -766,4 +820,6 @@ def test_every_shipped_scene_and_fragment_validates():
                       [os.path.join(folder, "fragments", name)])
   piston = config.load_scene(os.path.join(folder, "piston_bore.toml"))
   assert piston["scene"]["moving"][0]["velocity"] == [0.3, 0.0]   # across its faces
+  waves = config.load_scene(os.path.join(folder, "piston_waves.toml"))
+  assert waves["scene"]["moving"][0]["motion"] == "sinusoidal"
 

@@ -228,6 +228,62 @@ def test_a_piston_drives_the_bore_of_shallow_water_theory():
   assert pos[water, 0].min() > pos[first:end, 0].max()   # no water got behind it
 
 
+def test_a_sinusoidal_paddle_makes_the_waves_of_linear_wavemaker_theory():
+  """A block of scene.moving with motion = "sinusoidal" (a piston wavemaker's paddle:
+  stroke 0.02 m, period 0.85 s, in water 0.15 m deep; dp 0.015, 10 particles deep; the
+  Froude-scaled half of configs/piston_waves.toml): 0.5 m out (0.56 wavelength) the
+  wave's first harmonic over a period is within 10 % of Biesel's height
+  (metrics.piston_waves: 0.0208 m; measured 0.948 of it). Over the run the paddle's
+  particles are where s(t) = A sin(omega t) puts them, to 1e-6 m whatever the steps,
+  with its velocity A omega cos(omega t); its acceleration enters the right-hand side
+  (motion.accelerates; the wall pressure's g - a_w) only in such a scene; no water gets
+  behind it."""
+  from sph2p_jax import api
+  from sph2p_jax.io import config
+  from sph2p_jax.measure import metrics, probes
+  from sph2p_jax.numerics import rhs as rhs_mod
+  from sph2p_jax.physics import eos, motion
+  d, A, T, t_end = 0.15, 0.01, 0.85, 3.25
+  raw = {"scene": {"dim": 2, "dp": 0.015, "tank": [2.5, 0.24], "air": False, "lid": False,
+                   "water": [{"origin": [0.09, 0.0], "size": [2.41, d]}],
+                   "moving": [{"origin": [0.03, 0.0], "size": [0.06, 0.24],
+                               "motion": "sinusoidal", "amplitude": [A, 0.0],
+                               "frequency": 1.0 / T, "duration": 5.0}]},
+         "walls": {"model": "adami", "slip": "free_slip"}, "time": {"t_end": t_end},
+         "physics": {"delta": 0.1, "gas_alpha": 0.0, "visc_alpha": 0.02},
+         "probes": {"level": [{"name": "W", "x": 0.59}]},
+         "output": {"every": 0.01, "snapshots": False}}
+  sc = api.build(config.validate(raw))
+  [m] = sc.physics.moving
+  assert m.sinusoidal and motion.accelerates(sc.physics)
+  assert not motion.accelerates(api.build(tiny_dam_break(0.1)).physics)
+  omega = 2 * np.pi / T
+  x0 = np.asarray(sc.state.position[m.first:m.end])
+  assert np.allclose(np.asarray(sc.state.velocity[m.first:m.end]), [A * omega, 0.0])
+  sol = api.simulate(sc, t_end, probes=probes.from_config(sc.spec, sc.physics), every=0.01)
+  assert int(sol.health.cause) == 0
+  theory = metrics.piston_waves(2 * A, T, d)
+  waves = metrics.wave_height(sol.times, sol.probes["W"], T,
+                              (0.5 / theory["cg"] + 2 * T, t_end))
+  assert waves["periods"] == 1 and abs(waves["mean"] - d) < 0.002
+  assert abs(waves["H1"] / theory["H"] - 1.0) < 0.10, waves
+  t = float(sol.state.time)
+  pos, vel = np.asarray(sol.state.position), np.asarray(sol.state.velocity)
+  assert np.allclose(pos[m.first:m.end] - x0, [A * np.sin(omega * t), 0.0], atol=1e-6)
+  assert np.allclose(vel[m.first:m.end], [A * omega * np.cos(omega * t), 0.0], atol=1e-5)
+  water = np.asarray(sol.state.kind) == 0
+  assert pos[water, 0].min() > pos[m.first:m.end, 0].max()
+  # the right-hand side reads a_w = -A omega^2 sin(omega t) on the paddle, 0 elsewhere
+  st = sol.state
+  per, _ = rhs_mod._wall_pass(st, eos.particle_fields(st, sc.physics),
+                              api.make_search(sc).allocate(st.position).idx, sc.physics,
+                              "dense", None)
+  a_w = np.stack([np.asarray(a) for a in per["aw"]], axis=1)
+  assert np.allclose(a_w[m.first:m.end], [-A * omega ** 2 * np.sin(omega * t), 0.0],
+                     rtol=1e-5, atol=1e-6)
+  assert not np.any(a_w[:m.first])
+
+
 def test_a_moving_block_moves_by_its_velocity_over_the_part_of_a_step_in_its_motion():
   """integrator.wall_motion: a block of scene.moving moves by velocity x the part of
   [t, t + dt) inside [start, stop); the tank's walls and the fluid do not; a dam break

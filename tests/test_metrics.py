@@ -244,3 +244,43 @@ def test_bore_meets_mass_and_momentum_across_its_front():
   assert (h1 - 0.3) == pytest.approx(1e-4 * 0.3 / c, rel=1e-3) and W == pytest.approx(c, rel=1e-3)
   with pytest.raises(ValueError, match="a bore needs"):
     metrics.bore(0.0, 0.3)
+
+
+def test_piston_waves_meet_the_dispersion_relation_and_biesel_s_limits():
+  """metrics.piston_waves: omega^2 = g k tanh(kd); H / S = 2 (cosh 2kd - 1) / (sinh 2kd
+  + 2kd), which tends to kd in shallow water (the paddle's stroke spread over the water
+  column a long wave moves) and to 2 in deep water; the group velocity from c to c / 2."""
+  w = metrics.piston_waves(0.08, 1.2, 0.3)          # configs/piston_waves.toml
+  assert w["kd"] == pytest.approx(1.0647, abs=1e-4) and w["L"] == pytest.approx(1.7704, abs=1e-4)
+  assert w["H_over_S"] == pytest.approx(1.0405, abs=1e-4) and w["H"] == pytest.approx(0.08324, abs=1e-5)
+  for T, d in ((1.2, 0.3), (0.5, 1.0), (10.0, 0.1)):
+    w = metrics.piston_waves(0.1, T, d)
+    omega = 2 * math.pi / T
+    assert 9.81 * w["k"] * math.tanh(w["kd"]) == pytest.approx(omega ** 2, rel=1e-9)
+    assert w["c"] * T == pytest.approx(w["L"], rel=1e-12)
+    assert w["c"] / 2 < w["cg"] < w["c"]
+  shallow, deep = metrics.piston_waves(0.1, 60.0, 0.1), metrics.piston_waves(0.1, 0.3, 5.0)
+  assert shallow["H_over_S"] == pytest.approx(shallow["kd"], rel=1e-3)
+  assert deep["H_over_S"] == pytest.approx(2.0, rel=1e-6) and deep["H"] == pytest.approx(0.2)
+  with pytest.raises(ValueError, match="piston waves need"):
+    metrics.piston_waves(0.1, 0.0, 0.3)
+
+
+def test_wave_height_fits_the_first_two_harmonics_over_whole_periods():
+  """metrics.wave_height on a synthetic series: a mean, a first harmonic of height 0.08 m
+  at any phase and a second of 0.01 m come back to round-off, over the whole periods of
+  the window only (a transient before it does not count); a window shorter than a
+  period or off the series is refused."""
+  t = np.arange(0.0, 10.0, 0.01)
+  omega = 2 * math.pi / 1.2
+  eta = 0.3 + 0.04 * np.cos(omega * t + 0.7) + 0.005 * np.sin(2 * omega * t + 0.2)
+  eta = np.where(t < 2.0, 0.3, eta)                   # at rest before the waves arrive
+  h = metrics.wave_height(t, eta, 1.2, (2.0, 9.9))
+  assert h["periods"] == 6
+  assert h["H1"] == pytest.approx(0.08, abs=1e-12) and h["H2"] == pytest.approx(0.01, abs=1e-12)
+  assert h["mean"] == pytest.approx(0.3, abs=1e-12)
+  assert 0.08 < h["crest_trough"] < 0.09               # crests sharpened by the second
+  assert metrics.wave_height(t, eta, 1.2, (0.0, 9.9))["H1"] < 0.075   # the rest counted
+  for window in ((2.0, 3.0), (9.0, 11.0)):
+    with pytest.raises(ValueError, match="holds no whole period"):
+      metrics.wave_height(t, eta, 1.2, window)

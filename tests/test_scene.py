@@ -116,8 +116,9 @@ def test_a_moving_block_is_wall_particles_after_the_tank_s_walls():
           "start": 0.01, "duration": 0.1}
   sc = api.build(tiny_dam_break(0.1, scene={"moving": [gate]}))
   plain = api.build(tiny_dam_break(0.1))
-  [(first, end, vel, start, stop)] = sc.physics.moving
+  [(first, end, vel, start, stop, amplitude, omega, phase)] = sc.physics.moving
   assert (vel, start, stop) == ((0.0, 0.5), 0.01, pytest.approx(0.11))
+  assert (amplitude, omega, phase) == ((), 0.0, 0.0)        # a linear motion
   assert end == sc.state.n and end - first == 2 * 6      # 2 x 6 points of 0.04 m
   kind, pos = np.asarray(sc.state.kind), np.asarray(sc.state.position)
   assert np.all(kind[first:] == BOUNDARY) and np.all(kind[:first][:np.sum(kind == FLUID)] == FLUID)

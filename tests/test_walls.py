@@ -120,7 +120,8 @@ def test_wall_keeps_fluid_inside_without_a_gap(model, air, dp, h_factor):
 def test_adami_wall_pressure_is_the_shepard_sum_of_each_phase():
   """walls.adami_pressure per wall particle against eq. 27 written out: a wall beside a
   water and an air block at rest gets the water's pressure carried to it from the water
-  and the air's from the air, and none where no fluid of that phase is within 2 h."""
+  and the air's from the air, and none where no fluid of that phase is within 2 h; a
+  wall with an acceleration a_w carries it with g - a_w."""
   st = random_cloud(n=150, seed=3)
   ph = physics_for(st, wall_model="adami")
   fields = eos.particle_fields(st, ph)
@@ -128,7 +129,11 @@ def test_adami_wall_pressure_is_the_shepard_sum_of_each_phase():
   s = neighbours.make_search(
       st.kind, np.asarray(st.position).min(0), np.asarray(st.position).max(0), ph.h,
       0.1 * ph.h, fmt="dense")
-  out = walls.adami_pressure(per, s.allocate(st.position).idx, ph, "dense", st.n)
+  idx = s.allocate(st.position).idx
+  out = walls.adami_pressure(per, idx, ph, "dense", st.n)
+  a_w = np.random.default_rng(0).normal(0.0, 5.0, (st.n, 2))
+  out_a = walls.adami_pressure({**per, "aw": tuple(jnp.asarray(a_w[:, i]) for i in range(2))},
+                               idx, ph, "dense", st.n)
   x, p, rho = np.asarray(st.position), np.asarray(fields.pressure), np.asarray(st.density)
   kind, air = np.asarray(st.kind), np.asarray(st.phase) == 1
   g = np.asarray(ph.gravity)
@@ -144,8 +149,12 @@ def test_adami_wall_pressure_is_the_shepard_sum_of_each_phase():
       if not empty:
         ref = np.sum(wt * (p[f] + rho[f] * ((x[w] - x[f]) @ g))) / wt.sum()
         assert float(out[key][w]) == pytest.approx(ref, rel=1e-9, abs=1e-9)
+        # an accelerating wall (a sinusoidal block, physics/motion.py) carries the
+        # pressure with g - a_w (eq. 27)
+        ref_a = np.sum(wt * (p[f] + rho[f] * ((x[w] - x[f]) @ (g - a_w[w])))) / wt.sum()
+        assert float(out_a[key][w]) == pytest.approx(ref_a, rel=1e-9, abs=1e-9)
         checked += 1
-  assert checked > 10
+  assert checked > 10 and np.ptp(a_w @ g) > 0
 
 
 def test_adami_wall_pressure_has_a_finite_gradient_at_the_edge_of_the_support():

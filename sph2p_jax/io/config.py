@@ -75,18 +75,30 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "origin": Key(_VEC, required=True, doc="lower-left corner [m]"),
         "size": Key(_VEC, required=True, doc="extent [m]")}),
     "moving": Key("table_list", [], doc="blocks of wall particles that move (DualSPHysics' "
-                  "mvrect), e.g. a gate lifted off a dam-break column or a piston "
-                  "pushing the water", item={
+                  "mvrect and mvrectsinu), e.g. a gate lifted off a dam-break column, a "
+                  "piston pushing the water or a piston wavemaker's paddle", item={
         "origin": Key(_VEC, required=True, doc="lower-left corner at the start [m]"),
         "size": Key(_VEC, required=True, doc="extent [m]; the block's lattice points "
                     "inside the tank become wall particles (no fluid there)"),
-        "velocity": Key(_VEC, required=True,
-                        doc="[m/s], constant; along its faces (a gate lifted) or "
-                            "across them (a piston: docs/validation.md, \"A piston's "
-                            "bore\")"),
+        "velocity": Key(_VEC, None,
+                        doc="[m/s], constant (motion \"linear\", required there); along "
+                            "its faces (a gate lifted) or across them (a piston: "
+                            "docs/validation.md, \"A piston's bore\")"),
         "start": Key("float", 0.0, lo=0.0, doc="when it starts moving [s]"),
         "duration": Key("float", required=True, lo=0.0, lo_open=True,
-                        doc="how long it moves [s]; then it stays")}),
+                        doc="how long it moves [s]; then it stays"),
+        "motion": Key("str", "linear", choices=choices.MOTIONS,
+                      doc="linear: at its velocity (DualSPHysics mvrect); sinusoidal: "
+                          "A [sin(2 pi f (t - start) + phase) - sin(phase)] about its "
+                          "start (mvrectsinu; a piston wavemaker: docs/validation.md, "
+                          "\"A piston's waves\")"),
+        "amplitude": Key(_VEC, None, doc="A [m] per axis (motion \"sinusoidal\", "
+                                         "required there; the stroke is 2 A)"),
+        "frequency": Key("float", None, lo=0.0, lo_open=True, hi=1e3,
+                         doc="f [Hz] (motion \"sinusoidal\", required there)"),
+        "phase": Key("float", 0.0, lo=-10.0, hi=10.0,
+                     doc="[rad] (motion \"sinusoidal\"; 0: it starts at its mean "
+                         "position at its highest speed)")}),
   },
   "walls": {
     "model": Key("str", "adami", choices=choices.WALL_MODELS,
@@ -357,8 +369,9 @@ def validate(raw: dict) -> dict:
 
 
 def _check_moving(cfg: dict) -> None:
-  """scene.moving: each block holds lattice points, lies in the tank from its start to
-  its stop and holds no water at the start (it may move along its faces, a gate lifted,
+  """scene.moving: each block holds lattice points, is the kernel's support (2 h) thick
+  along each axis it moves on, lies in the tank from its start to its stop and holds no
+  water at the start (it may move along its faces, a gate lifted,
   or across them, a piston: measured in 2-D for a vertical gate and a horizontal piston,
   docs/validation.md; other directions and 3-D are taken unmeasured); mdbc's ghost
   nodes mirror the tank's faces only."""
@@ -367,15 +380,45 @@ def _check_moving(cfg: dict) -> None:
   eps = face_tolerance(tank)
   for m, block in enumerate(sc["moving"]):
     key = f"scene.moving[{m}]"
-    for name in ("origin", "size", "velocity"):
+    sinusoidal = block["motion"] == "sinusoidal"
+    needs = ("amplitude", "frequency") if sinusoidal else ("velocity",)
+    for name in needs:
+      if block[name] is None:
+        raise ConfigError(f"{key}.{name}", f"is required for motion = "
+                                           f"\"{block['motion']}\"")
+    for name in ("velocity", "amplitude", "frequency"):
+      if name not in needs and block[name] is not None:
+        other = "linear" if name == "velocity" else "sinusoidal"
+        raise ConfigError(f"{key}.{name}", f"belongs to motion = \"{other}\", and "
+                                           f"this block's is \"{block['motion']}\": "
+                                           f"remove it or set motion = \"{other}\"")
+    for name in ("origin", "size") + needs[:1]:
       _check_vector(f"{key}.{name}", block[name], dim)
-    o, s, v = (list(map(float, block[k])) for k in ("origin", "size", "velocity"))
+    o, s = (list(map(float, block[k])) for k in ("origin", "size"))
     if min(s) < dp:
       raise ConfigError(f"{key}.size", f"{s} m: every side must be at least dp = "
                                        f"{dp:g} m (the block holds lattice points)")
+    moves = block["amplitude"] if sinusoidal else block["velocity"]
+    support = 2.0 * sc["h_factor"] * dp
     for i in range(dim):
-      end = o[i] + v[i] * block["duration"]
-      lo, hi = min(o[i], end), max(o[i], end) + s[i]
+      if float(moves[i]) != 0.0 and s[i] < support * (1.0 - 1e-9):
+        raise ConfigError(f"{key}.size", f"{s[i]:g} m along axis {i}, which it moves "
+                          f"along, is {s[i] / dp:g} dp: the fluid it pushes needs the "
+                          f"kernel's support of wall behind the face, 2 h = {support:g} "
+                          f"m (a wavemaker's paddle 2 dp thick made waves of 0.36 of "
+                          f"linear theory's height, 4 dp thick 0.94: docs/model.md, "
+                          f"\"Moving walls\"): make it at least {support:g} m thick "
+                          f"there, or dp at most {s[i] / (2.0 * sc['h_factor']):g} m")
+    if sinusoidal:
+      low, high = _excursion(list(map(float, block["amplitude"])),
+                            2.0 * math.pi * block["frequency"], block["phase"],
+                            block["duration"])
+    else:
+      v = list(map(float, block["velocity"]))
+      low = [min(0.0, vi * block["duration"]) for vi in v]
+      high = [max(0.0, vi * block["duration"]) for vi in v]
+    for i in range(dim):
+      lo, hi = o[i] + low[i], o[i] + high[i] + s[i]
       if lo < -eps or hi > tank[i] + eps:
         raise ConfigError(key, f"leaves the tank: axis {i} spans [{lo:g}, {hi:g}] m "
                                f"from its start to its stop, the tank [0, {tank[i]:g}] m")
@@ -387,6 +430,21 @@ def _check_moving(cfg: dict) -> None:
   if sc["moving"] and cfg["walls"]["model"] == "mdbc":
     raise ConfigError("walls.model", "mdbc's ghost nodes mirror the tank's faces only: "
                       "set walls.model = \"adami\" for a scene with scene.moving")
+
+
+def _excursion(amplitude, omega: float, phase: float, duration: float):
+  """(lo, hi) per axis of s(t) over [0, duration] for a sinusoidal block (the extremes of
+  A_i [sin(theta) - sin(phase)] for theta in [phase, phase + omega duration], the s(t)
+  of physics/motion.py): how far the block goes either way from its start."""
+  a, b = phase, phase + omega * duration
+  thetas = [a, b]
+  k = math.ceil((a - math.pi / 2) / math.pi)
+  while math.pi / 2 + k * math.pi <= b:           # the sine's extremes inside [a, b]
+    thetas.append(math.pi / 2 + k * math.pi)
+    k += 1
+  s = [math.sin(th) - math.sin(phase) for th in thetas]
+  return ([min(A * v for v in s) for A in amplitude],
+          [max(A * v for v in s) for A in amplitude])
 
 
 def _check_mdbc(cfg: dict) -> None:

@@ -8,7 +8,7 @@ TrixiParticles' lattices do; Zhou at dp = 0.03 is 3.21 x 0.99 m), and the probes
 sensor that the scene sets on a tank wall on the wall that is built (probes.py). Walls
 are ``boundary_layers`` layers of wall particles outside the tank on every side (the top
 too when ``scene.lid``), then the lattice points inside each block of ``scene.moving``
-(wall particles that move: integrator.wall_motion; ``Physics.moving`` holds their index
+(wall particles that move: physics/motion.py; ``Physics.moving`` holds their index
 ranges). Masses are rho0 dp^dim of the particle's phase (walls: water's rho0).
 With ``scene.hydrostatic`` densities start in hydrostatic balance via the inverse EOS:
 water p = rho_w |g| (S(x) - y) + rho_a |g| (H - S(x)) with S(x) the top of the water
@@ -18,12 +18,14 @@ tank's); walls take the water formula at the nearest point of the tank, clipped 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from sph2p_jax.physics import eos
+from sph2p_jax.physics import eos, motion
+from sph2p_jax.physics.motion import WallMotion
 from sph2p_jax.io import spec as spec_mod
 from sph2p_jax.numerics.health import Limits
 from sph2p_jax.physics.params import Physics, make_physics
@@ -152,8 +154,13 @@ def build(cfg) -> Scene:
   moving, first = [], fluid_pos.shape[0] + wall_pos.shape[0]
   for m, mb in enumerate(sc.moving):
     count = int(np.sum(block_of == m))
-    moving.append((first, first + count, tuple(float(v) for v in mb.velocity),
-                   float(mb.start), float(mb.start + mb.duration)))
+    span = (first, first + count)
+    times = (float(mb.start), float(mb.start + mb.duration))
+    if mb.motion == "sinusoidal":
+      moving.append(WallMotion(*span, (), *times, tuple(float(a) for a in mb.amplitude),
+                               2.0 * math.pi * float(mb.frequency), float(mb.phase)))
+    else:
+      moving.append(WallMotion(*span, tuple(float(v) for v in mb.velocity), *times))
     first += count
   wall_pos = np.concatenate([wall_pos] + [pos_in[block_of == m] for m in range(len(moving))])
 
@@ -190,8 +197,7 @@ def build(cfg) -> Scene:
   mass = np.where((kind == FLUID) & (phase == AIR), rho_a, rho_w) * dp**dim
   state = make_state(position, np.zeros_like(position), density, mass, phase, kind, dtype)
   if moving:                  # a block moving from t = 0 starts with its velocity
-    from sph2p_jax.numerics.integrator import wall_velocity
-    vel = wall_velocity(state, state.time, physics)
+    vel = motion.wall_velocity(state, state.time, physics)
     state = state.replace(velocity=vel, velocity_prev=vel)
 
   lo = np.full(dim, -layers * dp)

@@ -41,9 +41,13 @@ class WaterBlock:
 class MovingBlock:
   origin: Vector               # lower-left corner [m] at the start
   size: Vector                 # extent [m]
-  velocity: Vector             # [m/s]
+  velocity: Vector | None      # [m/s] (motion "linear")
   start: float                 # [s]
   duration: float              # [s]
+  motion: str                  # "linear" or "sinusoidal" (physics/motion.py)
+  amplitude: Vector | None     # [m] (motion "sinusoidal")
+  frequency: float | None      # [Hz] (motion "sinusoidal")
+  phase: float                 # [rad] (motion "sinusoidal")
 
 
 @dataclass(frozen=True)

@@ -253,6 +253,60 @@ def bore(speed: float, depth: float, g: float = 9.81) -> tuple[float, float]:
   return h1, h1 * speed / (h1 - depth)
 
 
+def piston_waves(stroke: float, period: float, depth: float, g: float = 9.81) -> dict:
+  """The regular waves that a piston paddle moved sinusoidally (stroke S = 2 A [m],
+  ``period`` T [s]) makes in water ``depth`` d [m] deep, by linear wavemaker theory
+  (Biesel's transfer function; Dean & Dalrymple 1991, eq. 6.18):
+      H / S = 2 (cosh 2kd - 1) / (sinh 2kd + 2kd),   omega^2 = g k tanh(kd)
+  Returns {"H": wave height [m], "k" [1/m], "L": wavelength [m], "c": phase speed
+  [m/s], "cg": group velocity [m/s], "kd", "H_over_S"}. The reference of
+  configs/piston_waves.toml."""
+  if stroke <= 0 or period <= 0 or depth <= 0:
+    raise ValueError(f"piston waves need a stroke, a period and a depth > 0, got "
+                     f"{stroke}, {period}, {depth}")
+  omega = 2.0 * np.pi / period
+  lo, hi = 0.0, max(omega ** 2 / g, omega / np.sqrt(g * depth)) * 2.0
+  for _ in range(200):                 # bisection: omega^2 - g k tanh(kd) falls with k
+    mid = 0.5 * (lo + hi)
+    lo, hi = (mid, hi) if g * mid * np.tanh(mid * depth) < omega ** 2 else (lo, mid)
+  k = 0.5 * (lo + hi)
+  kd = k * depth
+  ratio = 2.0 * (np.cosh(2 * kd) - 1.0) / (np.sinh(2 * kd) + 2 * kd)
+  c = omega / k
+  return {"H": float(ratio * stroke), "k": float(k), "L": float(2 * np.pi / k),
+          "c": float(c), "cg": float(0.5 * c * (1.0 + 2 * kd / np.sinh(2 * kd))),
+          "kd": float(kd), "H_over_S": float(ratio)}
+
+
+def wave_height(t, eta, period: float, window: tuple[float, float]) -> dict:
+  """A regular wave's height from a level series eta(t) [m] over ``window`` [s] (cut to
+  whole periods from its start): the least-squares fit of a mean and the first two
+  harmonics of 2 pi / period, eta = a0 + sum_n [a_n cos(n omega t) + b_n sin(n omega t)].
+  Returns {"H1": 2 |first harmonic| [m] (what linear theory's H is), "H2": 2 |second
+  harmonic| [m], "mean": a0 [m], "crest_trough": the mean of each period's max - min
+  [m], "periods": how many whole periods were fitted}. Raises ValueError for a window
+  shorter than one period or one the series does not cover."""
+  t, eta = np.asarray(t, float), np.asarray(eta, float)
+  t0, t1 = map(float, window)
+  n = int(np.floor((t1 - t0) / period + 1e-9))
+  if n < 1 or t0 < t[0] - 1e-9 or t0 + n * period > t[-1] + 1e-9:
+    raise ValueError(f"window {window} s holds no whole period of {period} s inside the "
+                     f"series [{t[0]:g}, {t[-1]:g}] s")
+  t1 = t0 + n * period
+  keep = (t >= t0 - 1e-9) & (t < t1 - 1e-9)
+  tt, ee = t[keep], eta[keep]
+  w = 2.0 * np.pi / period
+  basis = np.stack([np.ones_like(tt), np.cos(w * tt), np.sin(w * tt),
+                    np.cos(2 * w * tt), np.sin(2 * w * tt)], axis=1)
+  coef, *_ = np.linalg.lstsq(basis, ee, rcond=None)
+  per = [ee[(tt >= t0 + i * period - 1e-9) & (tt < t0 + (i + 1) * period - 1e-9)]
+         for i in range(n)]
+  return {"H1": float(2 * np.hypot(coef[1], coef[2])),
+          "H2": float(2 * np.hypot(coef[3], coef[4])), "mean": float(coef[0]),
+          "crest_trough": float(np.mean([p.max() - p.min() for p in per])),
+          "periods": n}
+
+
 def first_above(t, v, threshold: float) -> float | None:
   """The first t [s] at which v exceeds threshold (None if it never does)."""
   above = np.nonzero(np.asarray(v) > threshold)[0]

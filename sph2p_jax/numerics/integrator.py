@@ -37,6 +37,7 @@ from jax import lax
 
 from sph2p_jax.numerics import compiler, health as health_mod, neighbours
 from sph2p_jax.physics import shifting, walls
+from sph2p_jax.physics.motion import wall_motion, wall_velocity  # noqa: F401 (API)
 from sph2p_jax.physics.params import Physics
 from sph2p_jax.numerics.rhs import Derivatives, rhs
 from sph2p_jax.physics.state import BOUNDARY, ParticleState, fluid_of
@@ -53,38 +54,6 @@ def _shift(state, position, d, velocity, dt, physics):
     return position
   return position + shifting.displacement(d.grad_c, d.div_r, d.grad_wall, velocity, dt,
                                           fluid_of(state, physics.shifting), physics)
-
-
-def _moving_blocks(state, physics):
-  """(mask [N], velocity [d], start, stop) of each block of ``scene.moving``."""
-  index = jnp.arange(state.position.shape[0])
-  for first, end, vel, start, stop in physics.moving:
-    yield ((index >= first) & (index < end), jnp.asarray(vel, state.position.dtype),
-           start, stop)
-
-
-def wall_motion(state, dt, physics):
-  """The displacement [N, d] of the wall particles over [t, t + dt): a block of
-  ``scene.moving`` moves at its velocity for the part of the interval inside its
-  [start, stop) (DualSPHysics' rectilinear motion, mvrect); every other particle 0.
-  The fluid meets a moving block with its velocity (``wall_velocity``: the continuity
-  equation's u_w, the no-slip viscosity's wall velocity)."""
-  shift = jnp.zeros_like(state.position)
-  t = state.time
-  for block, vel, start, stop in _moving_blocks(state, physics):
-    span = jnp.clip(jnp.minimum(t + dt, stop) - jnp.maximum(t, start), 0.0, None)
-    shift = shift + jnp.where(block[:, None], vel * span, 0.0)
-  return shift
-
-
-def wall_velocity(state, t, physics):
-  """The velocity [N, d] of the wall particles at time t: a block of ``scene.moving``
-  its velocity inside its [start, stop), every other particle 0."""
-  out = jnp.zeros_like(state.position)
-  for block, vel, start, stop in _moving_blocks(state, physics):
-    on = block & (t >= start) & (t < stop)
-    out = out + jnp.where(on[:, None], vel, 0.0)
-  return out
 
 
 def _fix_boundary(state, position, velocity, density, physics, dt):

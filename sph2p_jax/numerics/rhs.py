@@ -31,7 +31,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from sph2p_jax.physics import continuity, kernel, momentum, shifting, walls
+from sph2p_jax.physics import continuity, kernel, momentum, motion, shifting, walls
 from sph2p_jax.physics.eos import particle_fields
 from sph2p_jax.physics.params import Physics
 from sph2p_jax.numerics import neighbours
@@ -181,6 +181,9 @@ def _wall_pass(state, fields, pairs, physics: Physics, layout: str,
   if layout == "dense" and fluid_rows is not None and physics.wall_model != "dbc":
     fluid, wall = slice(0, fluid_rows), slice(fluid_rows, n)
   per = _per_particle(state, fields)
+  if motion.accelerates(physics):        # a_w of eq. 27 for the wall pressure (walls.py)
+    a_w = motion.wall_acceleration(state, state.time, physics)
+    per["aw"] = tuple(a_w[:, i] for i in range(a_w.shape[1]))
   if physics.wall_model == "adami":      # the wall pressure from the fluid (walls.py)
     per.update(walls.adami_pressure(per, pairs, physics, layout, n, rows=wall))
   if physics.wall_model == "mdbc":       # the wall density from the ghost nodes (walls.py)

@@ -6,6 +6,7 @@ is its default in configs.
 WALL_MODELS = ("mirror", "dbc", "adami", "mdbc")   # walls.py
 WALL_SLIPS = ("free_slip", "no_slip")            # walls.py
 WALL_CONFINE = ("none", "air", "all")            # walls.py: which fluid the tank bounds
+MOTIONS = ("linear", "sinusoidal")               # motion.py: how a block of scene.moving moves
 PRESSURE_FORMS = ("interface", "printed", "impedance")   # momentum.py, eq. 5
 DIFFUSION_FORMS = ("fourtakas", "molteni", "antuono")   # continuity.py, eq. 4
 VISCOSITY_FORMS = ("all_pairs", "monaghan")     # momentum.py, eq. 7

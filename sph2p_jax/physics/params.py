@@ -80,8 +80,8 @@ class Physics:
   confine_hi: tuple = dataclasses.field(metadata=dict(static=True), default=())
   wall_faces: tuple = dataclasses.field(metadata=dict(static=True), default=())
   dp: float = dataclasses.field(metadata=dict(static=True), default=0.0)
-  # scene.moving: ((first, end, velocity [d], start, stop), ...) per block of wall
-  # particles [first, end) that moves at velocity [m/s] over [start, stop) s (scene.build)
+  # scene.moving: one motion.WallMotion per block of wall particles [first, end) that
+  # moves over [start, stop) s, linearly or sinusoidally (scene.build, physics/motion.py)
   moving: tuple = dataclasses.field(metadata=dict(static=True), default=())
 
   def replace(self, **changes) -> "Physics":

@@ -14,7 +14,9 @@ mirror  the generalised wall of Adami, Hu & Adams (2012), evaluated per neighbou
         at w's position, with w's velocity (0; a block of scene.moving its own), with
         a's density, phase and sound speed, and with
         a's pressure carried to w hydrostatically:
-            p_w = p_a + rho_a g . (x_w - x_a)            (Adami et al. 2012, eq. 27)
+            p_w = p_a + rho_a (g - a_w) . (x_w - x_a)    (Adami et al. 2012, eq. 27)
+        (a_w the wall's acceleration: 0 but on a sinusoidal block of scene.moving,
+        physics/motion.py)
         and the wall's volume V_w = m_w / rho_w (= dp^d: a mirror wall's density stays
         at the water's rho0). So each phase meets the wall as
         itself (air as air, water as water), with no gap: the wall layers complete the
@@ -24,7 +26,7 @@ adami   the generalised wall of Adami, Hu & Adams (2012) as they wrote it (and a
         TrixiParticles' AdamiPressureExtrapolation evaluates it): each wall particle w
         takes one pressure per phase, the Shepard average of the fluid of that phase
         around it carried to w hydrostatically,
-            p_w = sum_f [p_f + rho_f g . (x_w - x_f)] W_wf / sum_f W_wf   (eq. 27)
+            p_w = sum_f [p_f + rho_f (g - a_w) . (x_w - x_f)] W_wf / sum_f W_wf   (eq. 27)
         and a fluid particle meets w with the p_w of its own phase (with the mirror
         pressure above where w has no fluid of that phase within 2 h), and otherwise as
         under mirror (a's density, sound speed, EOS, w's velocity, volume V_w). The
@@ -277,6 +279,8 @@ def adami_pressure(per: dict, pairs, physics, layout: str, n: int,
     w = w * (valid & W["bd"] & ~F["bd"] & (r2 < (kernel.SUPPORT * physics.h) ** 2))
     g_dot = sum(physics.gravity[i] * (xw - xf)
                 for i, (xw, xf) in enumerate(zip(W["x"], F["x"])))
+    if "aw" in W:                  # (g - a_w) . (x_w - x_f): an accelerating wall
+      g_dot = g_dot - sum(a * (xw - xf) for a, xw, xf in zip(W["aw"], W["x"], F["x"]))
     pw = F["p"] + F["rho"] * g_dot
     phases = [~F["air"], F["air"]] if physics.two_phase else [True]
     out = []
@@ -318,7 +322,12 @@ def seen_by_fluid(A: dict, B: dict, g_dot_r, physics) -> tuple[dict, dict]:
   wall_b = B["bd"] & ~A["bd"]
   wall_a = A["bd"] & ~B["bd"]
   moving = bool(physics.moving)
-  return (_mirror(A, B, wall_a, -g_dot_r, moving), _mirror(B, A, wall_b, g_dot_r, moving))
+  g_a = g_b = g_dot_r
+  if "aw" in A:                      # (g - a_w) . r for the wall side that accelerates
+    r = tuple(xa - xb for xa, xb in zip(A["x"], B["x"]))
+    g_a = g_dot_r - sum(a * ri for a, ri in zip(A["aw"], r))
+    g_b = g_dot_r - sum(a * ri for a, ri in zip(B["aw"], r))
+  return (_mirror(A, B, wall_a, -g_a, moving), _mirror(B, A, wall_b, g_b, moving))
 
 
 def _wall_pressure(wall: dict, fluid: dict, g_dot_r):
