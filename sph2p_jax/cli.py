@@ -41,7 +41,8 @@ def _parser() -> argparse.ArgumentParser:
   pl.add_argument("dir")
   pl.add_argument("--compare", help="a second run directory drawn beside the first")
   m = sub.add_parser("metrics", help="the Zhou validation metrics of run directories, "
-                                     "one markdown table row each (docs/validation.md)")
+                                     "one markdown table row each (docs/validation.md); "
+                                     "of wavemaker runs, their waves against linear theory")
   m.add_argument("dirs", nargs="+", metavar="DIR")
   m.add_argument("--windows", metavar="T0,T1,...",
                  help="instead: the RMSE of p* at P against Buchner's P1 over each window "
@@ -217,8 +218,8 @@ def _plot(args) -> int:
 
 
 def _metrics(args) -> int:
-  from sph2p_jax.measure import metrics
-  from sph2p_jax.io import config, output
+  from sph2p_jax.measure import metrics, waves
+  from sph2p_jax.io import config, output, spec as spec_mod
   if args.windows is not None:
     try:
       try:
@@ -234,10 +235,26 @@ def _metrics(args) -> int:
       return _error(str(err))
     print("\n".join(lines))
     return 0
-  rows = []
+  wavemakers = []
   for d in args.dirs:
     try:
       output.require_run_dir(d)
+      wavemakers.append(waves.paddle(spec_mod.load_stored(os.path.join(d, output.CONFIG)))
+                        is not None)
+    except (FileNotFoundError, ValueError, config.ConfigError) as err:
+      return _error(f"{d}: {err}")
+  if any(wavemakers):                    # a wavemaker's waves (measure/waves.py)
+    if not all(wavemakers):
+      return _error("these runs mix wavemaker scenes (their waves' table) with others "
+                    "(the Zhou table): give each kind its own command")
+    try:
+      print("\n".join(waves.table([waves.run_waves(d) for d in args.dirs])))
+    except (FileNotFoundError, ValueError) as err:
+      return _error(str(err))
+    return 0
+  rows = []
+  for d in args.dirs:
+    try:
       rows.append(metrics.run_table_row(d, args.probe))
     except (FileNotFoundError, ValueError, config.ConfigError) as err:
       return _error(f"{d}: {err}")

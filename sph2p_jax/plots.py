@@ -10,6 +10,8 @@ wall_pressure.png  p* over t* at each probe on the impact wall at a height of th
                converged simulation shipped in data (trixi-H400-*: 6, 30, 60, 160 mm),
                against it (code-to-code verification; docs/validation.md)
 forces.png     the force at each force probe (probes.force) over t
+waves.png      a wavemaker run's level gauges against linear theory's crest and trough
+               (measure/waves.py)
 
 and the figures of a calibration (``python -m sph2p_jax.calibrate``, cli.py):
 calibration.png  the probe before and after the fit against the data
@@ -31,6 +33,7 @@ from sph2p_jax.io.output import read_run  # noqa: E402
 from sph2p_jax.measure.metrics import (LEVEL_RISE_M, enclosed_void_of, zhou_face_probe,  # noqa: E402
                                        zhou_gauges, zhou_reference_probes)
 from sph2p_jax.io.spec import of as spec_of  # noqa: E402
+from sph2p_jax.measure import waves as waves_mod  # noqa: E402
 
 PROFILE_TIMES = (0.3, 0.6, 0.9, 1.2, 1.5)
 
@@ -71,7 +74,38 @@ def plot_run(run_dir: str, compare: str | None = None) -> list[str]:
   forces = [p.name for p in spec.probes.force]
   if forces:
     files.append(force(runs, forces, spec.scene.dim, os.path.join(fig_dir, "forces.png")))
+  if waves_mod.paddle(spec) is not None and spec.probes.level:
+    files.append(waves([d for d, _ in runs], os.path.join(fig_dir, "waves.png")))
   return files
+
+
+def waves(run_dirs, path) -> str:
+  """waves.png: each level gauge of a wavemaker run (and the --compare run) against
+  linear theory's crest and trough, d +- H / 2 (measure/waves.py), with the window its
+  height is read over."""
+  runs = [waves_mod.run_waves(d) for d in run_dirs]
+  names = list(runs[0]["gauges"])
+  fig, axes = plt.subplots(len(names), 1, figsize=(9, 2.6 * len(names)), sharex=True,
+                           squeeze=False)
+  for ax, name in zip(axes[:, 0], names):
+    for r in runs:
+      if name in r["series"]:
+        ax.plot(r["t"], r["series"][name], lw=1.0,
+                label=f"{r['run']} (dp {r['dp']:g}, S {r['stroke']:g} m)")
+    for r in runs:
+      if name not in r["gauges"]:
+        continue
+      for sign in (1, -1):
+        ax.axhline(r["depth"] + sign * r["theory"]["H"] / 2, c="k", ls=":", lw=0.8)
+      for edge in r["gauges"][name]["window"]:
+        ax.axvline(edge, c="0.5", ls="--", lw=0.6)
+    ax.set_ylabel(f"{name} [m]\n{runs[0]['gauges'][name]['x_from_paddle']:.2f} m out")
+    ax.grid(alpha=0.3)
+  axes[0, 0].legend(fontsize=8, loc="lower right")
+  axes[-1, 0].set_xlabel("t [s]")
+  fig.suptitle("the level gauges against linear wavemaker theory's d +- H/2 (dotted); "
+               "the height is read between the dashed lines", fontsize=9)
+  return _save(fig, path)
 
 
 def pocket(runs, path) -> str:

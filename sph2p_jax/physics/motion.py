@@ -1,6 +1,6 @@
 """Moving walls: blocks of wall particles that follow a prescribed motion (scene.moving).
 
-DualSPHysics' two rectilinear motions, per block of wall particles [first, end) over
+DualSPHysics' two rectilinear motions (``choices.MOTIONS``), per block of wall particles [first, end) over
 [start, stop) s (after ``stop`` the block stays where it is, at rest):
 
 linear      (mvrect) at a constant velocity U:  s(t) = U (t - start)
@@ -22,8 +22,6 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import jax.numpy as jnp
-
-from sph2p_jax.physics.choices import MOTIONS  # noqa: F401
 
 
 class WallMotion(NamedTuple):
