@@ -157,6 +157,39 @@ def test_adami_wall_pressure_is_the_shepard_sum_of_each_phase():
   assert checked > 10 and np.ptp(a_w @ g) > 0
 
 
+def test_a_mirror_wall_carries_the_fluid_s_pressure_with_g_minus_its_acceleration():
+  """walls.seen_by_fluid (mirror): a wall side takes the fluid side's pressure carried to
+  it, p_w = p_f + rho_f (g - a_w) . (x_w - x_f) (eq. 27), with a_w the wall side's own
+  acceleration whichever side of the pair it is on; without "aw" (no sinusoidal block)
+  with g alone; fluid sides and wall-wall pairs keep their own pressure."""
+  st = random_cloud(n=80, seed=5)
+  ph = physics_for(st, wall_model="mirror")
+  per = rhs._per_particle(st, eos.particle_fields(st, ph))
+  rng = np.random.default_rng(1)
+  a_w = rng.normal(0.0, 5.0, (st.n, 2))
+  a, b = rng.integers(0, st.n, 400), rng.integers(0, st.n, 400)
+  g = np.asarray(ph.gravity)
+  x = np.asarray(st.position)
+  r = x[a] - x[b]
+  g_dot_r = jnp.asarray(r @ g)
+  take = lambda d, i: {k: (tuple(c[i] for c in v) if isinstance(v, tuple) else v[i])
+                       for k, v in d.items()}
+  with_aw = {**per, "aw": tuple(jnp.asarray(a_w[:, i]) for i in range(2))}
+  bd = np.asarray(st.kind) == BOUNDARY
+  p, rho = np.asarray(per["p"]), np.asarray(per["rho"])
+  for fields, acc in ((per, np.zeros_like(a_w)), (with_aw, a_w)):
+    A, B = walls.seen_by_fluid(take(fields, a), take(fields, b), g_dot_r, ph)
+    wall_b, wall_a = bd[b] & ~bd[a], bd[a] & ~bd[b]
+    want_b = p[a] - rho[a] * np.sum((g - acc[b]) * r, axis=1)        # x_w - x_f = -r
+    want_a = p[b] + rho[b] * np.sum((g - acc[a]) * r, axis=1)        # x_w - x_f = r
+    np.testing.assert_allclose(np.asarray(B["p"])[wall_b], want_b[wall_b], rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(A["p"])[wall_a], want_a[wall_a], rtol=1e-12)
+    keep = ~wall_a & ~wall_b
+    np.testing.assert_array_equal(np.asarray(A["p"])[keep], p[a][keep])
+    np.testing.assert_array_equal(np.asarray(B["p"])[keep], p[b][keep])
+    assert wall_a.sum() > 10 and wall_b.sum() > 10 and keep.sum() > 10
+
+
 def test_adami_wall_pressure_has_a_finite_gradient_at_the_edge_of_the_support():
   """One water particle at the very edge of a wall particle's support (Shepard weight
   1e-23 of the peak): the wall counts it as no fluid (SHEPARD_MIN), and the gradient of
