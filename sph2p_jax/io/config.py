@@ -99,6 +99,19 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "phase": Key("float", 0.0, lo=-10.0, hi=10.0,
                      doc="[rad] (motion \"sinusoidal\"; 0: it starts at its mean "
                          "position at its highest speed)")}),
+    "damping": Key("table_list", [], doc="zones where the fluid's velocity is damped "
+                   "(DualSPHysics' Damping: a wave flume's absorbing end; "
+                   "physics/damping.py, docs/validation.md \"A piston's waves\")", item={
+        "limitmin": Key(_VEC, required=True, doc="[m] where the damping starts (none "
+                        "on its side of the plane through it normal to limitmax - "
+                        "limitmin)"),
+        "limitmax": Key(_VEC, required=True, doc="[m] where it reaches redumax"),
+        "overlimit": Key("float", 0.0, lo=0.0, doc="[m] how far past limitmax it stays "
+                         "at redumax (beyond: none)"),
+        "redumax": Key("float", 10.0, lo=0.0, lo_open=True, hi=1e4,
+                       doc="[1/s] the largest rate: a step multiplies the velocity by "
+                           "1 - dt redumax f^2, f rising from 0 to 1 over "
+                           "[limitmin, limitmax]")}),
   },
   "walls": {
     "model": Key("str", "adami", choices=choices.WALL_MODELS,
@@ -365,6 +378,7 @@ def validate(raw: dict) -> dict:
   _check_air_top(cfg)
   _check_mdbc(cfg)
   _check_moving(cfg)
+  _check_damping(cfg)
   return cfg
 
 
@@ -430,6 +444,18 @@ def _check_moving(cfg: dict) -> None:
   if sc["moving"] and cfg["walls"]["model"] == "mdbc":
     raise ConfigError("walls.model", "mdbc's ghost nodes mirror the tank's faces only: "
                       "set walls.model = \"adami\" for a scene with scene.moving")
+
+
+def _check_damping(cfg: dict) -> None:
+  """scene.damping: each zone's two points have the scene's dimension and differ."""
+  dim = cfg["scene"]["dim"]
+  for z, zone in enumerate(cfg["scene"]["damping"]):
+    key = f"scene.damping[{z}]"
+    for name in ("limitmin", "limitmax"):
+      _check_vector(f"{key}.{name}", zone[name], dim)
+    if math.dist(zone["limitmin"], zone["limitmax"]) <= 0.0:
+      raise ConfigError(key, "limitmin and limitmax are the same point: the damping "
+                             "rises from the first to the second, so they must differ")
 
 
 def _excursion(amplitude, omega: float, phase: float, duration: float):

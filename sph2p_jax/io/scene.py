@@ -171,7 +171,9 @@ def build(cfg) -> Scene:
 
   g = float(np.linalg.norm(np.asarray(sc.gravity, float)))
   dtype = precision(spec.numerics)
-  physics = physics_of(spec, dtype).replace(moving=tuple(moving))
+  damping = tuple((tuple(map(float, z.limitmin)), tuple(map(float, z.limitmax)),
+                   float(z.overlimit), float(z.redumax)) for z in sc.damping)
+  physics = physics_of(spec, dtype).replace(moving=tuple(moving), damping=damping)
 
   rho_w, rho_a = ph.rho0, ph.rho0_air
   height = air_height                 # the air's free surface (the tank's top when full)

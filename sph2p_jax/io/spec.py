@@ -51,6 +51,14 @@ class MovingBlock:
 
 
 @dataclass(frozen=True)
+class DampingZone:
+  limitmin: Vector             # [m] where the damping starts
+  limitmax: Vector             # [m] where it reaches redumax
+  overlimit: float             # [m] past limitmax at redumax
+  redumax: float               # [1/s]
+
+
+@dataclass(frozen=True)
 class SceneSpec:
   dim: int
   dp: float
@@ -64,6 +72,7 @@ class SceneSpec:
   hydrostatic: bool
   water: tuple[WaterBlock, ...]
   moving: tuple[MovingBlock, ...]
+  damping: tuple[DampingZone, ...]
 
   @property
   def up(self) -> int:
@@ -212,6 +221,7 @@ SECTIONS = {"scene": SceneSpec, "walls": WallsSpec, "time": TimeSpec,
             "physics": PhysicsSpec, "numerics": NumericsSpec, "probes": ProbesSpec,
             "output": OutputSpec, "health": HealthSpec}
 ITEMS = {("scene", "water"): WaterBlock, ("scene", "moving"): MovingBlock,
+         ("scene", "damping"): DampingZone,
          ("probes", "pressure"): PressureProbe, ("probes", "level"): LevelProbe,
          ("probes", "maxz"): MaxZProbe, ("probes", "front"): FrontProbe,
          ("probes", "velocity"): VelocityProbe, ("probes", "force"): ForceProbe}

@@ -36,7 +36,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from sph2p_jax.numerics import compiler, health as health_mod, neighbours
-from sph2p_jax.physics import shifting, walls
+from sph2p_jax.physics import damping, shifting, walls
 from sph2p_jax.physics.motion import wall_motion, wall_velocity  # noqa: F401 (API)
 from sph2p_jax.physics.params import Physics
 from sph2p_jax.numerics.rhs import Derivatives, rhs
@@ -74,6 +74,7 @@ def _stepped(state, position, velocity, density, dt, physics) -> ParticleState:
                                               dt)
   position, velocity, velocity_prev = walls.confine(state, position, velocity,
                                                     state.velocity, physics)
+  velocity = damping.damp(state, position, velocity, dt, physics)   # scene.damping
   return state.replace(position=position, velocity=velocity, density=density,
                        velocity_prev=velocity_prev, density_prev=state.density,
                        time=state.time + dt, step=state.step + 1,

@@ -83,6 +83,8 @@ class Physics:
   # scene.moving: one motion.WallMotion per block of wall particles [first, end) that
   # moves over [start, stop) s, linearly or sinusoidally (scene.build, physics/motion.py)
   moving: tuple = dataclasses.field(metadata=dict(static=True), default=())
+  # scene.damping: ((limitmin [d], limitmax [d], overlimit, redumax), ...) (damping.py)
+  damping: tuple = dataclasses.field(metadata=dict(static=True), default=())
 
   def replace(self, **changes) -> "Physics":
     return dataclasses.replace(self, **changes)
