@@ -99,7 +99,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "phase": Key("float", 0.0, lo=-10.0, hi=10.0,
                      doc="[rad] (motion \"sinusoidal\"; 0: it starts at its mean "
                          "position at its highest speed)")}),
-    "damping": Key("table_list", [], doc="zones where the fluid's velocity is damped "
+    "damping": Key("table_list", [], doc="zones where the water's velocity is damped "
                    "(DualSPHysics' Damping: a wave flume's absorbing end; "
                    "physics/damping.py, docs/validation.md \"A piston's waves\")", item={
         "limitmin": Key(_VEC, required=True, doc="[m] where the damping starts (none "
