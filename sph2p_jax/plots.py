@@ -75,37 +75,29 @@ def plot_run(run_dir: str, compare: str | None = None) -> list[str]:
   if forces:
     files.append(force(runs, forces, spec.scene.dim, os.path.join(fig_dir, "forces.png")))
   if waves_mod.paddle(spec) is not None and spec.probes.level:
-    files.append(waves([d for d, _ in runs], os.path.join(fig_dir, "waves.png")))
+    files.append(waves(runs, os.path.join(fig_dir, "waves.png")))
   return files
 
 
-def waves(run_dirs, path) -> str:
+def waves(runs, path) -> str:
   """waves.png: each level gauge of a wavemaker run (and the --compare run) against
   linear theory's crest and trough, d +- H / 2 (measure/waves.py), with the window its
   height is read over."""
-  runs = [waves_mod.run_waves(d) for d in run_dirs]
-  names = list(runs[0]["gauges"])
-  fig, axes = plt.subplots(len(names), 1, figsize=(9, 2.6 * len(names)), sharex=True,
-                           squeeze=False)
-  for ax, name in zip(axes[:, 0], names):
-    for r in runs:
-      if name in r["series"]:
-        ax.plot(r["t"], r["series"][name], lw=1.0,
-                label=f"{r['run']} (dp {r['dp']:g}, S {r['stroke']:g} m)")
-    for r in runs:
-      if name not in r["gauges"]:
-        continue
-      for sign in (1, -1):
-        ax.axhline(r["depth"] + sign * r["theory"]["H"] / 2, c="k", ls=":", lw=0.8)
-      for edge in r["gauges"][name]["window"]:
-        ax.axvline(edge, c="0.5", ls="--", lw=0.6)
-    ax.set_ylabel(f"{name} [m]\n{runs[0]['gauges'][name]['x_from_paddle']:.2f} m out")
-    ax.grid(alpha=0.3)
-  axes[0, 0].legend(fontsize=8, loc="lower right")
-  axes[-1, 0].set_xlabel("t [s]")
-  fig.suptitle("the level gauges against linear wavemaker theory's d +- H/2 (dotted); "
-               "the height is read between the dashed lines", fontsize=9)
-  return _save(fig, path)
+  analyses = [waves_mod.run_waves(d) for d, _ in runs]
+  first = analyses[0]["gauges"]
+
+  def theory(ax, name):
+    for k, a in enumerate(analyses):
+      if name in a["gauges"]:
+        for sign in (1, -1):
+          ax.axhline(a["depth"] + sign * a["theory"]["H"] / 2, c="k", ls=":", lw=0.8,
+                     label="linear theory: d +- H/2" if k == 0 and sign == 1 else None)
+        for j, edge in enumerate(a["gauges"][name]["window"]):
+          ax.axvline(edge, c="0.5", ls="--", lw=0.6,
+                     label="the height's window" if k == 0 and j == 0 else None)
+  return _series(runs, list(first),
+                 lambda name: f"level {name} [m], {first[name]['x_from_paddle']:.2f} m out",
+                 path, reference=theory)
 
 
 def pocket(runs, path) -> str:

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from sph2p_jax import cli, plots
-from sph2p_jax.io import config
+from sph2p_jax.io import config, output
 from sph2p_jax.measure import metrics, waves
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -38,6 +38,8 @@ def _run_dir(path, steps=10):
                                     for i, ti in enumerate(t)]
   with open(os.path.join(path, "probes.csv"), "w") as f:
     f.write("\n".join(rows) + "\n")
+  with open(os.path.join(path, "provenance.json"), "w") as f:
+    json.dump({}, f)
   with open(os.path.join(path, "summary.json"), "w") as f:
     json.dump({"status": "completed", "steps": steps, "run_s": 1.0,
                "particles": {"total": 100}}, f)
@@ -88,7 +90,8 @@ def test_metrics_and_plot_of_a_wavemaker_run(tmp_path, capsys):
       "error: gauge W3, 3.00 m from the paddle: its waves are read from 5.09 s (two periods "
       "after the theory's front) to 6.00 s, less than a period of 1.2 s: run the scene "
       "longer (time.t_end)")
-  path = plots.waves([str(tmp_path / "b")], str(tmp_path / "waves.png"))
+  path = plots.waves([(str(tmp_path / "b"), output.read_run(str(tmp_path / "b")))],
+                     str(tmp_path / "waves.png"))
   assert os.path.getsize(path) > 0
   with pytest.raises(ValueError, match="no wavemaker paddle"):
     waves.run_waves(str(tmp_path / "z"))
