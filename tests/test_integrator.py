@@ -285,11 +285,11 @@ def test_a_sinusoidal_paddle_makes_the_waves_of_linear_wavemaker_theory():
 
 
 def test_a_moving_block_moves_by_its_velocity_over_the_part_of_a_step_in_its_motion():
-  """integrator.wall_motion: a block of scene.moving moves by velocity x the part of
+  """motion.wall_motion: a block of scene.moving moves by velocity x the part of
   [t, t + dt) inside [start, stop); the tank's walls and the fluid do not; a dam break
   behind a lifted gate keeps its water behind the gate above the gate's bottom."""
   from sph2p_jax import api
-  from sph2p_jax.numerics.integrator import wall_motion, wall_velocity
+  from sph2p_jax.physics.motion import wall_motion, wall_velocity
   from helpers import tiny_dam_break
   gate = {"origin": [0.16, 0.0], "size": [0.08, 0.24], "velocity": [0.0, 0.5],
           "start": 0.01, "duration": 0.1}

@@ -37,7 +37,7 @@ from jax import lax
 
 from sph2p_jax.numerics import compiler, health as health_mod, neighbours
 from sph2p_jax.physics import damping, shifting, walls
-from sph2p_jax.physics.motion import wall_motion, wall_velocity  # noqa: F401 (API)
+from sph2p_jax.physics.motion import wall_motion, wall_velocity
 from sph2p_jax.physics.params import Physics
 from sph2p_jax.numerics.rhs import Derivatives, rhs
 from sph2p_jax.physics.state import BOUNDARY, ParticleState, fluid_of
