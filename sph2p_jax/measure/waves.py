@@ -48,10 +48,9 @@ def run_waves(run_dir: str) -> dict:
                      "\"sinusoidal\" along x alone")
   if not spec.probes.level:
     raise ValueError("no level gauges (probes.level) to read the waves at")
-  up = sc.dim - 1
   stroke = 2.0 * abs(float(block.amplitude[0]))
   period = 1.0 / float(block.frequency)
-  depth = max(w.origin[up] + w.size[up] for w in sc.water)
+  depth = sc.water_depth
   face = float(block.origin[0] + block.size[0])           # the paddle's face at rest
   g_abs = float(np.linalg.norm(sc.gravity))
   theory = metrics.piston_waves(stroke, period, depth, g_abs)

@@ -1,8 +1,8 @@
-"""Damping zones (scene.damping; DualSPHysics' Damping, not in the paper): the fluid's
+"""Damping zones (scene.damping; DualSPHysics' Damping, not in the paper): the water's
 velocity damped towards rest where a wave flume ends, so that the waves run out instead of
 coming back from its end wall.
 
-A zone from limitmin to limitmax (points [d] m) damps each fluid particle by its distance
+A zone from limitmin to limitmax (points [d] m) damps each water particle by its distance
 s along n = (limitmax - limitmin) / |limitmax - limitmin| past the plane through
 limitmin normal to n: f = s / |limitmax - limitmin| rising from 0 to 1 (1 up to
 ``overlimit`` m past limitmax; none before limitmin or further on), and each step
