@@ -42,8 +42,15 @@ def _parser() -> argparse.ArgumentParser:
   pl.add_argument("--compare", help="a second run directory drawn beside the first")
   m = sub.add_parser("metrics", help="the Zhou validation metrics of run directories, "
                                      "one markdown table row each (docs/validation.md); "
-                                     "of wavemaker runs, their waves against linear theory")
+                                     "of wavemaker runs, their waves against linear theory; "
+                                     "of runs of Lobovsky et al.'s scene, its wall sensors")
   m.add_argument("dirs", nargs="+", metavar="DIR")
+  m.add_argument("--against", choices=AGAINST, default=AGAINST[0],
+                 help="the experiment: auto (the default) reads a wavemaker's waves, a "
+                      "Zhou tank (3.22 m) against Zhou and Buchner and another tank of "
+                      "Zhou's shape against Lobovsky et al. (2014); lobovsky reads any "
+                      "scene of that shape against Lobovsky by similarity (the Zhou "
+                      "scenes' P006, P060 and P at his 3, 30 and 80 mm)")
   m.add_argument("--windows", metavar="T0,T1,...",
                  help="instead: the RMSE of p* at P against Buchner's P1 over each window "
                       "between these t* edges and over the whole (docs/validation.md); "
@@ -217,8 +224,32 @@ def _plot(args) -> int:
   return 0
 
 
+AGAINST = ("auto", "zhou", "lobovsky")
+
+
+def _experiment_of(spec, against: str) -> str:
+  """Which table ``metrics`` prints for a run: "waves" (a wavemaker's), "zhou" or
+  "lobovsky"; ``against`` as --against. Raises ValueError for --against lobovsky on a
+  scene not of the shape (lobovsky.geometry says how)."""
+  from sph2p_jax.measure import lobovsky, metrics, waves
+  if against == "lobovsky":
+    lobovsky.geometry(spec)
+    return "lobovsky"
+  if against == "zhou":
+    return "zhou"
+  if waves.paddle(spec) is not None:
+    return "waves"
+  if abs(float(spec.scene.tank[0]) - metrics.ZHOU_TANK_LENGTH) > 1e-6:
+    try:
+      lobovsky.geometry(spec)
+      return "lobovsky"
+    except ValueError:
+      pass
+  return "zhou"
+
+
 def _metrics(args) -> int:
-  from sph2p_jax.measure import metrics, waves
+  from sph2p_jax.measure import lobovsky, metrics, waves
   from sph2p_jax.io import config, output, spec as spec_mod
   if args.windows is not None:
     try:
@@ -235,20 +266,23 @@ def _metrics(args) -> int:
       return _error(str(err))
     print("\n".join(lines))
     return 0
-  wavemakers = []
+  kinds = []
   for d in args.dirs:
     try:
       output.require_run_dir(d)
-      wavemakers.append(waves.paddle(spec_mod.load_stored(os.path.join(d, output.CONFIG)))
-                        is not None)
+      kinds.append(_experiment_of(spec_mod.load_stored(os.path.join(d, output.CONFIG)),
+                                  args.against))
     except (FileNotFoundError, ValueError, config.ConfigError) as err:
       return _error(f"{d}: {err}")
-  if any(wavemakers):                    # a wavemaker's waves (measure/waves.py)
-    if not all(wavemakers):
-      return _error("these runs mix wavemaker scenes (their waves' table) with others "
-                    "(the Zhou table): give each kind its own command")
+  if len(set(kinds)) > 1:
+    return _error("these runs mix scenes of different tables ("
+                  + ", ".join(f"{d}: {k}" for d, k in zip(args.dirs, kinds))
+                  + "): give each kind its own command")
+  if kinds[0] != "zhou":
+    table, read = {"waves": (waves.table, waves.run_waves),        # measure/waves.py
+                   "lobovsky": (lobovsky.table, lobovsky.run_lobovsky)}[kinds[0]]
     try:
-      print("\n".join(waves.table([waves.run_waves(d) for d in args.dirs])))
+      print("\n".join(table([read(d) for d in args.dirs])))
     except (FileNotFoundError, ValueError) as err:
       return _error(str(err))
     return 0

@@ -12,6 +12,8 @@ wall_pressure.png  p* over t* at each probe on the impact wall at a height of th
 forces.png     the force at each force probe (probes.force) over t
 waves.png      a wavemaker run's level gauges against linear theory's crest and trough
                (measure/waves.py)
+lobovsky.png   p* over t* at the probes of a run of Zhou's shape at Lobovsky et al.
+               (2014)'s sensor heights over H, against his (measure/lobovsky.py)
 
 and the figures of a calibration (``python -m sph2p_jax.calibrate``, cli.py):
 calibration.png  the probe before and after the fit against the data
@@ -33,7 +35,7 @@ from sph2p_jax.io.output import read_run  # noqa: E402
 from sph2p_jax.measure.metrics import (LEVEL_RISE_M, enclosed_void_of, zhou_face_probe,  # noqa: E402
                                        zhou_gauges, zhou_reference_probes)
 from sph2p_jax.io.spec import of as spec_of  # noqa: E402
-from sph2p_jax.measure import waves as waves_mod  # noqa: E402
+from sph2p_jax.measure import lobovsky as lobovsky_mod, waves as waves_mod  # noqa: E402
 
 PROFILE_TIMES = (0.3, 0.6, 0.9, 1.2, 1.5)
 
@@ -76,7 +78,45 @@ def plot_run(run_dir: str, compare: str | None = None) -> list[str]:
     files.append(force(runs, forces, spec.scene.dim, os.path.join(fig_dir, "forces.png")))
   if waves_mod.paddle(spec) is not None and spec.probes.level:
     files.append(waves(runs, os.path.join(fig_dir, "waves.png")))
+  if lobovsky_mod.sensors_of(spec):
+    files.append(lobovsky(runs, os.path.join(fig_dir, "lobovsky.png")))
   return files
+
+
+def lobovsky(runs, path) -> str:
+  """lobovsky.png: a panel a Lobovsky sensor, p* over t* of each run (of the shape; by
+  similarity, with its own H) at the probe at that height over H, against his points."""
+  analyses = [(d, run, lobovsky_mod.run_lobovsky(d)) for d, run in runs]
+  names = [n for n in data.LOBOVSKY_SENSOR_HEIGHT
+           if any(n in a["sensors"] for _, _, a in analyses)]
+
+  def draw(ax, name):
+    s = data.load(name)
+    h = data.column_height(name)
+    ax.plot(data.nondimensional_time(s.t, h), s.value / (data.RHO_WATER * data.G * h), "k.",
+            ms=3, label=f"Lobovsky et al. 2014 ({1000 * data.LOBOVSKY_SENSOR_HEIGHT[name]:g} "
+                        f"mm of H = {h:g} m)")
+    for d, run, a in analyses:
+      if name in a["sensors"]:
+        m = a["sensors"][name]
+        ax.plot(m["t_star"], m["p_star"], lw=1, label=f"{_label(run, d)}, {m['probe']}")
+  return _p_star_panels(names, draw, lambda name: (
+      f"p* at {data.LOBOVSKY_SENSOR_HEIGHT[name] / data.LOBOVSKY_H:.3g} H"), path)
+
+
+def _p_star_panels(names, draw, ylabel, path) -> str:
+  """One panel a name, p* over t* in [2, 7] (the metrics' windows): ``draw(ax, name)``
+  plots each; ylabel(name)."""
+  fig, axes = plt.subplots(len(names), 1, figsize=(7, 2.2 * len(names)), squeeze=False,
+                           sharex=True)
+  for ax, name in zip(axes[:, 0], names):
+    draw(ax, name)
+    ax.set_ylabel(ylabel(name))
+    ax.set_xlim(2.0, 7.0)
+    ax.legend(fontsize=6)
+    ax.grid(alpha=0.3)
+  axes[-1, 0].set_xlabel("t sqrt(g/H)")
+  return _save(fig, path)
 
 
 def waves(runs, path) -> str:
@@ -221,9 +261,8 @@ def wall_pressure(runs, refs: dict, path) -> str:
   sensor first, against the reference."""
   scale = data.RHO_WATER * data.G * data.H_COLUMN
   names = sorted(refs, key=lambda n: data.REFERENCE_SENSOR_HEIGHT[refs[n]])
-  fig, axes = plt.subplots(len(names), 1, figsize=(7, 2.2 * len(names)), squeeze=False,
-                           sharex=True)
-  for ax, name in zip(axes[:, 0], names):
+
+  def draw(ax, name):
     ref = data.load(refs[name])
     mm = 1000 * data.REFERENCE_SENSOR_HEIGHT[refs[name]]
     ax.plot(data.nondimensional_time(ref.t), ref.value / scale, "k-", lw=1,
@@ -236,12 +275,7 @@ def wall_pressure(runs, refs: dict, path) -> str:
       pr = run["probes"]
       ax.plot(data.nondimensional_time(pr["t"]), pr[name] / scale, lw=1,
               label=_label(run, d))
-    ax.set_ylabel(f"p* at {name}")
-    ax.set_xlim(2.0, 7.0)
-    ax.legend(fontsize=6)
-    ax.grid(alpha=0.3)
-  axes[-1, 0].set_xlabel("t sqrt(g/H)")
-  return _save(fig, path)
+  return _p_star_panels(names, draw, lambda name: f"p* at {name}", path)
 
 
 def calibration_fit(t_ref, p_ref, times, before, after, start, best, probe, path,

@@ -49,6 +49,23 @@ def tiny_dam_break(t_end, every=0.01, snapshot_every=None, probes=None, scene=No
   return raw
 
 
+def write_run_dir(path, cfg_toml: str, t, cols: dict, summary: dict):
+  """A run directory as the driver leaves it, for the measure modules' tests: config.toml
+  (``cfg_toml``), probes.csv (t and each column of ``cols``, full precision), an empty
+  provenance.json and ``summary``."""
+  os.makedirs(path, exist_ok=True)
+  with open(os.path.join(path, "config.toml"), "w") as f:
+    f.write(cfg_toml)
+  rows = ["t," + ",".join(cols)] + [",".join([f"{ti:.17g}"] + [f"{cols[n][i]:.17g}" for n in cols])
+                                    for i, ti in enumerate(t)]
+  with open(os.path.join(path, "probes.csv"), "w") as f:
+    f.write("\n".join(rows) + "\n")
+  with open(os.path.join(path, "provenance.json"), "w") as f:
+    json.dump({}, f)
+  with open(os.path.join(path, "summary.json"), "w") as f:
+    json.dump(summary, f)
+
+
 def physics_for(state, dp=0.02, **kw):
   dim = state.dim
   g = [0.0] * (dim - 1) + [-9.81]

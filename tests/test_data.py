@@ -94,7 +94,8 @@ def test_license_header_is_kept(name):
   assert any("License" in h for h in s.header)
   assert any("Source:" in h for h in s.header)
   assert data.FILES[name] in s.header[0]
-  licence = "GPL-3.0" if name.startswith("zhou") else "MIT"
+  licence = ("GPL-3.0" if name.startswith("zhou") else
+             "BSD 3-Clause" if name.startswith("lobovsky") else "MIT")
   assert any(licence in h for h in s.header if "License" in h)
 
 

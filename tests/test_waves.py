@@ -3,7 +3,6 @@ metrics DIR` prints them and `plot DIR` draws them (the run itself: tests/test_i
 test_a_sinusoidal_paddle_makes_the_waves_of_linear_wavemaker_theory)."""
 from __future__ import annotations
 
-import json
 import math
 import os
 
@@ -13,6 +12,7 @@ import pytest
 from sph2p_jax import cli, plots
 from sph2p_jax.io import config, output
 from sph2p_jax.measure import metrics, waves
+from helpers import write_run_dir
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -22,9 +22,6 @@ def _run_dir(path, steps=10):
   (height H, the paddle's period, travelling at the phase speed, a second harmonic of
   a tenth of it) from a second after the group velocity's front, still water before."""
   cfg = config.load_scene(os.path.join(ROOT, "configs", "piston_waves.toml"))
-  os.makedirs(path, exist_ok=True)
-  with open(os.path.join(path, "config.toml"), "w") as f:
-    f.write(config.to_toml(cfg))
   th = metrics.piston_waves(0.08, 1.2, 0.3)
   t = np.arange(1, 1001) * 0.01
   omega = 2 * math.pi / 1.2
@@ -34,15 +31,8 @@ def _run_dir(path, steps=10):
     wave = (0.5 * th["H"] * np.cos(omega * (t - x / th["c"]))
             + 0.05 * th["H"] * np.cos(2 * omega * (t - x / th["c"])))
     cols[g["name"]] = np.where(t > x / th["cg"] + 1.0, 0.3 + wave, 0.3)
-  rows = ["t," + ",".join(cols)] + [",".join([f"{ti:.17g}"] + [f"{cols[n][i]:.17g}" for n in cols])
-                                    for i, ti in enumerate(t)]
-  with open(os.path.join(path, "probes.csv"), "w") as f:
-    f.write("\n".join(rows) + "\n")
-  with open(os.path.join(path, "provenance.json"), "w") as f:
-    json.dump({}, f)
-  with open(os.path.join(path, "summary.json"), "w") as f:
-    json.dump({"status": "completed", "steps": steps, "run_s": 1.0,
-               "particles": {"total": 100}}, f)
+  write_run_dir(path, config.to_toml(cfg), t, cols,
+                {"status": "completed", "steps": steps, "run_s": 1.0, "particles": {"total": 100}})
   return th
 
 
@@ -82,7 +72,7 @@ def test_metrics_and_plot_of_a_wavemaker_run(tmp_path, capsys):
   (tmp_path / "z" / "config.toml").write_text(config.to_toml(zhou))
   (tmp_path / "z" / "probes.csv").write_text("t,P\n0.01,0.0\n")
   assert cli.main(["metrics", str(tmp_path / "a"), str(tmp_path / "z")]) == 2
-  assert "mix wavemaker scenes" in capsys.readouterr().err
+  assert "mix scenes of different tables" in capsys.readouterr().err
   text = (tmp_path / "a" / "probes.csv").read_text().splitlines()
   (tmp_path / "a" / "probes.csv").write_text("\n".join(text[:601]) + "\n")   # to 6.0 s
   assert cli.main(["metrics", str(tmp_path / "a")]) == 2

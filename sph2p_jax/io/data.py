@@ -14,6 +14,11 @@ approach them as dp falls (code-to-code verification); the experiment is the val
 ``decourcy-H400-P160`` is a second converged simulation at P by another method (De
 Courcy et al. 2024, incompressible delta-SPH with shifting, H/400, digitised by the
 TrixiParticles authors): ``DECOURCY_P`` names it.
+
+The ``lobovsky-*`` series are a second experiment: Lobovsky et al. (2014), the same
+geometry at half scale (``LOBOVSKY_H`` = 0.3 m), the wall pressure at three of its
+sensors (``LOBOVSKY_SENSOR_HEIGHT``), nondimensional by their own H; loaded in SI at
+that scale (measure/lobovsky.py compares any scene of the geometry by similarity).
 """
 from __future__ import annotations
 
@@ -39,6 +44,9 @@ FILES = {
   "trixi-H400-P060": "trixiparticles_wcsph_H400_wall_pressure.csv",
   "trixi-H400-P160": "trixiparticles_wcsph_H400_wall_pressure.csv",
   "decourcy-H400-P160": "decourcy2024_pressure_P160_trixiparticles.csv",
+  "lobovsky-S1": "lobovsky2014_pressure_S1_3mm_pysph.csv",
+  "lobovsky-S3": "lobovsky2014_pressure_S3_30mm_pysph.csv",
+  "lobovsky-S4": "lobovsky2014_pressure_S4_80mm_pysph.csv",
 }
 DECOURCY_P = "decourcy-H400-P160"   # the second simulated reference, at P (160 mm) only
 COLUMN = {"trixi-H400-P006": "P1_006mm", "trixi-H400-P030": "P2_030mm",   # of a file with
@@ -47,6 +55,9 @@ REFERENCE_SENSOR_HEIGHT = {"trixi-H400-P006": 0.006, "trixi-H400-P030": 0.030,
                            "trixi-H400-P060": 0.060, "trixi-H400-P160": 0.160}
 # [m] above the floor, on the impact wall, of the simulated reference's sensors
 GAUGE_POSITION = {"zhou-H1": 0.495, "zhou-H2": 0.992}  # [m] from the impact wall
+LOBOVSKY_H = 0.3             # [m] the water column of Lobovsky et al. (2014)'s series
+LOBOVSKY_SENSOR_HEIGHT = {"lobovsky-S1": 0.003, "lobovsky-S3": 0.030, "lobovsky-S4": 0.080}
+# [m] above the floor, on the impact wall (0.01, 0.1 and 0.267 H)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -103,8 +114,14 @@ def load(name: str) -> Series:
     unit = "Pa" if name == "zhou-P" else "m"
     keep = t >= 0.0
     return Series(name, t[keep], v[keep, 1], unit, header)
-  scale_t = math.sqrt(H_COLUMN / G)
-  return Series(name, v[:, 0] * scale_t, v[:, 1] * RHO_WATER * G * H_COLUMN, "Pa", header)
+  h = column_height(name)
+  return Series(name, v[:, 0] * math.sqrt(h / G), v[:, 1] * RHO_WATER * G * h, "Pa", header)
+
+
+def column_height(name: str) -> float:
+  """The water column's height H [m] of a shipped series' experiment (its nondimensional
+  file's scale): Lobovsky's 0.3 m, else the MARIN case's 0.6 m."""
+  return LOBOVSKY_H if name in LOBOVSKY_SENSOR_HEIGHT else H_COLUMN
 
 
 def load_csv(path: str, column: str) -> Series:
@@ -117,6 +134,6 @@ def load_csv(path: str, column: str) -> Series:
   return Series(column, v[:, names.index("t")], v[:, names.index(column)], "", header)
 
 
-def nondimensional_time(t):
-  """t* = t sqrt(g/H)."""
-  return np.asarray(t) * math.sqrt(G / H_COLUMN)
+def nondimensional_time(t, h: float = H_COLUMN):
+  """t* = t sqrt(g/H) (H: the MARIN column's unless given)."""
+  return np.asarray(t) * math.sqrt(G / h)
