@@ -43,14 +43,17 @@ def _parser() -> argparse.ArgumentParser:
   m = sub.add_parser("metrics", help="the Zhou validation metrics of run directories, "
                                      "one markdown table row each (docs/validation.md); "
                                      "of wavemaker runs, their waves against linear theory; "
-                                     "of runs of Lobovsky et al.'s scene, its wall sensors")
+                                     "of runs of Lobovsky et al.'s scene, its wall sensors; "
+                                     "of a column twice as high as wide, its surge front")
   m.add_argument("dirs", nargs="+", metavar="DIR")
   m.add_argument("--against", choices=AGAINST, default=AGAINST[0],
                  help="the experiment: auto (the default) reads a wavemaker's waves, a "
                       "Zhou tank (3.22 m) against Zhou and Buchner and another tank of "
                       "Zhou's shape against Lobovsky et al. (2014); lobovsky reads any "
                       "scene of that shape against Lobovsky by similarity (the Zhou "
-                      "scenes' P006, P060 and P at his 3, 30 and 80 mm)")
+                      "scenes' P006, P060 and P at his 3, 30 and 80 mm); surge reads a "
+                      "column twice as high as wide (the default for one) against Martin "
+                      "& Moyce's and Koshizuka & Oka's surge fronts")
   m.add_argument("--windows", metavar="T0,T1,...",
                  help="instead: the RMSE of p* at P against Buchner's P1 over each window "
                       "between these t* edges and over the whole (docs/validation.md); "
@@ -224,32 +227,35 @@ def _plot(args) -> int:
   return 0
 
 
-AGAINST = ("auto", "zhou", "lobovsky")
+AGAINST = ("auto", "zhou", "lobovsky", "surge")
 
 
 def _experiment_of(spec, against: str) -> str:
-  """Which table ``metrics`` prints for a run: "waves" (a wavemaker's), "zhou" or
-  "lobovsky"; ``against`` as --against. Raises ValueError for --against lobovsky on a
-  scene not of the shape (lobovsky.geometry says how)."""
-  from sph2p_jax.measure import lobovsky, metrics, waves
-  if against == "lobovsky":
-    lobovsky.geometry(spec)
-    return "lobovsky"
+  """Which table ``metrics`` prints for a run: "waves" (a wavemaker's), "zhou",
+  "lobovsky" or "surge" (a column twice as high as wide: its front); ``against`` as
+  --against. Raises ValueError for --against lobovsky or surge on a scene not of the
+  shape (lobovsky.geometry, surge.column say how)."""
+  from sph2p_jax.measure import lobovsky, metrics, surge, waves
+  shape = {"lobovsky": lobovsky.geometry, "surge": surge.column}
+  if against in shape:
+    shape[against](spec)
+    return against
   if against == "zhou":
     return "zhou"
   if waves.paddle(spec) is not None:
     return "waves"
   if abs(float(spec.scene.tank[0]) - metrics.ZHOU_TANK_LENGTH) > 1e-6:
-    try:
-      lobovsky.geometry(spec)
-      return "lobovsky"
-    except ValueError:
-      pass
+    for kind, check in shape.items():
+      try:
+        check(spec)
+        return kind
+      except ValueError:
+        pass
   return "zhou"
 
 
 def _metrics(args) -> int:
-  from sph2p_jax.measure import lobovsky, metrics, waves
+  from sph2p_jax.measure import lobovsky, metrics, surge, waves
   from sph2p_jax.io import config, output, spec as spec_mod
   if args.windows is not None:
     try:
@@ -280,7 +286,8 @@ def _metrics(args) -> int:
                   + "): give each kind its own command")
   if kinds[0] != "zhou":
     table, read = {"waves": (waves.table, waves.run_waves),        # measure/waves.py
-                   "lobovsky": (lobovsky.table, lobovsky.run_lobovsky)}[kinds[0]]
+                   "lobovsky": (lobovsky.table, lobovsky.run_lobovsky),
+                   "surge": (surge.table, surge.run_surge)}[kinds[0]]
     try:
       print("\n".join(table([read(d) for d in args.dirs])))
     except (FileNotFoundError, ValueError) as err:

@@ -14,6 +14,8 @@ waves.png      a wavemaker run's level gauges against linear theory's crest and 
                (measure/waves.py)
 lobovsky.png   p* over t* at the probes of a run of Zhou's shape at Lobovsky et al.
                (2014)'s sensor heights over H, against his (measure/lobovsky.py)
+surge.png      the surge front of a column twice as high as wide, Z = z/a over T = t
+               sqrt(2g/a), against Martin & Moyce's and Koshizuka & Oka's (measure/surge.py)
 
 and the figures of a calibration (``python -m sph2p_jax.calibrate``, cli.py):
 calibration.png  the probe before and after the fit against the data
@@ -35,7 +37,8 @@ from sph2p_jax.io.output import read_run  # noqa: E402
 from sph2p_jax.measure.metrics import (LEVEL_RISE_M, enclosed_void_of, zhou_face_probe,  # noqa: E402
                                        zhou_gauges, zhou_reference_probes)
 from sph2p_jax.io.spec import of as spec_of  # noqa: E402
-from sph2p_jax.measure import lobovsky as lobovsky_mod, waves as waves_mod  # noqa: E402
+from sph2p_jax.measure import lobovsky as lobovsky_mod, surge as surge_mod  # noqa: E402
+from sph2p_jax.measure import waves as waves_mod  # noqa: E402
 
 PROFILE_TIMES = (0.3, 0.6, 0.9, 1.2, 1.5)
 
@@ -80,7 +83,34 @@ def plot_run(run_dir: str, compare: str | None = None) -> list[str]:
     files.append(waves(runs, os.path.join(fig_dir, "waves.png")))
   if lobovsky_mod.sensors_of(spec):
     files.append(lobovsky(runs, os.path.join(fig_dir, "lobovsky.png")))
+  try:
+    surge_mod.column(spec)
+    files.append(surge(runs, os.path.join(fig_dir, "surge.png")))
+  except ValueError:                    # not a column twice as high as wide
+    pass
   return files
+
+
+def surge(runs, path) -> str:
+  """surge.png: Z = z/a over T = t sqrt(2g/a) of each run's front (measure/surge.py),
+  against the three records and shallow-water theory's front from the column's face."""
+  fig, ax = plt.subplots(figsize=(7, 4))
+  for name, marker in zip(data.FRONT_WIDTH, "os^"):
+    T, Z = surge_mod.reference(name)
+    ax.plot(T, Z, marker, mfc="none", c="k", ms=4,
+            label=f"{name} (a = {1000 * data.FRONT_WIDTH[name]:.1f} mm)")
+  t_end = 0.0
+  for d, run in runs:
+    r = surge_mod.run_surge(d)
+    ax.plot(r["T"], r["Z"], lw=1.2, label=f"{_label(run, d)}, {r['probe']}")
+    t_end = max(t_end, float(r["T"].max()))
+  ax.plot([0, t_end], [1, 1 + surge_mod.RITTER_SPEED * t_end], "k:", lw=0.8,
+          label="shallow water (Ritter): Z = 1 + 2 T")
+  ax.set_xlabel("T = t sqrt(2 g / a)")
+  ax.set_ylabel("Z = z / a (front from the back wall)")
+  ax.legend(fontsize=7)
+  ax.grid(alpha=0.3)
+  return _save(fig, path)
 
 
 def lobovsky(runs, path) -> str:

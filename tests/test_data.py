@@ -24,11 +24,11 @@ def test_every_data_set_loads(name):
   s = data.load(name)
   assert s.name == name
   assert s.t.shape == s.value.shape and s.t.ndim == 1
-  assert s.t.size >= 40
+  assert s.t.size >= (9 if name in data.FRONT_WIDTH else 40)   # the fronts: 9-15 points
   assert np.all(np.isfinite(s.t)) and np.all(np.isfinite(s.value))
   assert np.all(np.diff(s.t) >= 0), "time must be non-decreasing"
   assert s.t[0] >= 0.0
-  assert s.unit == ("m" if name.startswith("zhou-H") else "Pa")
+  assert s.unit == ("m" if name.startswith("zhou-H") or name in data.FRONT_WIDTH else "Pa")
 
 
 @pytest.mark.parametrize("name,rows", [("buchner-P1", 98), ("buchner-P2", 47)])
@@ -95,7 +95,8 @@ def test_license_header_is_kept(name):
   assert any("Source:" in h for h in s.header)
   assert data.FILES[name] in s.header[0]
   licence = ("GPL-3.0" if name.startswith("zhou") else
-             "BSD 3-Clause" if name.startswith("lobovsky") else "MIT")
+             "BSD 3-Clause" if name.startswith(("lobovsky", "martinmoyce", "koshizukaoka"))
+             else "MIT")
   assert any(licence in h for h in s.header if "License" in h)
 
 

@@ -129,7 +129,8 @@ def test_metrics_and_plot_of_a_lobovsky_run(tmp_path, capsys):
   (tmp_path / "bore" / "probes.csv").write_text("t,L2\n0.01,0.3\n")
   assert cli.main(["metrics", str(tmp_path / "bore"), "--against", "lobovsky"]) == 2
   assert capsys.readouterr().err.startswith(
-      f"error: {tmp_path / 'bore'}: the water column starts at [0.08, 0.0]; Lobovsky's stands")
+      f"error: {tmp_path / 'bore'}: the water column starts at [0.08, 0.0]; Lobovsky's records' "
+      "columns stand at the tank's left corner")
   assert lobovsky.sensors_of(spec_mod.of(cfg)) == {}       # plot DIR draws none for it
   assert len(lobovsky.sensors_of(spec_mod.load(ZHOU, []))) == 3
   runs = [(str(tmp_path / d), output.read_run(str(tmp_path / d))) for d in ("lob", "zhou")]

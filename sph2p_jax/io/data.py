@@ -1,5 +1,6 @@
 """The digitised MARIN / Zhou et al. (1999) dam-break measurements shipped with the package,
-and one converged simulation of the same case to verify the solver against.
+one converged simulation of the same case to verify the solver against, and the records
+of two other dam-break experiments (Lobovsky's wall pressures; surge fronts).
 
 Loaders return time since release [s] and SI values (Pa, m). The Zhou files use the raw
 time axis of the digitised figure: ``ZHOU_RELEASE_TIME`` (3.41 s on that axis, found by
@@ -19,6 +20,12 @@ The ``lobovsky-*`` series are a second experiment: Lobovsky et al. (2014), the s
 geometry at half scale (``LOBOVSKY_H`` = 0.3 m), the wall pressure at three of its
 sensors (``LOBOVSKY_SENSOR_HEIGHT``), nondimensional by their own H; loaded in SI at
 that scale (measure/lobovsky.py compares any scene of the geometry by similarity).
+
+The ``martinmoyce-*`` and ``koshizukaoka`` series are a third kind: the surge front of a
+column twice as high as wide collapsing onto a dry floor (Martin & Moyce 1952, two column
+sizes; Koshizuka & Oka 1996), its distance from the back wall over time, nondimensional
+by the column's width a (``FRONT_WIDTH``: T = t sqrt(2g/a), Z = z/a); loaded in SI at
+that width (measure/surge.py compares any such column by similarity).
 """
 from __future__ import annotations
 
@@ -47,6 +54,9 @@ FILES = {
   "lobovsky-S1": "lobovsky2014_pressure_S1_3mm_pysph.csv",
   "lobovsky-S3": "lobovsky2014_pressure_S3_30mm_pysph.csv",
   "lobovsky-S4": "lobovsky2014_pressure_S4_80mm_pysph.csv",
+  "martinmoyce-a1.125in": "martinmoyce1952_front_n2_a1.125in_pysph.csv",
+  "martinmoyce-a2.25in": "martinmoyce1952_front_n2_a2.25in_pysph.csv",
+  "koshizukaoka": "koshizukaoka1996_front_pysph.csv",
 }
 DECOURCY_P = "decourcy-H400-P160"   # the second simulated reference, at P (160 mm) only
 COLUMN = {"trixi-H400-P006": "P1_006mm", "trixi-H400-P030": "P2_030mm",   # of a file with
@@ -58,6 +68,10 @@ GAUGE_POSITION = {"zhou-H1": 0.495, "zhou-H2": 0.992}  # [m] from the impact wal
 LOBOVSKY_H = 0.3             # [m] the water column of Lobovsky et al. (2014)'s series
 LOBOVSKY_SENSOR_HEIGHT = {"lobovsky-S1": 0.003, "lobovsky-S3": 0.030, "lobovsky-S4": 0.080}
 # [m] above the floor, on the impact wall (0.01, 0.1 and 0.267 H)
+FRONT_WIDTH = {"martinmoyce-a1.125in": 0.028575, "martinmoyce-a2.25in": 0.05715,
+               "koshizukaoka": 0.146}
+# [m] the width a of the column whose surge front each series follows (height 2a)
+FRONT_ASPECT = 2.0           # the columns' height over width (Martin & Moyce's n^2)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -114,6 +128,9 @@ def load(name: str) -> Series:
     unit = "Pa" if name == "zhou-P" else "m"
     keep = t >= 0.0
     return Series(name, t[keep], v[keep, 1], unit, header)
+  if name in FRONT_WIDTH:
+    a = FRONT_WIDTH[name]
+    return Series(name, v[:, 0] / math.sqrt(2.0 * G / a), v[:, 1] * a, "m", header)
   h = column_height(name)
   return Series(name, v[:, 0] * math.sqrt(h / G), v[:, 1] * RHO_WATER * G * h, "Pa", header)
 

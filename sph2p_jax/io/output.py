@@ -40,6 +40,7 @@ PROBES = "probes.csv"
 CONFIG = "config.toml"
 PROVENANCE = "provenance.json"
 INDEX = "results.xdmf"
+SUMMARY = "summary.json"
 SNAPSHOTS = "snapshots"
 _PART = re.compile(r"part_(\d{6})\.h5")
 
@@ -294,8 +295,16 @@ def snapshot_arrays(state, physics, density=None, pressure=None) -> dict:
 
 
 def write_summary(out_dir: str, summary: dict) -> None:
-  _atomic_write(os.path.join(out_dir, "summary.json"),
-                json.dumps(summary, indent=2, default=float))
+  _atomic_write(os.path.join(out_dir, SUMMARY), json.dumps(summary, indent=2, default=float))
+
+
+def read_summary(run_dir: str) -> dict | None:
+  """A run's summary.json (its status, steps, cost; None before the run ends)."""
+  path = os.path.join(run_dir, SUMMARY)
+  if not os.path.exists(path):
+    return None
+  with open(path) as f:
+    return json.load(f)
 
 
 def require_run_dir(run_dir: str) -> None:
@@ -350,9 +359,5 @@ def read_run(run_dir: str) -> dict:
     config = f.read()
   with open(os.path.join(run_dir, PROVENANCE)) as f:
     prov = json.load(f)
-  summary = None
-  if os.path.exists(os.path.join(run_dir, "summary.json")):
-    with open(os.path.join(run_dir, "summary.json")) as fh:
-      summary = json.load(fh)
   return {"probes": probes, "snapshots": snaps, "config": config, "provenance": prov,
-          "summary": summary}
+          "summary": read_summary(run_dir)}

@@ -16,7 +16,6 @@ times in an RMSE).
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 
@@ -39,13 +38,7 @@ def geometry(spec) -> float:
   block at the left wall 2H long and H high, in a tank 5.366 H long (within 1 %).
   Raises ValueError saying what differs."""
   sc = spec.scene
-  if len(sc.water) != 1:
-    raise ValueError(f"the scene has {len(sc.water)} water blocks; Lobovsky's dam break "
-                     "is one column against the left wall")
-  block = sc.water[0]
-  if any(abs(float(o)) > 1e-9 for o in block.origin):
-    raise ValueError(f"the water column starts at {list(block.origin)}; Lobovsky's stands "
-                     "at the tank's left corner [0, 0]")
+  block = metrics.corner_column(spec, "Lobovsky's records")
   h = float(block.size[-1])
   ratios = {"the column's length": (float(block.size[0]) / h, COLUMN_LENGTH),
             "the tank's length": (float(sc.tank[0]) / h, TANK_LENGTH)}
@@ -125,11 +118,7 @@ def run_lobovsky(run_dir: str) -> dict:
     p_star = probes[probe] / scale
     sensors[name] = {"probe": probe, "t_star": t_star, "p_star": p_star,
                      **metrics.p_star_metrics(t_star, p_star, rt, rp)}
-  summary = {}
-  path = os.path.join(run_dir, "summary.json")
-  if os.path.exists(path):
-    with open(path) as f:
-      summary = json.load(f)
+  summary = output.read_summary(run_dir) or {}
   return {"run": os.path.basename(os.path.normpath(run_dir)), "H": h, "dp": spec.scene.dp,
           "air": spec.scene.air, "sensors": sensors, "steps": summary.get("steps"),
           "run_s": summary.get("run_s")}

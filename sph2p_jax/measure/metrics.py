@@ -151,6 +151,21 @@ def reference_rmse(t, p, name: str) -> float | None:
   return rmse_against(ts, np.asarray(p) / scale, rs, rv, RMSE_WINDOW)
 
 
+def corner_column(spec: RunSpec, records: str):
+  """The scene's water column as the other dam-break records have it: one water block,
+  at the tank's left corner; raises ValueError saying what differs (``records`` names
+  the records in the message)."""
+  sc = spec.scene
+  if len(sc.water) != 1:
+    raise ValueError(f"the scene has {len(sc.water)} water blocks; {records} are of one "
+                     "column at the tank's left wall")
+  block = sc.water[0]
+  if any(abs(float(o)) > 1e-9 for o in block.origin):
+    raise ValueError(f"the water column starts at {list(block.origin)}; {records}' "
+                     "columns stand at the tank's left corner [0, 0]")
+  return block
+
+
 def _impact_wall_probes(spec: RunSpec, faces: bool = False) -> dict:
   """Pressure probe name -> height [m] of each point probe (``faces``: each probe with a
   sensor face, probes.pressure[].diameter > 0) on the impact wall (x = tank length) of a
@@ -354,7 +369,6 @@ def run_metrics(run_dir: str, at_p: str | None = None) -> dict:
   encloses it, ``mixing.enclosed_void_area``, at each snapshot: "enclosed_void" [[t s,
   m^2], ...], single-phase too, and its largest) and its summary.json (status,
   wall seconds per simulated second, dp, whether air is modelled)."""
-  import json
   import os
   from sph2p_jax.measure import mixing
   from sph2p_jax.io import output, spec as spec_mod
@@ -404,10 +418,8 @@ def run_metrics(run_dir: str, at_p: str | None = None) -> dict:
   out["tank_height_m"] = sc.tank[-1]
   out["air_mach_max"], out["air_density_change_max"] = air["mach"], air["density_change"]
   out["status"], out["wall_s_per_sim_s"] = None, None
-  summary = os.path.join(run_dir, "summary.json")
-  if os.path.exists(summary):
-    with open(summary) as f:
-      s = json.load(f)
+  s = output.read_summary(run_dir)
+  if s is not None:
     out["status"] = s.get("status")
     if s.get("wall_s") and s.get("t_end_s"):
       out["wall_s_per_sim_s"] = s["wall_s"] / s["t_end_s"]

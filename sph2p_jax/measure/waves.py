@@ -12,7 +12,6 @@ impulsive start comes back from the far wall (at sqrt(g d)), or the run's end; a
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 
@@ -70,10 +69,7 @@ def run_waves(run_dir: str) -> dict:
                        f"scene longer (time.t_end) or read a gauge nearer the paddle")
     h = metrics.wave_height(t, probes[g.name], period, (start, until))
     gauges[g.name] = {"x_from_paddle": x, "window": (start, until), **h}
-  summary = {}
-  path = os.path.join(run_dir, "summary.json")
-  if os.path.exists(path):
-    summary = json.loads(open(path).read())
+  summary = output.read_summary(run_dir) or {}
   return {"run": os.path.basename(os.path.normpath(run_dir)), "dp": sc.dp,
           "stroke": stroke, "period": period, "depth": depth,
           "thickness": float(block.size[0]), "theory": theory, "gauges": gauges,
