@@ -2,7 +2,9 @@
 
 profiles.png   particles at t = 0.3, 0.6, 0.9, 1.2, 1.5 s, coloured by phase and by
                pressure (paper Fig. 4; with --compare, the second run beside the first:
-               single- against two-phase, or without against with the gas correction, Fig. 5)
+               single- against two-phase, or without against with the gas correction, Fig. 5);
+               for water of another depth d the same instants by similarity, times
+               sqrt(d / 0.6 m), and the pressure's scale rho g d (Zhou's 5.9 kPa)
 pressure.png   gauge pressure at the wall probe against Zhou and Buchner P1 (Fig. 6)
 levels.png     water level at each gauge against Zhou (Fig. 7), then the highest water
                of each maxz gauge (probes.maxz: the run-up on the impact wall)
@@ -40,7 +42,7 @@ from sph2p_jax.io.spec import of as spec_of  # noqa: E402
 from sph2p_jax.measure import lobovsky as lobovsky_mod, surge as surge_mod  # noqa: E402
 from sph2p_jax.measure import waves as waves_mod  # noqa: E402
 
-PROFILE_TIMES = (0.3, 0.6, 0.9, 1.2, 1.5)
+PROFILE_TIMES = (0.3, 0.6, 0.9, 1.2, 1.5)   # [s] the paper's, for Zhou's 0.6 m of water
 
 
 def _spec(run: dict):
@@ -188,9 +190,18 @@ def pocket(runs, path) -> str:
   return _save(fig, path)
 
 
+def profile_times(depth: float, last: float) -> list:
+  """The paper's instants (``PROFILE_TIMES``) for water ``depth`` [m] deep by Froude
+  similarity with Zhou's 0.6 m (times sqrt(depth / 0.6)), those up to ``last`` [s]."""
+  scale = np.sqrt(depth / data.H_COLUMN)
+  return [float(t * scale) for t in PROFILE_TIMES if t * scale <= last + 1e-9]
+
+
 def profiles(runs, path) -> str:
-  times = [t for t in PROFILE_TIMES if any(s["time"] >= t - 1e-9 for _, r in runs
-                                           for s in r["snapshots"])] or [None]
+  depth = _spec(runs[0][1]).scene.water_depth
+  last = max((s["time"] for _, r in runs for s in r["snapshots"]), default=0.0)
+  times = profile_times(depth, last) or [None]
+  p_max = data.RHO_WATER * data.G * depth / 1e3     # [kPa]
   cols = 2 * len(runs)
   fig, axes = plt.subplots(len(times), cols, figsize=(4.2 * cols, 1.9 * len(times) + 0.6),
                            squeeze=False)
@@ -209,7 +220,7 @@ def profiles(runs, path) -> str:
                    fontsize=7)
       ax = axes[row, 2 * k + 1]
       sc = ax.scatter(x[fluid, 0], x[fluid, -1], s=0.3, c=s["pressure"][fluid] / 1e3,
-                      cmap="viridis", vmin=0, vmax=6)
+                      cmap="viridis", vmin=0, vmax=p_max)
       ax.set_title(f"t = {s['time']:.2f} s, pressure [kPa]", fontsize=7)
       fig.colorbar(sc, ax=ax, fraction=0.03)
       for a in axes[row, 2 * k: 2 * k + 2]:

@@ -109,3 +109,8 @@ def test_metrics_and_plot_of_a_surge_run(tmp_path, capsys):
   assert "0.500 times as high as wide" in capsys.readouterr().err
   runs = [(str(tmp_path / d), output.read_run(str(tmp_path / d))) for d in ("s", "k")]
   assert os.path.getsize(plots.surge(runs, str(tmp_path / "surge.png"))) > 0
+  # profiles.png at the paper's instants by similarity: Zhou's 0.6 m as printed, this
+  # column's 0.1143 m at 0.436 of them, those within its run
+  assert plots.profile_times(0.6, 1.75) == pytest.approx(list(plots.PROFILE_TIMES))
+  assert plots.profile_times(0.1143, 0.52) == pytest.approx(
+      [0.3 * math.sqrt(0.1143 / 0.6) * k for k in (1, 2, 3)])
