@@ -66,9 +66,9 @@ def test_the_column_of_a_scene():
 
 def test_front_metrics_of_a_known_front():
   """The record's own front, sampled every 0.002 T, scores 0 (RMSE, mean difference, lag:
-  within what the sampling gives) and its slope; the same
-  front 0.2 earlier in T reads a lag of +0.2, runs ahead, and delayed by it scores 0; a front stopped by the far
-  wall compares only the points before it comes within a of the wall."""
+  within what the sampling gives) and its slope; the same front 0.2 earlier in T reads a
+  lag of +0.2, runs ahead, and delayed by it scores 0; a front stopped by the far wall compares only the points before it comes within a of the
+  wall, and one the probe loses (falling back by a) only those before."""
   rt, rz = surge.reference(RECORD)
   T = np.arange(0, 4801) * 0.002
   front = lambda s: np.interp(T + s, np.r_[0.0, rt], np.r_[1.0, rz])
@@ -83,7 +83,12 @@ def test_front_metrics_of_a_known_front():
   assert m["mean_dZ"] > 0.2
   assert m["rmse_Z"] > 0.2 and m["rmse_Z_delayed"] == pytest.approx(0.0, abs=0.01)
   m = surge.front_metrics(T, np.minimum(front(0.0), 9.5), rt, rz, reach=9.5)
-  assert m["points"] == int(np.sum(rz < 9.5))
+  assert m["points"] == int(np.sum(rz < 9.5)) and m["lost_T"] is None
+  lost = front(0.0)
+  lost[T > 6.0] = 0.2 * lost[T > 6.0]        # the probe loses a layer too thin for it
+  m = surge.front_metrics(T, lost, rt, rz)
+  assert m["lost_T"] == pytest.approx(6.002) and m["points"] == int(np.sum(rt <= 6.002))
+  assert m["rmse_Z"] == pytest.approx(0.0, abs=1e-3)
   assert surge.front_metrics(T[:100], front(0.0)[:100], rt, rz)["rmse_Z"] is None
 
 

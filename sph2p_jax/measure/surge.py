@@ -9,13 +9,14 @@ front's distance from the back wall) over T = t sqrt(2 g / a). A scene of one su
 at the tank's left corner (``column``) compares with all three by similarity, whatever its
 a: its front probe (probes.front: the leading edge of the water body) read as Z(T) and
 interpolated at each record's instants that the run covers before its front comes within
-a of the far wall. Per record (``front_metrics``): the RMSE of Z, the mean of the run's Z
-minus the record's, the record's lag (the median over its points of the instant it
-reaches its Z less the instant the run does: the release of a real column takes time
-that a simulated one, free at t = 0, does not), the RMSE of Z with the run's front
-delayed by that lag, and the front's speed dZ/dT over the
-record's second half, the record's and the run's (shallow-water theory, Ritter's, gives
-2 for n^2 = 2: dz/dt = 2 sqrt(g 2a)).
+a of the far wall, and before the probe loses it (``LOST_Z``: at a coarse dp the late
+layer is thinner than the probe's particles a bin). Per record (``front_metrics``): the
+RMSE of Z, the mean of the run's Z minus the record's, the record's lag (the median over
+its points of the instant it reaches its Z less the instant the run does: the release of
+a real column takes time that a simulated one, free at t = 0, does not), the RMSE of Z
+with the run's front delayed by that lag, and the front's speed dZ/dT over the record's
+second half, the record's and the run's (shallow-water theory, Ritter's, gives 2 for n^2
+= 2: dz/dt = 2 sqrt(g 2a)).
 """
 from __future__ import annotations
 
@@ -29,6 +30,10 @@ from sph2p_jax.measure import metrics
 
 SIMILAR = 0.01                  # the relative tolerance of the column's aspect
 RITTER_SPEED = 2.0 * math.sqrt(data.FRONT_ASPECT / 2.0)   # dZ/dT = 2 n / sqrt(2)
+# a front on a dry floor does not retreat before it meets a wall: the probe's front falling
+# a column's width (Z by 1) behind the furthest it has read has lost the layer (too thin
+# for probes.front's min_particles at the run's dp), and is not compared from there
+LOST_Z = 1.0
 TABLE_COLUMNS = ("run", "record (a)", "points", "RMSE of Z", "mean Z, run - record",
                  "record's lag in T (median)", "RMSE of Z, the run delayed by the lag",
                  "dZ/dT late: record / run")
@@ -62,16 +67,21 @@ def _slope(t, z) -> float:
 def front_metrics(T, Z, ref_T, ref_Z, reach: float | None = None) -> dict:
   """The run's Z(T) against a record's points (module docstring). ``reach``: the Z the
   run's front can have before the far wall stops it; the record's points the run covers
-  in T and before its Z passes ``reach`` are compared ("points"); fewer than three give
-  Nones."""
+  in T, before its Z passes ``reach`` and before its probe loses the front (Z falling
+  ``LOST_Z`` behind its furthest: "lost_T", the instant) are compared ("points"); fewer
+  than three give Nones."""
   T, Z = np.asarray(T, float), np.asarray(Z, float)
   ref_T, ref_Z = np.asarray(ref_T, float), np.asarray(ref_Z, float)
   end = T.max()
   if reach is not None and np.any(Z >= reach):
     end = min(end, T[np.argmax(Z >= reach)])
+  lost = Z < np.maximum.accumulate(Z) - LOST_Z
+  lost_T = float(T[np.argmax(lost)]) if lost.any() else None
+  if lost_T is not None:
+    end = min(end, lost_T)
   keep = (ref_T >= T.min()) & (ref_T <= end)
-  out = {"points": int(keep.sum()), "rmse_Z": None, "mean_dZ": None, "lag_T": None,
-         "rmse_Z_delayed": None, "slope_record": None, "slope_run": None}
+  out = {"points": int(keep.sum()), "lost_T": lost_T, "rmse_Z": None, "mean_dZ": None,
+         "lag_T": None, "rmse_Z_delayed": None, "slope_record": None, "slope_run": None}
   if keep.sum() < 3:
     return out
   rt, rz = ref_T[keep], ref_Z[keep]
@@ -81,6 +91,7 @@ def front_metrics(T, Z, ref_T, ref_Z, reach: float | None = None) -> dict:
   # the instant the run's front first reaches each of the record's Z (its Z rises, with
   # ripples: the first crossing), where it does
   lags = [t_ref - T[np.argmax(Z >= z)] for t_ref, z in zip(rt, rz) if np.any(Z >= z)]
+  # (the first crossing lies before the end: the run's front passes each compared Z there)
   out["lag_T"] = float(np.median(lags)) if lags else None
   if lags:            # the run's front delayed by the lag (Z at rest before its start)
     delayed = np.interp(rt - out["lag_T"], T, Z, left=Z[0])
@@ -124,7 +135,9 @@ def table(runs: list[dict]) -> list[str]:
     label = f"{r['run']}: {phase}, a {r['a']:g} m, dp {r['dp']:g} (a/{r['a'] / r['dp']:.0f})"
     for name, m in r["records"].items():
       lines.append("| " + " | ".join((
-          label, f"{name} ({1000 * data.FRONT_WIDTH[name]:.1f} mm)", str(m["points"]),
+          label, f"{name} ({1000 * data.FRONT_WIDTH[name]:.1f} mm)",
+          str(m["points"]) + ("" if m["lost_T"] is None else
+                              f" (the probe lost the front at T {m['lost_T']:.2f})"),
           _num(m["rmse_Z"]), _num(m["mean_dZ"], "+.3f"), _num(m["lag_T"], "+.3f"),
           _num(m["rmse_Z_delayed"]), f"{_num(m['slope_record'], '.2f')} / {_num(m['slope_run'], '.2f')}")) + " |")
   return lines
