@@ -1,6 +1,7 @@
 """Command line: `python -m sph2p_jax run SCENE.toml`, `run --resume DIR`, `plot DIR`,
-`metrics DIR...` (the Zhou validation table), `measure DIR [--with FRAGMENT]` (probes read on
-a run's snapshots), `calibrate SCENE.toml --data ...` (the
+`metrics DIR...` (the Zhou validation table; by the scene, or --against, a wavemaker's
+waves, Lobovsky's wall sensors or a column's surge front), `measure DIR [--with
+FRAGMENT]` (probes read on a run's snapshots), `calibrate SCENE.toml --data ...` (the
 same as `python -m sph2p_jax.calibrate`, docs/calibration.md).
 
 Exit codes: 0 done; 2 bad input (one line, no traceback); 3 the simulation became

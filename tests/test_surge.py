@@ -67,8 +67,9 @@ def test_the_column_of_a_scene():
 def test_front_metrics_of_a_known_front():
   """The record's own front, sampled every 0.002 T, scores 0 (RMSE, mean difference, lag:
   within what the sampling gives) and its slope; the same front 0.2 earlier in T reads a
-  lag of +0.2, runs ahead, and delayed by it scores 0; a front stopped by the far wall compares only the points before it comes within a of the
-  wall, and one the probe loses (falling back by a) only those before."""
+  lag of +0.2, runs ahead, and delayed by it scores 0; a front stopped by the far wall
+  compares only the points before it comes within a of the wall, and one the probe loses
+  (falling back by a) only those before."""
   rt, rz = surge.reference(RECORD)
   T = np.arange(0, 4801) * 0.002
   front = lambda s: np.interp(T + s, np.r_[0.0, rt], np.r_[1.0, rz])

@@ -11,8 +11,8 @@ impact wall at the sensors' heights over H (0.01, 0.1 and 0.267 H: Lobovsky's 3,
 80 mm, where the Zhou scenes' P006, P060 and P stand; ``sensor_probes``). Each probe's
 series goes through ``metrics.p_star_metrics`` against the sensor's series, whose points
 are averaged in bins of 0.01 t* first (``metrics.binned``: the digitised impact at 3 mm
-is a vertical run of eight points at two instants, which would otherwise weigh eight
-times in an RMSE).
+is a vertical run of ten points at three instants within 0.023 t*, which would otherwise
+weigh ten times in an RMSE).
 """
 from __future__ import annotations
 
@@ -77,8 +77,8 @@ def reference(name: str) -> tuple[np.ndarray, np.ndarray]:
   """A sensor's series as (t*, p*), its points averaged in bins of ``BIN`` t*."""
   s = data.load(name)
   h = data.column_height(name)
-  return metrics.binned(data.nondimensional_time(s.t, h), s.value / (data.RHO_WATER * data.G * h),
-                        BIN)
+  p_star = s.value / (data.RHO_WATER * data.G * h)
+  return metrics.binned(data.nondimensional_time(s.t, h), p_star, BIN)
 
 
 def experiment() -> dict:
@@ -124,6 +124,11 @@ def run_lobovsky(run_dir: str) -> dict:
           "run_s": summary.get("run_s")}
 
 
+def _sensor(name: str) -> str:
+  """Lobovsky's name of a sensor's data set: "lobovsky-S4" -> "S4"."""
+  return name.split("-", 1)[1]
+
+
 def _num(v, fmt=".2f"):
   return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, fmt)
 
@@ -143,11 +148,11 @@ def table(runs: list[dict]) -> list[str]:
   lines = ["| " + " | ".join(TABLE_COLUMNS) + " |", "|" + "---|" * len(TABLE_COLUMNS)]
   for name, m in experiment().items():
     mm = 1000 * data.LOBOVSKY_SENSOR_HEIGHT[name]
-    lines.append(_row("experiment (Lobovsky et al. 2014, H = 0.3 m)", f"{name[9:]} "
-                      f"({mm:g} mm)", m))
+    lines.append(_row("experiment (Lobovsky et al. 2014, H = 0.3 m)",
+                      f"{_sensor(name)} ({mm:g} mm)", m))
   for r in runs:
     phase = "two-phase" if r["air"] else "single-phase"
     label = f"{r['run']}: {phase}, H {r['H']:g} m, dp {r['dp']:g} (H/{r['H'] / r['dp']:.0f})"
     for name, m in r["sensors"].items():
-      lines.append(_row(label, f"{name[9:]} ({m['probe']})", m))
+      lines.append(_row(label, f"{_sensor(name)} ({m['probe']})", m))
   return lines

@@ -139,5 +139,6 @@ def table(runs: list[dict]) -> list[str]:
           str(m["points"]) + ("" if m["lost_T"] is None else
                               f" (the probe lost the front at T {m['lost_T']:.2f})"),
           _num(m["rmse_Z"]), _num(m["mean_dZ"], "+.3f"), _num(m["lag_T"], "+.3f"),
-          _num(m["rmse_Z_delayed"]), f"{_num(m['slope_record'], '.2f')} / {_num(m['slope_run'], '.2f')}")) + " |")
+          _num(m["rmse_Z_delayed"]),
+          f"{_num(m['slope_record'], '.2f')} / {_num(m['slope_run'], '.2f')}")) + " |")
   return lines
