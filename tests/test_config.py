@@ -808,8 +808,8 @@ def test_every_shipped_scene_and_fragment_validates():
   """configs/*.toml, and each fragment laid over the single-phase Zhou scene."""
   folder = os.path.join(ROOT, "configs")
   scenes = sorted(f for f in os.listdir(folder) if f.endswith(".toml"))
-  assert {"zhou1999_single_phase.toml", "zhou1999_two_phase.toml",
-          "piston_bore.toml", "piston_waves.toml"} <= set(scenes)
+  assert {"zhou1999_single_phase.toml", "zhou1999_two_phase.toml", "piston_bore.toml",
+          "piston_waves.toml", "lobovsky2014.toml", "martin_moyce1952.toml"} <= set(scenes)
   for name in scenes:
     config.load_scene(os.path.join(folder, name))
   fragments = sorted(os.listdir(os.path.join(folder, "fragments")))

@@ -120,3 +120,27 @@ def test_metrics_and_plot_of_a_surge_run(tmp_path, capsys):
   assert plots.profile_times(0.6, 1.75) == pytest.approx(list(plots.PROFILE_TIMES))
   assert plots.profile_times(0.1143, 0.52) == pytest.approx(
       [0.3 * math.sqrt(0.1143 / 0.6) * k for k in (1, 2, 3)])
+
+
+def test_the_shipped_column_collapses_as_koshizuka_and_oka_s():
+  """configs/martin_moyce1952.toml at a/8 (the Zhou scenes' physics) to T 3.2: the front
+  follows Koshizuka & Oka's record (at a/10-a/80 its RMSE of Z reads 0.16-0.39,
+  docs/validation.md "Surge fronts"): within 0.3 in Z, the record lagging it by -0.1 to
+  +0.3 in T, and its speed over the record's second half within 0.2 of theirs (measured
+  0.144, -0.06, 1.34 against 1.17; with gravity at 4 m/s^2 the front reads 0.77, -0.89,
+  0.71); the run stays healthy."""
+  from sph2p_jax import api
+  from sph2p_jax.measure import probes
+  cfg = config.load_scene(SCENE, ["scene.dp=0.00714375", "time.t_end=0.175",
+                                  "output.snapshots=false"])
+  sc = api.build(cfg)
+  a = surge.column(sc.spec)
+  sol = api.simulate(sc, 0.175, probes=probes.from_config(sc.spec, sc.physics), every=0.002)
+  assert int(sol.health.cause) == 0
+  T = np.asarray(sol.times) * math.sqrt(2 * data.G / a)
+  m = surge.front_metrics(T, np.asarray(sol.probes["front"]) / a,
+                          *surge.reference("koshizukaoka"))
+  assert m["points"] == 8 and m["lost_T"] is None
+  assert m["rmse_Z"] < 0.3, m
+  assert -0.1 < m["lag_T"] < 0.3, m
+  assert abs(m["slope_run"] - m["slope_record"]) < 0.2, m
