@@ -16,7 +16,6 @@ weigh ten times in an RMSE).
 """
 from __future__ import annotations
 
-import math
 import os
 
 import numpy as np
@@ -129,17 +128,8 @@ def _sensor(name: str) -> str:
   return name.split("-", 1)[1]
 
 
-def _num(v, fmt=".2f"):
-  return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, fmt)
-
-
 def _row(run: str, sensor: str, m: dict) -> str:
-  peak = lambda k: (f"{_num(m[k + '_p_star'])} ({_num(m[k + '_t_star'])})"
-                    if m[k + "_p_star"] is not None else "-")
-  cells = (run, sensor, _num(m["impact_t_star"]), peak("first_peak"),
-           _num(m["plateau_p_star"]), peak("second_peak"),
-           _num(m["rmse_p_star_2.2_7"], ".3f"), _num(m["rmse_p_star_2.2_5.5"], ".3f"))
-  return "| " + " | ".join(cells) + " |"
+  return "| " + " | ".join([run, sensor, *metrics.p_star_cells(m)]) + " |"
 
 
 def table(runs: list[dict]) -> list[str]:

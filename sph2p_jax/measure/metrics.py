@@ -593,13 +593,23 @@ def level_rise_experiment(data_set: str) -> float | None:
   return first_above(ref.t, ref.value, LEVEL_RISE_M)
 
 
+def p_star_cells(p: dict) -> list[str]:
+  """The table cells of ``p_star_metrics``' dict (the Zhou table's and the Lobovsky
+  table's): impact t*, first peak p* (t*), plateau p*, second peak p* (t*), RMSE over
+  [2.2, 7] and [2.2, 5.5]; "-" where a metric is None (or absent)."""
+  fmt = lambda v, f=".3f": "-" if v is None else format(v, f)
+  pair = lambda a, b: "-" if p.get(a) is None else f"{p[a]:.2f} ({p[b]:.2f})"
+  return [fmt(p.get("impact_t_star"), ".2f"), pair("first_peak_p_star", "first_peak_t_star"),
+          fmt(p.get("plateau_p_star"), ".2f"), pair("second_peak_p_star", "second_peak_t_star"),
+          fmt(p.get("rmse_p_star_2.2_7")), fmt(p.get("rmse_p_star_2.2_5.5"))]
+
+
 def run_table_row(run_dir: str, at_p: str | None = None) -> list[str]:
   """One row of docs/validation.md's table (TABLE_COLUMNS) for a run directory (``at_p``:
   ``run_metrics``)."""
   m = run_metrics(run_dir, at_p)
   p = m.get("pressure", {})
   fmt = lambda v, f=".3f": "-" if v is None else format(v, f)
-  pair = lambda a, b: "-" if p.get(a) is None else f"{p[a]:.2f} ({p[b]:.2f})"
   level = {ds: m.get(f"rmse_level_{name}_m") for name, ds in m["gauges"].items()}
   area = m["entrapped_air_max_m2"]
   ref = m.get("vs_sph_H400", {})
@@ -611,10 +621,7 @@ def run_table_row(run_dir: str, at_p: str | None = None) -> list[str]:
   if m["wall_s_per_sim_s"] is not None:
     cost = f"{m['wall_s_per_sim_s']:.0f}" + ("" if m["status"] == "completed"
                                              else f" ({m['status']})")
-  return [m["run"], fmt(p.get("impact_t_star"), ".2f"),
-          pair("first_peak_p_star", "first_peak_t_star"), fmt(p.get("plateau_p_star"), ".2f"),
-          pair("second_peak_p_star", "second_peak_t_star"), fmt(p.get("rmse_p_star_2.2_7")),
-          fmt(p.get("rmse_p_star_2.2_5.5")),
+  return [m["run"], *p_star_cells(p),
           fmt(m.get("pressure_P2", {}).get("rmse_p_star_2.2_7")), fmt(level.get("zhou-H1")),
           fmt(level.get("zhou-H2")), _rise_cell(m), vs_sph,
           "-" if area is None else f"{area:.4f} ({m['entrapped_air_max_t_s']:.2f} s)",
