@@ -18,7 +18,7 @@ LOBOVSKY = os.path.join(ROOT, "configs", "lobovsky2014.toml")
 ZHOU = os.path.join(ROOT, "configs", "zhou1999_single_phase.toml")
 
 
-def _run_dir(path, scene, offset=0.0, steps=10):
+def _run_dir(path, scene, offset=0.0):
   """A run directory of ``scene`` whose probes at Lobovsky's sensor heights over H read
   his binned series (p* + ``offset``) at the scene's own scale, sampled every 0.005 t*
   to t* 7.1 and at the series' own instants."""
@@ -33,7 +33,7 @@ def _run_dir(path, scene, offset=0.0, steps=10):
     rt, rp = lobovsky.reference(name)
     cols[probe] = (np.interp(t_star, rt, rp) + offset) * data.RHO_WATER * data.G * h
   write_run_dir(path, config.to_toml(cfg), t_star * math.sqrt(h / data.G), cols,
-                {"status": "completed", "steps": steps, "run_s": 1.0})
+                {"status": "completed", "steps": 10, "run_s": 1.0})
   return h
 
 

@@ -117,10 +117,8 @@ def run_lobovsky(run_dir: str) -> dict:
     p_star = probes[probe] / scale
     sensors[name] = {"probe": probe, "t_star": t_star, "p_star": p_star,
                      **metrics.p_star_metrics(t_star, p_star, rt, rp)}
-  summary = output.read_summary(run_dir) or {}
   return {"run": os.path.basename(os.path.normpath(run_dir)), "H": h, "dp": spec.scene.dp,
-          "air": spec.scene.air, "sensors": sensors, "steps": summary.get("steps"),
-          "run_s": summary.get("run_s")}
+          "air": spec.scene.air, "sensors": sensors}
 
 
 def _sensor(name: str) -> str:

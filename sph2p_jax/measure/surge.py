@@ -91,7 +91,6 @@ def front_metrics(T, Z, ref_T, ref_Z, reach: float | None = None) -> dict:
   # the instant the run's front first reaches each of the record's Z (its Z rises, with
   # ripples: the first crossing), where it does
   lags = [t_ref - T[np.argmax(Z >= z)] for t_ref, z in zip(rt, rz) if np.any(Z >= z)]
-  # (the first crossing lies before the end: the run's front passes each compared Z there)
   out["lag_T"] = float(np.median(lags)) if lags else None
   if lags:            # the run's front delayed by the lag (Z at rest before its start)
     delayed = np.interp(rt - out["lag_T"], T, Z, left=Z[0])
@@ -117,10 +116,8 @@ def run_surge(run_dir: str) -> dict:
   reach = float(spec.scene.tank[0]) / a - 1.0
   records = {name: front_metrics(T, Z, *reference(name), reach=reach)
              for name in data.FRONT_WIDTH}
-  summary = output.read_summary(run_dir) or {}
   return {"run": os.path.basename(os.path.normpath(run_dir)), "a": a, "dp": spec.scene.dp,
-          "air": spec.scene.air, "probe": probe, "T": T, "Z": Z, "records": records,
-          "steps": summary.get("steps"), "run_s": summary.get("run_s")}
+          "air": spec.scene.air, "probe": probe, "T": T, "Z": Z, "records": records}
 
 
 def _num(v, fmt=".3f"):
