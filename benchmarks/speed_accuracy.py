@@ -1,13 +1,16 @@
 """Speed against accuracy from finished Zhou runs: what each run cost against how near P
 came to the experiment and to the converged simulation.
 
-    python -m benchmarks.speed_accuracy LABEL=RUN_DIR [LABEL=RUN_DIR ...]
+    python -m benchmarks.speed_accuracy [--cost wall] LABEL=RUN_DIR [LABEL=RUN_DIR ...]
 
 Every run is read from its directory (summary.json for the cost, probes.csv through
 ``metrics.run_metrics`` for the accuracy), so runs made on a loaded machine still
 compare: the cost axis is particle-steps per simulated second (particles x steps /
 simulated time), which does not depend on what else ran; the wall seconds per simulated
-second are recorded beside it. Runs with one LABEL are one line (ordered by dp). Writes
+second are recorded beside it. ``--cost wall`` draws the wall seconds instead: the axis
+for schemes whose steps cost differently (time.scheme = "kick_drift" takes half the steps
+at about 1.6x each), valid for runs of one sitting on an unloaded machine. Runs with one
+LABEL are one line (ordered by dp). Writes
 benchmarks/results/speed_accuracy-<machine>-<date>.json and a PNG beside it (RMSE of p*
 at P over t* in [2.2, 5.5] against Buchner P1, and over [2.2, 7] against the H/400
 simulation, both against the cost). docs/performance.md reads them.
@@ -43,7 +46,12 @@ def record(label: str, run_dir: str) -> dict:
           "vs_sph_H400_P": m.get("vs_sph_H400", {}).get("trixi-H400-P160")}
 
 
-def figure(records: list, path: str) -> None:
+COSTS = {"particle_steps": ("particle_steps_per_sim_s",
+                             "cost: particle-steps per simulated second"),
+         "wall": ("wall_s_per_sim_s", "cost: wall seconds per simulated second (one sitting)")}
+
+
+def figure(records: list, path: str, cost: str = "particle_steps") -> None:
   import matplotlib
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt
@@ -53,7 +61,7 @@ def figure(records: list, path: str) -> None:
   for label in dict.fromkeys(r["label"] for r in records):
     rs = sorted((r for r in records if r["label"] == label), key=lambda r: -r["dp"])
     for ax, (key, _) in zip(axes, keys):
-      pts = [(r["particle_steps_per_sim_s"], r[key], r["dp"]) for r in rs
+      pts = [(r[COSTS[cost][0]], r[key], r["dp"]) for r in rs
              if r[key] is not None]
       if not pts:
         continue
@@ -63,7 +71,7 @@ def figure(records: list, path: str) -> None:
                     fontsize=7, color=line.get_color())
   for ax, (_, name) in zip(axes, keys):
     ax.set_xscale("log")
-    ax.set_xlabel("cost: particle-steps per simulated second")
+    ax.set_xlabel(COSTS[cost][1])
     ax.set_ylabel(name, fontsize=8)
     ax.grid(True, which="both", lw=0.3)
     ax.legend(fontsize=7)
@@ -76,6 +84,8 @@ def figure(records: list, path: str) -> None:
 
 def main(argv=None) -> int:
   ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  ap.add_argument("--cost", choices=tuple(COSTS), default="particle_steps",
+                  help="the figure's cost axis (the JSON holds both)")
   ap.add_argument("runs", nargs="+", metavar="LABEL=RUN_DIR")
   args = ap.parse_args(argv)
   records = []
@@ -91,7 +101,7 @@ def main(argv=None) -> int:
     except ValueError as err:
       ap.error(str(err))
   path = write_result("speed_accuracy", {"machine": machine(), "records": records})
-  figure(records, path.replace(".json", ".png"))
+  figure(records, path.replace(".json", ".png"), args.cost)
   print(path)
   for r in records:
     print(f"{r['label']:>28} dp {r['dp']:<5g} {r['particle_steps_per_sim_s'] / 1e6:8.1f} M "

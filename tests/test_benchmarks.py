@@ -151,13 +151,15 @@ def test_rebuild_cost_takes_the_median_of_each_method_and_draws_it(tmp_path):
 def test_speed_accuracy_draws_each_label_as_a_line_and_refuses_an_unfinished_run(tmp_path):
   from benchmarks import speed_accuracy as sa
   recs = [{"label": lab, "dp": dp, "particle_steps_per_sim_s": c, "rmse_p_star_2.2_5.5": e,
-           "vs_sph_H400_P": None if lab == "b" else e / 2}
+           "vs_sph_H400_P": None if lab == "b" else e / 2, "wall_s_per_sim_s": c / 1e6}
           for lab, pts in (("a", ((0.04, 1e8, 0.3), (0.02, 1e9, 0.32))),
                            ("b", ((0.04, 2e7, 0.33),)))
           for dp, c, e in pts]
   png = tmp_path / "sa.png"
   sa.figure(recs, str(png))
   assert png.stat().st_size > 5000
+  sa.figure(recs, str(tmp_path / "wall.png"), cost="wall")        # the other cost axis
+  assert (tmp_path / "wall.png").stat().st_size > 5000
   run = tmp_path / "run"
   run.mkdir()
   (run / "summary.json").write_text(json.dumps({"status": "unstable"}))
@@ -314,3 +316,17 @@ def test_skin_benchmark_averages_its_states_and_counts_steps_per_rebuild(tmp_pat
       skin.main(argv)
     assert info.value.code == 2 and words in capsys.readouterr().err
 
+
+
+def test_kick_drift_benchmark_times_both_programs_and_draws_them(tmp_path):
+  """benchmarks.kick_drift on a coarse scene: both programs timed every round, the
+  figure drawn (the timings themselves are the benchmark's, not the test's)."""
+  from benchmarks import kick_drift as kd
+  rec = kd.measure(0.1, rounds=2, calls=1)
+  assert rec["particles"] > 100 and rec["slots"] > rec["particles"]
+  assert len(rec["rounds"]["one"]) == len(rec["rounds"]["split"]) == 2
+  assert rec["one_ms"] == min(rec["rounds"]["one"]) > 0
+  assert rec["ratio"] == pytest.approx(rec["split_ms"] / rec["one_ms"])
+  png = tmp_path / "kd.png"
+  kd.figure([rec, dict(rec, dp=0.05)], str(png))
+  assert png.stat().st_size > 5000

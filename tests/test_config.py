@@ -601,13 +601,29 @@ def test_the_memory_check_is_the_command_lines_not_validations(tmp_path):
 
 
 @pytest.mark.parametrize("overrides", [(), ("physics.c_air_ratio=8",),
-                                       ("numerics.skin=0.2", "physics.visc_alpha_air=0.05")])
+                                       ("numerics.skin=0.2", "physics.visc_alpha_air=0.05"),
+                                       ('time.scheme="kick_drift"',)])
 @pytest.mark.parametrize("scene", ["zhou1999_two_phase.toml", "zhou1999_single_phase.toml"])
 def test_validation_is_idempotent(scene, overrides):
   """A validated config validates to itself (its None defaults included), so api.build
   can validate whatever it is given instead of guessing from its keys."""
   cfg = config.load_scene(os.path.join(ROOT, "configs", scene), list(overrides))
   assert config.validate(copy.deepcopy(cfg)) == cfg
+
+
+@pytest.mark.parametrize("overrides,cfl", [
+    ((), 0.2), (('time.scheme="symplectic"',), 0.2), (('time.scheme="kick_drift"',), 0.4),
+    (('time.scheme="kick_drift"', "time.cfl=0.3"), 0.3), (("time.cfl=0.1",), 0.1)])
+def test_cfl_defaults_by_scheme(overrides, cfl):
+  """time.cfl unset is the scheme's (config.DEFAULT_CFL: each about half the smallest
+  that failed, docs/stability.md); set, it is kept; the Physics made from it holds it."""
+  cfg = config.load_scene(os.path.join(ROOT, "configs", "zhou1999_two_phase.toml"),
+                          list(overrides))
+  assert cfg["time"]["cfl"] == cfl
+  from sph2p_jax.physics import params
+  assert float(params.make_physics(dim=2, dp=0.03, gravity=(0.0, -9.81), water_depth=0.6,
+                                   two_phase=True, scheme=cfg["time"]["scheme"]).cfl) == \
+      pytest.approx(config.DEFAULT_CFL[cfg["time"]["scheme"]])
 
 
 @pytest.mark.parametrize("start,end,message", [

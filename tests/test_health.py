@@ -98,6 +98,11 @@ def test_advice_names_the_measured_limit_that_was_passed():
   (line,) = health.advice(health.OUTSIDE, fast)
   assert line.startswith("time.cfl = 0.3 is above 0.2") and line.endswith("lower time.cfl")
   assert len(health.advice(health.DENSITY, fast.replace(delta=jnp.float32(0.15)))) == 2
+  kick = fast.replace(scheme="kick_drift")          # its own limit, measured higher
+  assert health.advice(health.OUTSIDE, kick) == []
+  assert health.advice(health.DENSITY, kick.replace(delta=jnp.float32(0.15))) == []
+  (line,) = health.advice(health.OUTSIDE, kick.replace(cfl=jnp.float32(0.8)))
+  assert line.startswith("time.cfl = 0.8 is above 0.7") and '"kick_drift"' in line
 
 
 def test_a_differentiated_rollouts_failure_says_what_it_does_not_record():

@@ -12,14 +12,15 @@ H = 0.3
 
 
 def _settle(air: bool, dim: int = 2, t_end: float = 1.0, dp: float = 0.02,
-            width: float = 0.6, probes_cfg=None, **scene):
+            width: float = 0.6, probes_cfg=None, scheme: str = "verlet", **scene):
   tank = [width, 0.4] if dim == 2 else [0.2, 0.2, 0.2]
   depth = H if dim == 2 else 0.15
   size = [tank[0], depth] if dim == 2 else [0.2, 0.2, depth]
   walls = scene.pop("walls", {})
   cfg = {"scene": {"dim": dim, "dp": dp, "tank": tank, "air": air,
                    "water": [{"origin": [0.0] * dim, "size": size}], **scene},
-         "time": {"t_end": t_end}, "walls": walls, "probes": probes_cfg or {}}
+         "time": {"t_end": t_end, "scheme": scheme}, "walls": walls,
+         "probes": probes_cfg or {}}
   sc = api.build(cfg)
   sol = api.simulate(sc, t_end, probes={}, every=t_end / 4)
   return sc, sol, depth
@@ -69,11 +70,12 @@ def test_single_phase_tank_at_rest(model):
 # (0.5 s: still 4.4 %). Mirror walls with h = 2 dp and alpha 0.02 do not settle here
 # (95th percentile 39 % after 1 s). Those with the paper's equal-B air; with real air
 # (the default since 2026-12-17, fifth session) 0.3 m wide after 0.7 s: 2.3 % / 0.6 %,
-# largest speed 0.007 sqrt(gH), 23,237 steps.
-@pytest.mark.parametrize("model", ["adami"])
-def test_two_phase_tank_at_rest(model):
+# largest speed 0.007 sqrt(gH), 23,237 steps. The kick-drift scheme at its cfl 0.4 (2026-12-24,
+# thirty-first session): 2.5 % / 0.6 %, largest speed 0.007 sqrt(gH), 11,622 steps.
+@pytest.mark.parametrize("model,scheme", [("adami", "verlet"), ("adami", "kick_drift")])
+def test_two_phase_tank_at_rest(model, scheme):
   sc, sol, depth = _settle(air=True, dp=0.025, width=0.3, t_end=0.7,
-                           walls={"model": model})
+                           walls={"model": model}, scheme=scheme)
   err, vmax, inside = _check(sc, sol, depth, 0.025)
   p95, mean = REST_BOUNDS[model]
   assert np.percentile(err, 95) < p95 and err.mean() < mean

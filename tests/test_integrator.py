@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from sph2p_jax.numerics import driver, health, neighbours
-from sph2p_jax.numerics.integrator import (advance, is_euler_step, symplectic_advance,
-                                  symplectic_half)
+from sph2p_jax.numerics.integrator import (advance, is_euler_step, kick_drift_advance,
+                                           symplectic_advance, symplectic_half)
 from sph2p_jax.numerics.rhs import Derivatives
 from sph2p_jax.physics.state import FLUID, WATER, make_state
 
@@ -16,11 +16,13 @@ def _single_particle(dtype=jnp.float64):
   return make_state([[0.5, 0.5]], [[1.0, 2.0]], [1000.0], [0.4], [WATER], [FLUID], dtype)
 
 
-@pytest.mark.parametrize("scheme", ["verlet", "symplectic"])
+@pytest.mark.parametrize("scheme", ["verlet", "symplectic", "kick_drift"])
 def test_free_particle_follows_parabola(scheme):
-  """A lone particle under gravity: r(t) = r0 + v0 t + g t^2 / 2 to round-off."""
+  """A lone particle under gravity: r(t) = r0 + v0 t + g t^2 / 2 to round-off (the
+  kick-drift's velocities are those of half a step before, v^{n+1/2} after step n)."""
   st = _single_particle()
   ph = physics_for(st, two_phase=False, scheme=scheme)
+  assert float(ph.cfl) == (0.4 if scheme == "kick_drift" else 0.2)   # config.DEFAULT_CFL
   s = neighbours.make_search(st.kind, [0.0, 0.0], [1.0, 1.0], ph.h, 0.1 * ph.h)
   lim = health.Limits(lo=(-10.0, -10.0), hi=(10.0, 10.0))
   sol = driver.simulate(st, ph, 0.3, search=s, limits=lim, every=0.1, chunk=32,
@@ -28,8 +30,28 @@ def test_free_particle_follows_parabola(scheme):
   t = sol.times
   np.testing.assert_allclose(sol.probes["x"], 0.5 + 1.0 * t, rtol=1e-12)
   np.testing.assert_allclose(sol.probes["y"], 0.5 + 2.0 * t - 0.5 * 9.81 * t**2, rtol=1e-12)
-  np.testing.assert_allclose(np.asarray(sol.state.velocity[0]), [1.0, 2.0 - 9.81 * 0.3], rtol=1e-12)
+  t_v = 0.3 - (0.5 * float(sol.state.dt_prev) if scheme == "kick_drift" else 0.0)
+  assert 0.0 < float(sol.state.dt_prev) < 0.01
+  np.testing.assert_allclose(np.asarray(sol.state.velocity[0]), [1.0, 2.0 - 9.81 * t_v], rtol=1e-12)
   assert sol.stats.steps > 10  # dt from the force limit sqrt(h/|g|) * cfl
+
+
+def test_kick_drift_kicks_then_takes_the_density_and_drift_from_the_kick():
+  st = _single_particle()
+  ph = physics_for(st, two_phase=False, scheme="kick_drift")
+  d = Derivatives(jnp.asarray([0.0]), jnp.asarray([[1.0, -1.0]]), jnp.asarray(1.0))
+  seen = []
+  drho_dt = lambda v: (seen.append(v), 100.0 * v[:, 0])[1]     # depends on the kick
+  dt = 0.01
+  first = kick_drift_advance(st, d, drho_dt, dt, ph)             # step 0: half a kick
+  np.testing.assert_allclose(first.velocity[0], [1.0 + 0.5 * dt, 2.0 - 0.5 * dt])
+  np.testing.assert_allclose(seen[-1], first.velocity)
+  assert float(first.density[0]) == pytest.approx(1000.0 + dt * 100.0 * (1.0 + 0.5 * dt))
+  np.testing.assert_allclose(first.position[0], np.array([0.5, 0.5]) + dt * first.velocity[0])
+  later = kick_drift_advance(st.replace(step=jnp.asarray(5, jnp.int32),
+                                        dt_prev=jnp.asarray(0.02)), d, drho_dt, dt, ph)
+  np.testing.assert_allclose(later.velocity[0], [1.0 + 0.015, 2.0 - 0.015])   # (0.02 + dt) / 2
+  assert float(later.dt_prev) == pytest.approx(dt) and int(later.step) == 6
 
 
 def test_euler_step_fires_every_verlet_steps():
@@ -125,6 +147,41 @@ def test_rollout_is_the_drivers_time_loop():
   (short, _, _), _ = run(carry, 5)
   assert int(short.step) == 15 and float(short.time) < 0.03       # 5 steps an instant
   assert int(hl.rebuilds) == sol.stats.rebuilds
+
+
+def test_kick_drift_rollout_is_differentiable_in_its_coefficients():
+  """Reverse mode through a kick-drift rollout (two passes a step, the barrier between
+  them) gives the central difference of a pressure probe in delta and gas_alpha within
+  what holding the step fixed (stop_gradient, as in every scheme) allows."""
+  from sph2p_jax import api
+  from sph2p_jax.io import config
+  from sph2p_jax.measure import probes
+  from sph2p_jax.numerics import integrator
+  sc = api.build(config.validate(tiny_dam_break(
+      0.01, numerics={"precision": "float64"}, time={"scheme": "kick_drift"})))
+  search = api.make_search(sc)
+  probe = probes.from_config(sc.config, sc.physics)["P"]
+  carry = (sc.state, search.allocate(sc.state.position),
+           health.initial(0.0, sc.state.density.dtype))
+
+  def p_end(theta):
+    ph = sc.physics.replace(delta=theta[0], gas_alpha=theta[1])
+    (st, _, hl), values = integrator.rollout(integrator.make_step(ph, search, sc.limits),
+                                             carry, np.asarray([0.005, 0.01]), 200,
+                                             save=lambda c: probe(c[0]))
+    return jnp.sum(values), hl.cause
+
+  theta = jnp.asarray([0.1, 0.5])
+  (value, cause), grad = jax.value_and_grad(p_end, has_aux=True)(theta)
+  assert int(cause) == 0 and np.all(np.isfinite(np.asarray(grad)))
+  f = jax.jit(lambda th: p_end(th)[0])
+  for i, eps in enumerate((1e-4, 1e-4)):
+    e = jnp.zeros(2).at[i].set(eps)
+    fd = (float(f(theta + e)) - float(f(theta - e))) / (2 * eps)
+    # rel 0.05 as tests/test_calibrate.py: the differences move the step, the gradient
+    # holds it (measured 136.1 against 133.4 in gas_alpha, 2 %)
+    assert float(grad[i]) == pytest.approx(fd, rel=0.05), i
+  assert abs(float(grad[0])) > 0.0
 
 
 def test_rebuilds_are_counted():

@@ -405,3 +405,55 @@ def test_two_phase_rows_in_groups_of_eight_sum_the_pairs_of_whole_rows(extra, mo
   np.testing.assert_allclose(grouped.drho_dt, whole.drho_dt, rtol=1e-12, atol=1e-7)
   assert float(grouped.dt_max) == float(whole.dt_max)
   assert float(jnp.max(jnp.abs(whole.accel))) > 1.0       # not a trivial comparison
+
+
+@pytest.mark.parametrize("opts", [
+    dict(wall_model="adami", diffusion="antuono", shifting="air"),
+    dict(wall_model="mdbc", air=False),
+    dict(wall_model="dbc"),
+    dict(wall_model="mirror", pressure_form="impedance", c_air_ratio=1.0)])
+def test_split_passes_give_the_density_rate_at_other_velocities(opts):
+  """rhs.split_rhs (the kick-drift scheme's two passes): the first gives rhs's rates,
+  the density rate at other velocities is that of rhs at those velocities (eq. 3 is
+  linear in them, eq. 4 and the wall pass do not depend on them), to round-off in
+  float64 (the scene's dense rows of the fluid, then the walls)."""
+  from sph2p_jax import api
+  from sph2p_jax.io import config
+  from helpers import tiny_dam_break
+  phys = {"pressure_form": opts.get("pressure_form", "interface"),
+          "diffusion": opts.get("diffusion", "fourtakas"),
+          "shifting": opts.get("shifting", "none")}
+  if "c_air_ratio" in opts:
+    phys["c_air_ratio"] = opts["c_air_ratio"]
+  raw = tiny_dam_break(0.01, scene={"dp": 0.02, "air": opts.get("air", True)},
+                       physics=phys, walls={"model": opts["wall_model"]},
+                       numerics={"precision": "float64"})
+  sc = api.build(config.validate(raw))
+  search = api.make_search(sc)
+  fluid = (sc.state.kind == FLUID)[:, None]
+  wave = lambda k: 0.3 * jnp.sin(k * sc.state.position[:, ::-1]) * fluid
+  st = sc.state.replace(velocity=sc.state.velocity + wave(7.0))
+  pairs = search.allocate(st.position).idx
+  args = (physics := sc.physics, search.format, search.fluid_rows)
+  whole = jax.jit(lambda s: rhs(s, pairs, *args))
+  other = st.velocity + wave(11.0)
+
+  @jax.jit
+  def split(s, v):
+    d, drho_dt = rhs_mod.split_rhs(s, pairs, *args)
+    return d, drho_dt(s.velocity), drho_dt(v)
+
+  d, own, moved = split(st, other)
+  ref, ref_moved = whole(st), whole(st.replace(velocity=other))
+  close = lambda a, b: np.testing.assert_allclose(
+      np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-12 * float(jnp.max(jnp.abs(b))))
+  close(d.accel, ref.accel)
+  close(d.dt_max, ref.dt_max)
+  close(d.drho_dt, ref.drho_dt)
+  close(own, ref.drho_dt)
+  close(moved, ref_moved.drho_dt)
+  if physics.shifting != "none":
+    for a, b in ((d.grad_c, ref.grad_c), (d.div_r, ref.div_r), (d.grad_wall, ref.grad_wall)):
+      close(a, b)
+  # the velocities matter: the two continuity rates differ by much more than round-off
+  assert float(jnp.max(jnp.abs(moved - own))) > 1e-3 * float(jnp.max(jnp.abs(own)))

@@ -214,6 +214,29 @@ def test_symplectic_scheme_runs_delta_where_verlet_fails():
   assert len(ok.times) == 3 and int(ok.health.cause) == 0
 
 
+def _cfl_run(cfl, scheme):
+  raw = tiny_dam_break(0.03, scene={"dp": 0.02}, probes={},
+                       time={"scheme": scheme, **({} if cfl is None else {"cfl": cfl})})
+  scene = api.build(config.validate(raw))
+  assert float(scene.physics.cfl) == pytest.approx(cfl or config.DEFAULT_CFL[scheme])
+  return api.simulate(scene, 0.03, every=0.01)
+
+
+def test_kick_drift_runs_at_twice_the_verlet_step_and_the_diffusion_verlet_cannot():
+  """The kick-drift leapfrog resolves the acoustic (and the air-water interface's) mode up
+  to omega dt < 2 where the leap of eq. 12 over 2 dt reaches omega dt < 1, and it has no
+  parasitic mode for the diffusion to feed: the tiny two-phase dam break that Verlet
+  cannot run at cfl 0.4 runs with it (its default), and with delta 0.3 (Verlet every 40
+  steps fails at 0.15, above). The Zhou scenes: docs/stability.md."""
+  with pytest.raises(health.SimulationUnstable) as err:
+    _cfl_run(0.4, "verlet")
+  assert "density" in err.value.diagnostic["cause"]
+  ok = _cfl_run(None, "kick_drift")
+  assert len(ok.times) == 3 and int(ok.health.cause) == 0
+  ok = _delta_run(0.3, 40, scheme="kick_drift")
+  assert len(ok.times) == 3 and int(ok.health.cause) == 0
+
+
 # --- a soft air (c_air = c_water) and the interface pressure ---------------------------
 
 def _soft_air_run(form, t_end):

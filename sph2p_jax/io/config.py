@@ -133,11 +133,15 @@ SCHEMA: dict[str, dict[str, Key]] = {
   "time": {
     "t_end": Key("float", required=True, lo=0.0, lo_open=True, hi=1e4,
                  doc="simulated duration [s]"),
-    "cfl": Key("float", 0.2, lo=0.0, lo_open=True, hi=10.0, doc="CFL coefficient (eq. 14)"),
+    "cfl": Key("float", None, lo=0.0, lo_open=True, hi=10.0,
+               doc="CFL coefficient (eq. 14) (default by time.scheme: 0.2 verlet and "
+                   "symplectic, 0.4 kick_drift)"),
     "scheme": Key("str", "verlet", choices=choices.TIME_SCHEMES,
                   doc="time integrator: the paper's Verlet with a periodic Euler step "
-                      "(eq. 12-13), or DualSPHysics' Symplectic (two rate evaluations a "
-                      "step, docs/model.md)"),
+                      "(eq. 12-13), DualSPHysics' Symplectic (two rate evaluations a "
+                      "step), or kick_drift (the velocity kicked, then the density and "
+                      "positions from the kicked velocity: one evaluation and a pass of "
+                      "eq. 3's velocity term; docs/model.md)"),
     "verlet_steps": Key("int", 40, lo=1, hi=100000,
                         doc="an Euler step every so many steps (scheme verlet)"),
     "chunk": Key("int", 64, lo=1, hi=100000, doc="steps per compiled lax.scan chunk"),
@@ -516,12 +520,16 @@ def _check_air_top(cfg: dict) -> None:
 
 DEFAULT_C_AIR_RULE = choices.C_AIR_RULES[0]
 DEFAULT_SKIN = {True: 0.1, False: 0.3}   # x h, two-phase / single-phase: docs/performance.md
+# time.cfl by time.scheme: each about half the smallest that failed on the Zhou scenes
+# (docs/stability.md, "Where each method fails")
+DEFAULT_CFL = {"verlet": 0.2, "symplectic": 0.2, "kick_drift": 0.4}
 
 
 def resolve_defaults(cfg: dict) -> None:
   """The defaults that follow from other keys, resolved in one place (in cfg):
   scene.gravity (0, -9.81) or (0, 0, -9.81) by scene.dim; physics.c_air_rule (below);
-  physics.visc_alpha_air = physics.visc_alpha; numerics.skin by whether the scene has
+  physics.visc_alpha_air = physics.visc_alpha; time.cfl by time.scheme (DEFAULT_CFL);
+  numerics.skin by whether the scene has
   air (DEFAULT_SKIN: two-phase steps are about 6x shorter, so a thin skin rebuilds as
   rarely as a thick one single-phase; measured whole runs: two-phase dp 0.04 63.5 s at
   0.1 h against 85.1 s at 0.3 h, single-phase dp 0.03 13.5 s at 0.1 h against 7.8 s at
@@ -535,6 +543,8 @@ def resolve_defaults(cfg: dict) -> None:
     ph["visc_alpha_air"] = ph["visc_alpha"]
   if nu["skin"] is None:
     nu["skin"] = DEFAULT_SKIN[sc["air"]]
+  if cfg["time"]["cfl"] is None:
+    cfg["time"]["cfl"] = DEFAULT_CFL[cfg["time"]["scheme"]]
 
 
 def _resolve_air_rule(ph: dict) -> None:

@@ -146,7 +146,9 @@ def describe(cause: int) -> str:
 
 # Limits measured on the shipped scenes (docs/stability.md), named by ``advice``
 DELTA_LIMIT_VERLET = 0.1    # the largest delta measured to run with verlet_steps > 10
-CFL_LIMIT = 0.2             # the largest cfl measured to run the Zhou scenes
+# the largest cfl measured to run the Zhou scenes, by time.scheme (the Symplectic scheme
+# ran two-phase at 0.4-0.5 with spurious pressure spikes and failed at 0.6)
+CFL_LIMIT = {"verlet": 0.2, "symplectic": 0.2, "kick_drift": 0.7}
 
 
 LONE_PARTICLES = 3   # failing particles up to this many are a lone drop's (``advice``)
@@ -177,12 +179,13 @@ def advice(cause: int, physics, limits: Limits | None = None,
                "measured to run with an Euler step every 40 Verlet steps (this run: every "
                f"{physics.verlet_steps}; every 10 runs 0.25): the leapfrog amplifies the "
                "density diffusion (docs/stability.md, \"Density diffusion against the "
-               "Euler interval\"); lower physics.delta, or set time.verlet_steps = 10 or "
-               "time.scheme = \"symplectic\"")
-  if cause and cfl > CFL_LIMIT * (1 + 1e-6):
-    out.append(f"time.cfl = {cfl:.4g} is above {CFL_LIMIT:g}, the largest measured to run "
-               "the Zhou scenes (docs/stability.md, \"Where each method fails\"): lower "
-               "time.cfl")
+               "Euler interval\"); lower physics.delta, or set time.verlet_steps = 10, "
+               "time.scheme = \"symplectic\" or time.scheme = \"kick_drift\"")
+  limit = CFL_LIMIT[physics.scheme]
+  if cause and cfl > limit * (1 + 1e-6):
+    out.append(f"time.cfl = {cfl:.4g} is above {limit:g}, the largest measured to run "
+               f"the Zhou scenes with time.scheme = \"{physics.scheme}\" "
+               "(docs/stability.md, \"Where each method fails\"): lower time.cfl")
   return out
 
 

@@ -1,4 +1,5 @@
-"""Time integration (paper eq. 12-14, or the Symplectic scheme), as lax.scan chunks.
+"""Time integration (paper eq. 12-14, the Symplectic or the kick-drift scheme), as lax.scan
+chunks.
 
 Verlet (eq. 12):  v^{n+1} = v^{n-1} + 2 dt a^n,  rho^{n+1} = rho^{n-1} + 2 dt D^n
                   (with a variable step the leap spans dt_{n-1} + dt_n instead of 2 dt,
@@ -18,6 +19,14 @@ a step, with rates a^n, D^n at the start and a^{n+1/2}, D^{n+1/2} at the half st
 It has no leapfrog parasitic mode, so a damping term (viscosity, density diffusion) damps
 instead of feeding that mode (eq. 12 amplifies it; the Euler step of eq. 13 resets it),
 and its stability reaches omega dt < 2 where the leap over 2 dt reaches omega dt < 1.
+Kick-drift (``time.scheme = "kick_drift"``; not in the paper), one rate evaluation a step
+and a second pass of eq. 3's velocity term (rhs.split_rhs: the density rate at the kicked
+velocity, eq. 3 being linear in the velocities):
+  kick            v^{n+1/2} = v^{n-1/2} + (dt_{n-1} + dt_n) a^n / 2  (step 0: dt_0 a^0 / 2)
+  density, drift  rho^{n+1} = rho^n + dt D(r^n, rho^n, v^{n+1/2}),
+                  r^{n+1} = r^n + dt v^{n+1/2}
+It reaches omega dt < 2 too, at one evaluation a step, and has no parasitic mode: its
+cfl defaults to 0.4 (config.DEFAULT_CFL; docs/stability.md).
 dt = cfl * min(dt_f, dt_cv, dt_v) (eq. 14), recomputed every step from the current rates;
 it is a traced value, so a changing dt never recompiles. dt is clipped so that a chunk
 lands exactly on its target time (the output instants), and it carries no gradient
@@ -39,7 +48,7 @@ from sph2p_jax.numerics import compiler, health as health_mod, neighbours
 from sph2p_jax.physics import damping, shifting, walls
 from sph2p_jax.physics.motion import wall_motion, wall_velocity
 from sph2p_jax.physics.params import Physics
-from sph2p_jax.numerics.rhs import Derivatives, rhs
+from sph2p_jax.numerics.rhs import Derivatives, rhs, split_rhs
 from sph2p_jax.physics.state import BOUNDARY, ParticleState, fluid_of
 
 
@@ -114,6 +123,24 @@ def symplectic_advance(state: ParticleState, half: ParticleState, d_half: Deriva
   return _stepped(state, position, velocity, density, dt, physics)
 
 
+def kick_drift_advance(state: ParticleState, d: Derivatives, drho_dt, dt,
+                       physics: Physics) -> ParticleState:
+  """The kick-drift leapfrog from the rates ``d`` at t^n and the continuity rate
+  ``drho_dt(velocity)`` at other velocities (rhs.split_rhs): the kick, then the density and
+  the drift from the kicked velocity (velocities live at the half steps),
+
+    v^{n+1/2} = v^{n-1/2} + (dt_{n-1} + dt_n) / 2 a^n   (step 0: v^0 + dt_0 a^0 / 2)
+    rho^{n+1} = rho^n + dt_n D(r^n, rho^n, v^{n+1/2})
+    r^{n+1}   = r^n + dt_n v^{n+1/2}                     (+ the particle shift)
+
+  exact for a constant acceleration; a particle's velocity is that of t^n - dt_{n-1} / 2."""
+  factor = jnp.where(state.step == 0, 0.5 * dt, 0.5 * (state.dt_prev + dt))
+  velocity = state.velocity + factor * d.accel       # walls: a = 0, their own velocity
+  density = state.density + dt * drho_dt(velocity)
+  position = _shift(state, state.position + dt * velocity, d, velocity, dt, physics)
+  return _stepped(state, position, velocity, density, dt, physics)
+
+
 def step(state: ParticleState, nbrs, hl, physics: Physics, search,
          limits: health_mod.Limits, update_lists: bool = True):
   """One time step (eq. 12-14): list update, rates, dt, advance, health record (with
@@ -132,10 +159,15 @@ def step(state: ParticleState, nbrs, hl, physics: Physics, search,
       nbrs = masked(nbrs, state.kind, search.format,
                     jnp.any(nbrs.reference_position != reference))
   pairs = nbrs.idx
-  d = rhs(state, pairs, physics, search.format, search.fluid_rows)
+  if physics.scheme == "kick_drift":
+    d, drho_dt = split_rhs(state, pairs, physics, search.format, search.fluid_rows)
+  else:
+    d = rhs(state, pairs, physics, search.format, search.fluid_rows)
   dt_cfl = lax.stop_gradient(physics.cfl * d.dt_max)
   dt = jnp.minimum(dt_cfl, lax.stop_gradient(hl.t_target - state.time))
-  if physics.scheme == "symplectic":
+  if physics.scheme == "kick_drift":
+    new = kick_drift_advance(state, d, drho_dt, dt, physics)
+  elif physics.scheme == "symplectic":
     # the half step uses the lists of t^n: it moves particles by dt v / 2, well inside
     # the skin that the next step's update checks
     half = symplectic_half(state, d, dt, physics)

@@ -71,6 +71,44 @@ def rhs(state: ParticleState, pairs: jax.Array, physics: Physics,
   layout = _layout(layout)
   fields = particle_fields(state, physics)
   rates, mu_max = pair_sums(state, fields, pairs, physics, layout, fluid_rows)
+  return _derivatives(state, fields, rates, mu_max, physics)
+
+
+def split_rhs(state: ParticleState, pairs: jax.Array, physics: Physics,
+              layout: str | bool = "ordered_sparse", fluid_rows: int | None = None):
+  """The rates of ``rhs`` and the density rate at other velocities, for the kick-drift
+  scheme (integrator.py): (d, drho_dt), d = rhs(state, ...) and drho_dt(velocity) the
+  continuity rate [N] (eq. 3-4) at the state's positions and densities with the
+  particles' velocities replaced by ``velocity`` [N, d] (walls: theirs as given).
+
+  Eq. 3 is linear in the velocities and eq. 4 does not depend on them, so
+  drho_dt(v) = d.drho_dt + (eq. 3 of the velocity change v - state.velocity): one
+  pass of rhs and a second pass over the pairs of eq. 3's term alone (positions,
+  volumes and the velocity change gathered; the wall model's fields and pass from the
+  first). drho_dt(state.velocity) is rhs's rate to round-off (tests/test_rhs.py).
+  """
+  layout = _layout(layout)
+  fields = particle_fields(state, physics)
+  per, fluid = _wall_pass(state, fields, pairs, physics, layout, fluid_rows)
+  rates, mu_max = _sums(state, per, fluid, pairs, physics, layout)
+  d = _derivatives(state, fields, rates, mu_max, physics)
+
+  def drho_dt(velocity):
+    dv = velocity - state.velocity
+    moved = {**per, "v": tuple(dv[:, i] for i in range(dv.shape[1]))}
+    # a barrier, so that XLA does not merge the two passes' gathers of the same fields:
+    # merged, they are stored as [rows, K] arrays for both loops to read (measured 2.6x
+    # a Verlet step at 35,640 particles, on shared cores; 1.6x with the barrier)
+    moved, rows = jax.lax.optimization_barrier((moved, pairs))
+    change = _sums(state, moved, fluid, rows, physics, layout, "velocity")[0][:, 0]
+    if physics.wall_model != "dbc":
+      change = jnp.where(state.kind == FLUID, change, 0.0)
+    return d.drho_dt + change
+  return d, drho_dt
+
+
+def _derivatives(state, fields, rates, mu_max, physics: Physics) -> Derivatives:
+  """Derivatives from the summed pair rates (pair_sums' columns) and max |mu|."""
   d = state.dim
   drho, acc = rates[:, 0], rates[:, 1:1 + d]
   grad_c = div_r = grad_wall = None
@@ -142,9 +180,17 @@ def pair_sums(state, fields, pairs, physics: Physics, layout: str,
   """Summed pair rates [N, 1 + d] (drho/dt, then du/dt without gravity; with shifting
   on, then grad C [d], div r and grad C_wall [d], [N, 2 + 3 d]) and max |mu|
   (fluid_rows as ``rhs``: the wall rows' rates are then 0)."""
-  n = state.n
   per, fluid = _wall_pass(state, fields, pairs, physics, layout, fluid_rows)
-  if physics.diffusion == "antuono":     # the renormalised density gradient
+  return _sums(state, per, fluid, pairs, physics, layout)
+
+
+def _sums(state, per, fluid, pairs, physics: Physics, layout: str, parts: str = "all"):
+  """pair_sums over the fields ``per`` (the wall pass taken), of the terms ``parts``:
+  "all", or "velocity" (eq. 3's velocity term alone, in the drho/dt column: the other
+  columns and max |mu| 0)."""
+  n = state.n
+  per = dict(per)
+  if physics.diffusion == "antuono" and parts == "all":   # the renormalised gradient
     per["grad_rho"] = continuity.density_gradient(per, pairs, layout, n, physics,
                                                   rows=fluid)
   take = lambda idx: jax.tree.map(lambda v: v[idx], per)
@@ -156,7 +202,8 @@ def pair_sums(state, fields, pairs, physics: Physics, layout: str,
       b = grouped(b, lanes, n)
     valid = b < n
     A = jax.tree.map(lambda v: v[rows].reshape((-1,) + (1,) * (b.ndim - 1)), per)
-    t = _pair_rates(A, take(jnp.where(valid, b, 0)), valid, physics, both=False)
+    t = _pair_rates(A, take(jnp.where(valid, b, 0)), valid, physics, both=False,
+                    parts=parts)
     sums, mu_rows = row_sums_and_max(tuple(t["rates_a"]), t["mu"])
     return neighbours.rows_into(jnp.stack(sums, axis=1), rows, n), max_of(mu_rows)
   a, b = pairs[0], pairs[1]
@@ -164,7 +211,7 @@ def pair_sums(state, fields, pairs, physics: Physics, layout: str,
   a = jnp.where(valid, a, 0)
   b = jnp.where(valid, b, 0)
   both = layout == "ordered_sparse"
-  t = _pair_rates(take(a), take(b), valid, physics, both=both)
+  t = _pair_rates(take(a), take(b), valid, physics, both=both, parts=parts)
   rates = jax.ops.segment_sum(jnp.stack(t["rates_a"], axis=-1), a, num_segments=n)
   if both:
     rates = rates + jax.ops.segment_sum(jnp.stack(t["rates_b"], axis=-1), b, num_segments=n)
@@ -198,8 +245,10 @@ def _wall_pass(state, fields, pairs, physics: Physics, layout: str,
   return per, fluid
 
 
-def _pair_rates(A: dict, B: dict, valid, physics: Physics, both: bool) -> dict:
-  """Per-pair rates from the gathered particle fields of a and b (any leading shape)."""
+def _pair_rates(A: dict, B: dict, valid, physics: Physics, both: bool,
+                parts: str = "all") -> dict:
+  """Per-pair rates from the gathered particle fields of a and b (any leading shape);
+  parts as ``_sums`` (a part left out is a zero, which XLA folds)."""
   h, eta2 = physics.h, physics.eta2
   bd_a, bd_b = A["bd"], B["bd"]
   r = tuple(xa - xb for xa, xb in zip(A["x"], B["x"]))
@@ -217,8 +266,14 @@ def _pair_rates(A: dict, B: dict, valid, physics: Physics, both: bool) -> dict:
   ur = sum(ui * ri for ui, ri in zip(u, r))
   inv_d = 1.0 / (r2 + eta2)                      # the pair's one division (eq. 4, 8)
   cbar = 0.5 * (A["c0"] + B["c0"])
-  drho_a, drho_b = continuity.pair_rates(A, B, F, ur, r, r2, inv_d, cbar, g_dot_r, physics)
-  x, mu = momentum.pair_factor(A, B, ur, inv_d, cbar, physics)
+  zero = jnp.zeros_like(r2)
+  if parts == "velocity":          # eq. 3's term of the velocities in A, B["v"] alone
+    drho_a, drho_b = continuity.velocity_rates(A, B, F, ur, physics)
+    x = mu = zero
+  else:
+    drho_a, drho_b = continuity.pair_rates(A, B, F, ur, r, r2, inv_d, cbar, g_dot_r,
+                                           physics)
+    x, mu = momentum.pair_factor(A, B, ur, inv_d, cbar, physics)
   m_a, m_b = A["m"], B["m"]
   xF = x * F                                     # P_ab grad_a W_ab = xF r, per unit masses
   out = {"rates_a": (drho_a,) + tuple(-m_b * xF * ri for ri in r),
@@ -226,6 +281,8 @@ def _pair_rates(A: dict, B: dict, valid, physics: Physics, both: bool) -> dict:
   if both:
     out["rates_b"] = (drho_b,) + tuple(m_a * xF * ri for ri in r)
   if physics.shifting != "none":
+    if parts == "velocity":
+      shift_a = shift_b = tuple(zero for _ in shift_a)
     out["rates_a"] = out["rates_a"] + shift_a
     if both:
       out["rates_b"] = out["rates_b"] + shift_b

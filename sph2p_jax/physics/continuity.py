@@ -64,10 +64,7 @@ def pair_rates(A: dict, B: dict, F, ur, r: tuple, r2, inv_d, cbar, g_dot_r, phys
   elif physics.diffusion == "antuono":
     rho_hydro = linear_density_difference(A["grad_rho"], B["grad_rho"], r)
     rho_hydro_ba = -rho_hydro
-  w_a = w_b = 1.0
-  if physics.two_phase and physics.pressure_form == "impedance":
-    w_a, w_b = interface_weights(A["rho"] * A["c0"], B["rho"] * B["c0"],
-                                 A["air"] != B["air"])
+  w_a, w_b = _eq3_weights(A, B, physics)
   return pair_terms(
       rho_a=A["rho"], rho_b=B["rho"], vol_a=A["vol"], vol_b=B["vol"], F=F, ur=ur, r2=r2,
       inv_d=inv_d, cbar=cbar, diffuse=diffuse, delta=physics.delta, h=physics.h,
@@ -89,6 +86,33 @@ def interface_weights(z_a, z_b, across):
           jnp.where(across, 2.0 * z_a / z_sum, 1.0))
 
 
+def velocity_rates(A: dict, B: dict, F, ur, physics):
+  """Eq. 3's term alone, the part of ``pair_rates`` linear in the velocities (eq. 4 does
+  not depend on them): for ur = u_ab . r_ab of a velocity change, the change of the
+  density rates (rhs.split_rhs, the kick-drift scheme's density from the kicked
+  velocity). A, B, F as ``pair_rates``."""
+  w_a, w_b = _eq3_weights(A, B, physics)
+  return eq3_terms(A["rho"], B["rho"], A["vol"], B["vol"], F * ur, w_a, w_b)
+
+
+def _eq3_weights(A: dict, B: dict, physics):
+  """Eq. 3's weights w_a, w_b of the pair: 1, but under the "impedance" pressure form
+  across phases (``interface_weights``)."""
+  if physics.two_phase and physics.pressure_form == "impedance":
+    return interface_weights(A["rho"] * A["c0"], B["rho"] * B["c0"], A["air"] != B["air"])
+  return 1.0, 1.0
+
+
+def eq3_terms(rho_a, rho_b, vol_a, vol_b, s, w_a=1.0, w_b=1.0):
+  """Eq. 3 for the pair and its mirror, s = u_ab . grad_a W_ab; w_a, w_b as
+  ``pair_terms``."""
+  to_a = rho_a * vol_b * s
+  to_b = rho_b * vol_a * s
+  if not (isinstance(w_a, float) and w_a == 1.0 and w_b == 1.0):
+    to_a, to_b = to_a * w_a, to_b * w_b
+  return to_a, to_b
+
+
 def pair_terms(*, rho_a, rho_b, vol_a, vol_b, F, ur, r2, inv_d, cbar, diffuse, delta, h,
                rho_hydro=0.0, rho_hydro_ba=0.0, w_a=1.0, w_b=1.0):
   """Density rates that pair (a, b) adds to a and to b [kg/m^3/s].
@@ -100,11 +124,7 @@ def pair_terms(*, rho_a, rho_b, vol_a, vol_b, F, ur, r2, inv_d, cbar, diffuse, d
   rho_hydro_ba that of rho_b - rho_a; w_a, w_b: eq. 3's weights (``interface_weights``;
   1 but under the "impedance" pressure form across phases).
   """
-  s = F * ur                                   # u_ab . grad_a W_ab
-  to_a = rho_a * vol_b * s                     # eq. 3, and its mirror for b
-  to_b = rho_b * vol_a * s
-  if not (isinstance(w_a, float) and w_a == 1.0 and w_b == 1.0):
-    to_a, to_b = to_a * w_a, to_b * w_b
+  to_a, to_b = eq3_terms(rho_a, rho_b, vol_a, vol_b, F * ur, w_a, w_b)   # eq. 3
   k = 2.0 * delta * h * cbar * F * r2 * inv_d * diffuse          # eq. 4
   return (to_a + vol_b * k * (rho_a - rho_b - rho_hydro),
           to_b + vol_a * k * (rho_b - rho_a - rho_hydro_ba))

@@ -43,7 +43,8 @@ class Physics:
     shifting ("none", "air" or "all": which fluid particles shift, shifting.py);
     viscosity_form ("monaghan": approaching pairs only; "all_pairs": every pair, the
     viscous term of delta-SPH; momentum.py); scheme ("verlet": eq. 12-13; "symplectic":
-    DualSPHysics' Symplectic predictor-corrector; integrator.py); confine ("none", "air"
+    DualSPHysics' Symplectic predictor-corrector; "kick_drift": the velocity kicked,
+    then density and positions from the kick; integrator.py); confine ("none", "air"
     or "all": which fluid particles are kept inside confine_lo / confine_hi [d] m, the
     tank's inner faces moved dp / 2 inwards, +inf above an open top; walls.confine).
   """
@@ -123,7 +124,7 @@ def make_physics(*, dim: int, dp: float, gravity, water_depth: float,
                  c_air_ratio: float | None = _default("physics", "c_air_ratio"),
                  c_air_rule: str | None = _default("physics", "c_air_rule"),
                  p_atm: float = _default("physics", "p_atm"),
-                 cfl: float = _default("time", "cfl"),
+                 cfl: float | None = _default("time", "cfl"),
                  pressure_form: str = _default("physics", "pressure_form"),
                  verlet_steps: int = _default("time", "verlet_steps"),
                  diffusion: str = _default("physics", "diffusion"),
@@ -167,6 +168,8 @@ def make_physics(*, dim: int, dp: float, gravity, water_depth: float,
                      f"got {viscosity_form!r}")
   if scheme not in choices.TIME_SCHEMES:
     raise ValueError(f"scheme must be one of {choices.TIME_SCHEMES}, got {scheme!r}")
+  if cfl is None:                    # the scheme's own, as config.resolve_defaults sets it
+    cfl = config.DEFAULT_CFL[scheme]
   if wall_model not in walls.MODELS:
     raise ValueError(f"wall_model must be one of {walls.MODELS}, got {wall_model!r}")
   if wall_slip not in walls.SLIPS:
