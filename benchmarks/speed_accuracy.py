@@ -9,7 +9,7 @@ compare: the cost axis is particle-steps per simulated second (particles x steps
 simulated time), which does not depend on what else ran; the wall seconds per simulated
 second are recorded beside it. ``--cost wall`` draws the wall seconds instead: the axis
 for schemes whose steps cost differently (time.scheme = "kick_drift" takes half the steps
-at about 1.6x each), valid for runs of one sitting on an unloaded machine. Runs with one
+at about 1.5x each), valid for runs of one sitting on an unloaded machine. Runs with one
 LABEL are one line (ordered by dp). Writes
 benchmarks/results/speed_accuracy-<machine>-<date>.json and a PNG beside it (RMSE of p*
 at P over t* in [2.2, 5.5] against Buchner P1, and over [2.2, 7] against the H/400

@@ -186,8 +186,7 @@ def pair_sums(state, fields, pairs, physics: Physics, layout: str,
 
 def _sums(state, per, fluid, pairs, physics: Physics, layout: str, parts: str = "all"):
   """pair_sums over the fields ``per`` (the wall pass taken), of the terms ``parts``:
-  "all", or "velocity" (eq. 3's velocity term alone, in the drho/dt column: the other
-  columns and max |mu| 0)."""
+  "all", or "velocity" (eq. 3's velocity term alone: one column, drho/dt; max |mu| 0)."""
   n = state.n
   per = dict(per)
   if physics.diffusion == "antuono" and parts == "all":   # the renormalised gradient
@@ -248,7 +247,7 @@ def _wall_pass(state, fields, pairs, physics: Physics, layout: str,
 def _pair_rates(A: dict, B: dict, valid, physics: Physics, both: bool,
                 parts: str = "all") -> dict:
   """Per-pair rates from the gathered particle fields of a and b (any leading shape);
-  parts as ``_sums`` (a part left out is a zero, which XLA folds)."""
+  parts as ``_sums``."""
   h, eta2 = physics.h, physics.eta2
   bd_a, bd_b = A["bd"], B["bd"]
   r = tuple(xa - xb for xa, xb in zip(A["x"], B["x"]))
@@ -266,14 +265,14 @@ def _pair_rates(A: dict, B: dict, valid, physics: Physics, both: bool,
   ur = sum(ui * ri for ui, ri in zip(u, r))
   inv_d = 1.0 / (r2 + eta2)                      # the pair's one division (eq. 4, 8)
   cbar = 0.5 * (A["c0"] + B["c0"])
-  zero = jnp.zeros_like(r2)
   if parts == "velocity":          # eq. 3's term of the velocities in A, B["v"] alone
     drho_a, drho_b = continuity.velocity_rates(A, B, F, ur, physics)
-    x = mu = zero
-  else:
-    drho_a, drho_b = continuity.pair_rates(A, B, F, ur, r, r2, inv_d, cbar, g_dot_r,
-                                           physics)
-    x, mu = momentum.pair_factor(A, B, ur, inv_d, cbar, physics)
+    out = {"rates_a": (drho_a,), "mu": jnp.zeros_like(r2)}
+    if both:
+      out["rates_b"] = (drho_b,)
+    return out
+  drho_a, drho_b = continuity.pair_rates(A, B, F, ur, r, r2, inv_d, cbar, g_dot_r, physics)
+  x, mu = momentum.pair_factor(A, B, ur, inv_d, cbar, physics)
   m_a, m_b = A["m"], B["m"]
   xF = x * F                                     # P_ab grad_a W_ab = xF r, per unit masses
   out = {"rates_a": (drho_a,) + tuple(-m_b * xF * ri for ri in r),
@@ -281,8 +280,6 @@ def _pair_rates(A: dict, B: dict, valid, physics: Physics, both: bool,
   if both:
     out["rates_b"] = (drho_b,) + tuple(m_a * xF * ri for ri in r)
   if physics.shifting != "none":
-    if parts == "velocity":
-      shift_a = shift_b = tuple(zero for _ in shift_a)
     out["rates_a"] = out["rates_a"] + shift_a
     if both:
       out["rates_b"] = out["rates_b"] + shift_b
