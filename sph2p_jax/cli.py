@@ -193,6 +193,8 @@ def _run(args) -> int:
         f"(+{summary['compile_s']:.1f} s compile), "
         f"{summary['particle_steps_per_s'] / 1e6:.2f} M particle-steps/s"
         + (f", resumed at t = {resumed[-1]:g} s" if resumed else "")
+        + (f", {summary['confined_particle_steps']} particle-steps put back at the tank's "
+           f"bound (walls.confine)" if summary.get("confined_particle_steps") else "")
         + f"; outputs in {out}")
   return 0
 

@@ -32,8 +32,8 @@ from sph2p_jax.physics.state import AIR, EXCLUDED, as_built, counts
 # the model, the neighbour search or the layout of the output files.
 RESUMABLE_SECTIONS = ("time", "health")
 RESUMABLE_KEYS = ("output.checkpoint_every",)
-STATS_FIELDS = ("steps", "chunks", "reallocations", "rebuilds", "compile_s", "run_s",
-                "reallocation_s")
+STATS_FIELDS = ("steps", "chunks", "reallocations", "rebuilds", "confined", "compile_s",
+                "run_s", "reallocation_s")
 
 
 class RunDirExists(FileExistsError):
@@ -258,6 +258,7 @@ class _Run:
         "t_end_s": self.t_end, "steps": st.steps, "chunks": st.chunks,
         "neighbour_reallocations": st.reallocations, "neighbour_rebuilds": st.rebuilds,
         "steps_per_rebuild": st.steps / st.rebuilds if st.rebuilds else None,
+        "confined_particle_steps": st.confined,
         "compile_s": st.compile_s,
         "run_s": st.run_s,
         "reallocation_s": st.reallocation_s,

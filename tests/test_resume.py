@@ -98,7 +98,8 @@ def test_checkpoint_round_trip(tmp_path, method):
   search = _small_search(st, method)
   nbrs = search.allocate(st.position, extra_capacity=3)
   hl = health.initial(0.125, st.density.dtype).replace(dt_first=np.float64(2e-5),
-                                                       rebuilds=np.int32(41))
+                                                       rebuilds=np.int32(41),
+                                                       confined=np.int32(9))
   path = str(tmp_path / "checkpoint.h5")
   size = checkpoint.save(path, state=st, nbrs=nbrs, health=hl, next_output=7, snapshots=3,
                          config_toml="[time]\nt_end = 1.0\n", stats={"steps": 17},
@@ -116,11 +117,14 @@ def test_checkpoint_round_trip(tmp_path, method):
     np.testing.assert_array_equal(a, b, err_msg=name)
   assert float(checkpoint.to_health(ck).dt_first) == 2e-5
   assert int(checkpoint.to_health(ck).rebuilds) == 41
-  # a checkpoint written before the rebuild counter loads with the counter at 0
+  assert int(checkpoint.to_health(ck).confined) == 9
+  # a checkpoint written before the rebuild counter (or walls.confine's) loads with the
+  # counter at 0
   import h5py
   with h5py.File(path, "r+") as f:
-    del f["health"]["rebuilds"]
-  assert int(checkpoint.to_health(checkpoint.load(path)).rebuilds) == 0
+    del f["health"]["rebuilds"], f["health"]["confined"]
+  old = checkpoint.to_health(checkpoint.load(path))
+  assert (int(old.rebuilds), int(old.confined)) == (0, 0)
   nb = checkpoint.to_neighbours(ck, search)
   assert nb.max_occupancy == nbrs.max_occupancy
   assert nb.cell_list_capacity == nbrs.cell_list_capacity
@@ -598,7 +602,7 @@ STRESS = textwrap.dedent("""
           error=types.SimpleNamespace(code=np.uint8(0)), max_occupancy=30, cell_list_capacity=9)
       hl = types.SimpleNamespace(t_target=np.float64(0.005 * k), dt_first=np.float64(1e-4),
           dt_min=np.float64(1e-4), cause=np.int32(0), bad_step=np.int32(-1), bad_time=np.float64(0),
-          rebuilds=np.int32(0))
+          rebuilds=np.int32(0), confined=np.int32(0))
       checkpoint.save(checkpoint.path_in(d), state=st, nbrs=nb, health=hl, next_output=k,
                       snapshots=k + 1, config_toml="[time]\\n")
       print(k, flush=True)

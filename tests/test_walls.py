@@ -297,6 +297,26 @@ def test_confine_puts_air_back_at_half_a_spacing_without_its_velocity_into_the_w
   np.testing.assert_allclose(x[4], x0[4], atol=1e-7)              # walls never move
 
 
+def test_bound_counts_the_particles_it_puts_back():
+  """walls.bound (the step's call): the state with confine's bound and the number of
+  particles put back, 3 air of the six with "air" (the water beyond the face is not
+  counted), 4 with "all", 0 with "none" and without a lid 2."""
+  x = np.array([[1.004, 0.2], [0.3, -0.003], [0.5, 0.25], [1.004, 0.1], [1.01, 0.2],
+                [0.5, 0.499]])
+  st = make_state(x, np.ones((6, 2)), np.ones(6), np.ones(6),
+                  [AIR, AIR, AIR, WATER, WATER, AIR], [FLUID] * 4 + [BOUNDARY, FLUID])
+  counts = {}
+  for mode, lid in (("air", True), ("all", True), ("none", True), ("air", False)):
+    ph = params.make_physics(dim=2, dp=0.02, gravity=[0.0, -9.81], water_depth=0.3,
+                             two_phase=True, confine=mode, tank=[1.0, 0.5], lid=lid)
+    new, n = walls.bound(st, st, ph)
+    x_ref = walls.confine(st, st.position, st.velocity, st.velocity_prev, ph)[0]
+    np.testing.assert_array_equal(np.asarray(new.position), np.asarray(x_ref))
+    counts[mode, lid] = int(n)
+  assert counts == {("air", True): 3, ("all", True): 4, ("none", True): 0,
+                    ("air", False): 2}
+
+
 def test_confine_needs_the_tank():
   with pytest.raises(ValueError, match="inner sizes"):
     params.make_physics(dim=2, dp=0.02, gravity=[0.0, -9.81], water_depth=0.3,
@@ -323,16 +343,18 @@ def _air_blown_at_the_wall(confine):
   x = np.asarray(sol.state.position)[air]
   tank = built_tank(sc.spec.scene.tank, sc.spec.scene.dp)
   beyond = np.maximum(np.max(-x, axis=1), np.max(x - tank, axis=1))
-  return beyond.max() / sc.spec.scene.dp
+  return beyond.max() / sc.spec.scene.dp, int(sol.health.confined)
 
 
 def test_confine_holds_a_soft_air_that_the_wall_pressure_lets_into_the_walls():
   """Soft air at 10 m/s (a third of its sound speed) against a wall: the adami wall alone
   lets it 1.9 dp into the wall layers (of 4) in 0.015 s (2.8 dp in 0.02 s; measured at dp
   0.04, code 9ef5553); with walls.confine = "air" no air particle comes nearer a face
-  than dp / 2."""
-  assert _air_blown_at_the_wall("none") > 1.5
-  assert _air_blown_at_the_wall("air") <= -0.5 + 1e-4
+  than dp / 2, and the health record counts the particle-steps it put back."""
+  beyond, confined = _air_blown_at_the_wall("none")
+  assert beyond > 1.5 and confined == 0
+  beyond, confined = _air_blown_at_the_wall("air")
+  assert beyond <= -0.5 + 1e-4 and confined > 10
 
 
 def test_ghost_nodes_mirror_each_wall_particle_across_the_faces_it_lies_beyond():

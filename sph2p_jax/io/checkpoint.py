@@ -36,7 +36,7 @@ FORMAT_VERSION = 2   # 2: scenes have [walls] (mirror by default); a version-1 r
 STATE_FIELDS = ("position", "velocity", "density", "velocity_prev", "density_prev",
                 "mass", "phase", "kind", "time", "step", "dt_prev")
 HEALTH_FIELDS = ("t_target", "dt_first", "dt_min", "cause", "bad_step", "bad_time",
-                 "rebuilds")
+                 "rebuilds", "confined")
 NAME = "checkpoint.h5"
 
 
@@ -125,7 +125,8 @@ def load(path: str) -> dict:
                     "cell_list_capacity": None if cap < 0 else cap,
                     "error_code": int(g.attrs["error_code"]),
                     "format": str(g.attrs["format"]), "method": str(g.attrs["method"])}
-      # a checkpoint from before the rebuild counter (2026-12-18) starts it at 0
+      # a checkpoint from before the rebuild counter (2026-12-18) or the confined one
+      # (2026-12-25) starts it at 0
       health = {n: f["health"][n][()] if n in f["health"] else np.int32(0)
                 for n in HEALTH_FIELDS}
       out = {"state": state, "neighbours": neighbours, "health": health,

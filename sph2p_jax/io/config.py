@@ -127,8 +127,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                    doc="which fluid particles the tank's inner faces bound: a particle "
                        "of that phase (air, or all) nearer a face than dp / 2 is put "
                        "back at dp / 2 and loses its velocity into the wall (SPHinXsys' "
-                       "static-confinement bounding); none: the wall model alone holds "
-                       "the fluid; see docs/model.md"),
+                       "static-confinement bounding; summary.json's "
+                       "confined_particle_steps counts them); none: the wall model alone "
+                       "holds the fluid; see docs/model.md"),
   },
   "time": {
     "t_end": Key("float", required=True, lo=0.0, lo_open=True, hi=1e4,

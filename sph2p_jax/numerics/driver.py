@@ -41,6 +41,7 @@ class Stats:
   chunks: int = 0
   reallocations: int = 0
   rebuilds: int = 0        # neighbour-list rebuilds (jax-md's skin test) in the steps
+  confined: int = 0        # particle-steps put back at walls.confine's bound
   compile_s: float = 0.0
   run_s: float = 0.0
   reallocation_s: float = 0.0   # lists outgrown: chunks that overflowed and were redone,
@@ -174,12 +175,13 @@ class Runner:
     hl = hl.replace(t_target=jnp.asarray(t_target, hl.t_target.dtype))
     target = float(hl.t_target)
     while float(state.time) < target and int(hl.cause) == 0:
-      step0, rebuilds0 = int(state.step), int(hl.rebuilds)
+      step0, rebuilds0, confined0 = int(state.step), int(hl.rebuilds), int(hl.confined)
       state, nbrs, hl, elapsed, lost = self.run_chunk(state, nbrs, hl, physics)
       self.stats.run_s += elapsed
       self.stats.reallocation_s += lost
       self.stats.steps += int(state.step) - step0
       self.stats.rebuilds += int(hl.rebuilds) - rebuilds0
+      self.stats.confined += int(hl.confined) - confined0
       self.stats.chunks += 1
     return state, nbrs, hl
 

@@ -57,7 +57,8 @@ class Health:
   dt_min [] s; cause [] int32 bitmask of the first failure (0: healthy);
   bad_step [] int32; bad_time [] s; rebuilds [] int32: neighbour-list rebuilds made
   by the steps this record has followed (a counter for the cost of a run, not a
-  check)."""
+  check); confined [] int32: the particle-steps in which walls.confine put a particle
+  back at its bound (a counter of how often the bound acted, not a check)."""
   t_target: jax.Array
   dt_first: jax.Array
   dt_min: jax.Array
@@ -65,6 +66,7 @@ class Health:
   bad_step: jax.Array
   bad_time: jax.Array
   rebuilds: jax.Array
+  confined: jax.Array
 
   def replace(self, **changes) -> "Health":
     return dataclasses.replace(self, **changes)
@@ -74,7 +76,7 @@ def initial(t_target, dtype=jnp.float32) -> Health:
   z = jnp.asarray(0.0, dtype)
   return Health(jnp.asarray(t_target, dtype), z, jnp.asarray(jnp.inf, dtype),
                 jnp.asarray(0, jnp.int32), jnp.asarray(-1, jnp.int32), z,
-                jnp.asarray(0, jnp.int32))
+                jnp.asarray(0, jnp.int32), jnp.asarray(0, jnp.int32))
 
 
 def failing(state, limits: Limits, physics):

@@ -81,11 +81,9 @@ def _stepped(state, position, velocity, density, dt, physics) -> ParticleState:
   """state at t^n + dt with the new fields (walls fixed), the n level kept as n-1."""
   position, velocity, density = _fix_boundary(state, position, velocity, density, physics,
                                               dt)
-  position, velocity, velocity_prev = walls.confine(state, position, velocity,
-                                                    state.velocity, physics)
   velocity = damping.damp(state, position, velocity, dt, physics)   # scene.damping
   return state.replace(position=position, velocity=velocity, density=density,
-                       velocity_prev=velocity_prev, density_prev=state.density,
+                       velocity_prev=state.velocity, density_prev=state.density,
                        time=state.time + dt, step=state.step + 1,
                        dt_prev=jnp.asarray(dt, state.dt_prev.dtype))
 
@@ -176,11 +174,15 @@ def step(state: ParticleState, nbrs, hl, physics: Physics, search,
         physics)
   else:
     new = advance(state, d, dt, physics)
+  # the tank's bound (walls.confine), after the damping zones' factor (a factor in
+  # [0, 1] on the velocity: the order does not change either)
+  new, confined = walls.bound(state, new, physics)
   if limits.exclude:               # a particle out of its band or the domain: excluded
     new = health_mod.exclude(new, limits, physics)
     nbrs = masked(nbrs, new.kind, search.format, jnp.any(new.kind != state.kind))
   hl = health_mod.check(hl, new, dt_cfl, limits, physics, t_prev=state.time)
-  return new, nbrs, hl.replace(rebuilds=hl.rebuilds + rebuilt.astype(jnp.int32))
+  return new, nbrs, hl.replace(rebuilds=hl.rebuilds + rebuilt.astype(jnp.int32),
+                               confined=hl.confined + confined)
 
 
 def masked(nbrs, kind, layout: str, when):

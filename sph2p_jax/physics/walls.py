@@ -109,8 +109,24 @@ def confine(state, position, velocity, velocity_prev, physics):
   (module doc) to the fluid particles it chooses; unchanged with "none".
 
   state: the ParticleState before the step (its kind and phase); the arrays [N, d]."""
+  return _confined(state, position, velocity, velocity_prev, physics)[:3]
+
+
+def bound(state, new, physics):
+  """(new, n): the state ``new`` after a step from ``state`` with the bound of
+  ``walls.confine`` applied (``confine``, to both velocity levels), and n [] int32 the
+  particles it put back (0 with "none")."""
   if physics.confine == "none":
-    return position, velocity, velocity_prev
+    return new, jnp.asarray(0, jnp.int32)
+  position, velocity, velocity_prev, n = _confined(state, new.position, new.velocity,
+                                                   new.velocity_prev, physics)
+  return new.replace(position=position, velocity=velocity,
+                     velocity_prev=velocity_prev), n
+
+
+def _confined(state, position, velocity, velocity_prev, physics):
+  if physics.confine == "none":
+    return position, velocity, velocity_prev, jnp.asarray(0, jnp.int32)
   chosen = fluid_of(state, physics.confine)
   lo = jnp.asarray(physics.confine_lo, position.dtype)
   hi = jnp.asarray(physics.confine_hi, position.dtype)
@@ -121,7 +137,8 @@ def confine(state, position, velocity, velocity_prev, physics):
     return jnp.where(below, jnp.maximum(v, 0.0), jnp.where(above, jnp.minimum(v, 0.0), v))
 
   position = jnp.where(below, lo, jnp.where(above, hi, position))
-  return position, no_inflow(velocity), no_inflow(velocity_prev)
+  n = jnp.sum(jnp.any(below | above, axis=1), dtype=jnp.int32)
+  return position, no_inflow(velocity), no_inflow(velocity_prev), n
 
 
 def slip(viscous_term, fluid_pair, physics):
