@@ -43,15 +43,45 @@ def test_kick_drift_kicks_then_takes_the_density_and_drift_from_the_kick():
   seen = []
   drho_dt = lambda v: (seen.append(v), 100.0 * v[:, 0])[1]     # depends on the kick
   dt = 0.01
-  first = kick_drift_advance(st, d, drho_dt, dt, ph)             # step 0: half a kick
+  first, n = kick_drift_advance(st, d, drho_dt, dt, ph)          # step 0: half a kick
+  assert int(n) == 0
   np.testing.assert_allclose(first.velocity[0], [1.0 + 0.5 * dt, 2.0 - 0.5 * dt])
   np.testing.assert_allclose(seen[-1], first.velocity)
   assert float(first.density[0]) == pytest.approx(1000.0 + dt * 100.0 * (1.0 + 0.5 * dt))
   np.testing.assert_allclose(first.position[0], np.array([0.5, 0.5]) + dt * first.velocity[0])
-  later = kick_drift_advance(st.replace(step=jnp.asarray(5, jnp.int32),
-                                        dt_prev=jnp.asarray(0.02)), d, drho_dt, dt, ph)
+  later, _ = kick_drift_advance(st.replace(step=jnp.asarray(5, jnp.int32),
+                                           dt_prev=jnp.asarray(0.02)), d, drho_dt, dt, ph)
   np.testing.assert_allclose(later.velocity[0], [1.0 + 0.015, 2.0 - 0.015])   # (0.02 + dt) / 2
   assert float(later.dt_prev) == pytest.approx(dt) and int(later.step) == 6
+
+
+def test_kick_drift_takes_the_density_from_the_kick_the_bound_leaves():
+  """walls.confine under the kick-drift: an air particle on the floor's bound (y = dp / 2)
+  kicked down into the floor keeps its tangential kick and loses the one into the wall
+  before the density and the drift use it (walls.bound_kick: the density rate is that of
+  the velocity the bound leaves, as Verlet's is); a particle whose drift stays inside
+  keeps its whole kick; without the bound the kick into the floor reaches the density."""
+  from sph2p_jax.physics.state import AIR
+  st = make_state([[0.5, 0.01], [0.5, 0.2]], [[1.0, 0.0], [1.0, 0.0]], [1.2, 1.2],
+                  [1e-3, 1e-3], [AIR, AIR], [FLUID, FLUID], jnp.float64)
+  d = Derivatives(jnp.zeros(2), jnp.asarray([[2.0, -400.0], [2.0, -400.0]]), jnp.asarray(1.0))
+  drho_dt = lambda v: -10.0 * v[:, 1]               # a kick down reads as compression
+  dt = 1e-3
+  out = {}
+  for confine in ("air", "none"):
+    ph = physics_for(st, dp=0.02, two_phase=True, scheme="kick_drift", confine=confine,
+                     tank=[1.0, 0.5])
+    out[confine] = kick_drift_advance(st, d, drho_dt, dt, ph)
+  (held, n_held), (free, n_free) = out["air"], out["none"]
+  assert (int(n_held), int(n_free)) == (1, 0)                   # the kicks it bounded
+  kick = 0.5 * dt * np.array([2.0, -400.0])        # step 0: half a kick
+  np.testing.assert_allclose(held.velocity[0], [1.0 + kick[0], 0.0])
+  assert float(held.density[0]) == pytest.approx(1.2)           # no kick into the floor
+  assert float(held.position[0, 1]) == pytest.approx(0.01)      # on the bound
+  np.testing.assert_allclose(held.velocity[1], free.velocity[1])   # drifts inside: all kept
+  assert float(held.density[1]) == pytest.approx(1.2 + dt * 10.0 * 400.0 * 0.5 * dt)
+  assert float(free.density[0]) == pytest.approx(1.2 + dt * 10.0 * 400.0 * 0.5 * dt)
+  np.testing.assert_allclose(free.velocity[0], [1.0 + kick[0], kick[1]])
 
 
 def test_euler_step_fires_every_verlet_steps():

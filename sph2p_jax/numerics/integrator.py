@@ -131,12 +131,18 @@ def kick_drift_advance(state: ParticleState, d: Derivatives, drho_dt, dt,
     rho^{n+1} = rho^n + dt_n D(r^n, rho^n, v^{n+1/2})
     r^{n+1}   = r^n + dt_n v^{n+1/2}                     (+ the particle shift)
 
-  exact for a constant acceleration; a particle's velocity is that of t^n - dt_{n-1} / 2."""
+  exact for a constant acceleration; a particle's velocity is that of t^n - dt_{n-1} / 2.
+  Returns (state, n): n [] int32 the particles whose kick walls.confine's bound took
+  into a face off (walls.bound_kick; 0 without the bound)."""
   factor = jnp.where(state.step == 0, 0.5 * dt, 0.5 * (state.dt_prev + dt))
   velocity = state.velocity + factor * d.accel       # walls: a = 0, their own velocity
+  # the bound (walls.confine) takes the kick's component into a face off before the
+  # density and the drift use it: a particle held on the bound while the water above
+  # kicks it into the wall otherwise reads that kick as the water drawing away from it
+  velocity, bounded = walls.bound_kick(state, velocity, dt, physics)
   density = state.density + dt * drho_dt(velocity)
   position = _shift(state, state.position + dt * velocity, d, velocity, dt, physics)
-  return _stepped(state, position, velocity, density, dt, physics)
+  return _stepped(state, position, velocity, density, dt, physics), bounded
 
 
 def step(state: ParticleState, nbrs, hl, physics: Physics, search,
@@ -164,7 +170,7 @@ def step(state: ParticleState, nbrs, hl, physics: Physics, search,
   dt_cfl = lax.stop_gradient(physics.cfl * d.dt_max)
   dt = jnp.minimum(dt_cfl, lax.stop_gradient(hl.t_target - state.time))
   if physics.scheme == "kick_drift":
-    new = kick_drift_advance(state, d, drho_dt, dt, physics)
+    new, kicks_bounded = kick_drift_advance(state, d, drho_dt, dt, physics)
   elif physics.scheme == "symplectic":
     # the half step uses the lists of t^n: it moves particles by dt v / 2, well inside
     # the skin that the next step's update checks
@@ -177,6 +183,8 @@ def step(state: ParticleState, nbrs, hl, physics: Physics, search,
   # the tank's bound (walls.confine), after the damping zones' factor (a factor in
   # [0, 1] on the velocity: the order does not change either)
   new, confined = walls.bound(state, new, physics)
+  if physics.scheme == "kick_drift":
+    confined = confined + kicks_bounded
   if limits.exclude:               # a particle out of its band or the domain: excluded
     new = health_mod.exclude(new, limits, physics)
     nbrs = masked(nbrs, new.kind, search.format, jnp.any(new.kind != state.kind))

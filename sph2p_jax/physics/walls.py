@@ -124,6 +124,20 @@ def bound(state, new, physics):
                      velocity_prev=velocity_prev), n
 
 
+def bound_kick(state, velocity, dt, physics):
+  """The kick-drift's kicked velocity [N, d] without its component into a face of the
+  tank for the particles of ``walls.confine`` whose drift, state.position + dt velocity,
+  would end beyond the bound: the velocity that the density (eq. 3 of the kick) and the
+  drift then use is the one the bound leaves, as under Verlet, whose density follows
+  the velocity of t^n after the bound (unchanged with "none"). Returns (velocity, n),
+  n [] int32 the particles whose kick it bounded."""
+  if physics.confine == "none":
+    return velocity, jnp.asarray(0, jnp.int32)
+  _, bounded, _, n = _confined(state, state.position + dt * velocity, velocity, velocity,
+                               physics)
+  return bounded, n
+
+
 def _confined(state, position, velocity, velocity_prev, physics):
   if physics.confine == "none":
     return position, velocity, velocity_prev, jnp.asarray(0, jnp.int32)
