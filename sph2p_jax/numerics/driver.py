@@ -41,7 +41,7 @@ class Stats:
   chunks: int = 0
   reallocations: int = 0
   rebuilds: int = 0        # neighbour-list rebuilds (jax-md's skin test) in the steps
-  confined: int = 0        # particle-steps put back at walls.confine's bound
+  confined: int = 0        # particle-steps bounded by walls.confine (health.Health)
   compile_s: float = 0.0
   run_s: float = 0.0
   reallocation_s: float = 0.0   # lists outgrown: chunks that overflowed and were redone,
