@@ -261,12 +261,13 @@ def _confined(mode, lid=True):
   ph = params.make_physics(dim=2, dp=0.02, gravity=[0.0, -9.81], water_depth=0.3,
                            two_phase=True, confine=mode, tank=[1.0, 0.5], lid=lid)
   prev = jnp.asarray(v[::-1].copy(), jnp.float32)
-  out = walls.confine(st, st.position, st.velocity, prev, ph)
+  new, _ = walls.bound(st, st.replace(velocity_prev=prev), ph)
+  out = (new.position, new.velocity, new.velocity_prev)
   return [np.asarray(a) for a in out], x, v, np.asarray(prev)
 
 
 def test_confine_puts_air_back_at_half_a_spacing_without_its_velocity_into_the_wall():
-  """walls.confine = "air": the air beyond a face (or nearer than dp / 2) is put at dp / 2
+  """walls.confine = "air" (walls.bound): the air beyond a face (or nearer than dp / 2) is put at dp / 2
   and keeps only its velocity along the wall or away from it, in both Verlet levels; the
   water, the air inside and the wall particles are untouched; without a lid nothing is
   bounded upwards; "none" changes nothing and "all" bounds the water too."""
@@ -298,9 +299,9 @@ def test_confine_puts_air_back_at_half_a_spacing_without_its_velocity_into_the_w
 
 
 def test_bound_counts_the_particles_it_puts_back():
-  """walls.bound (the step's call): the state with confine's bound and the number of
-  particles put back, 3 air of the six with "air" (the water beyond the face is not
-  counted), 4 with "all", 0 with "none" and without a lid 2."""
+  """walls.bound (the step's call): the number of particles it put back, 3 air of the
+  six with "air" (the water beyond the face is not counted), 4 with "all", 0 with
+  "none" and without a lid 2; a particle's own position is put at the bound."""
   x = np.array([[1.004, 0.2], [0.3, -0.003], [0.5, 0.25], [1.004, 0.1], [1.01, 0.2],
                 [0.5, 0.499]])
   st = make_state(x, np.ones((6, 2)), np.ones(6), np.ones(6),
@@ -310,9 +311,10 @@ def test_bound_counts_the_particles_it_puts_back():
     ph = params.make_physics(dim=2, dp=0.02, gravity=[0.0, -9.81], water_depth=0.3,
                              two_phase=True, confine=mode, tank=[1.0, 0.5], lid=lid)
     new, n = walls.bound(st, st, ph)
-    x_ref = walls.confine(st, st.position, st.velocity, st.velocity_prev, ph)[0]
-    np.testing.assert_array_equal(np.asarray(new.position), np.asarray(x_ref))
     counts[mode, lid] = int(n)
+    if (mode, lid) == ("air", True):
+      np.testing.assert_allclose(np.asarray(new.position)[[0, 1, 5]],
+                                 [[0.99, 0.2], [0.3, 0.01], [0.5, 0.49]], atol=1e-6)
   assert counts == {("air", True): 3, ("all", True): 4, ("none", True): 0,
                     ("air", False): 2}
 

@@ -104,18 +104,11 @@ def confine_bounds(tank, dp: float, lid: bool, dim: int) -> tuple[tuple, tuple]:
   return lo, hi
 
 
-def confine(state, position, velocity, velocity_prev, physics):
-  """(position, velocity, velocity_prev) with the bound of ``walls.confine`` applied
-  (module doc) to the fluid particles it chooses; unchanged with "none".
-
-  state: the ParticleState before the step (its kind and phase); the arrays [N, d]."""
-  return _confined(state, position, velocity, velocity_prev, physics)[:3]
-
-
 def bound(state, new, physics):
-  """(new, n): the state ``new`` after a step from ``state`` with the bound of
-  ``walls.confine`` applied (``confine``, to both velocity levels), and n [] int32 the
-  particles it put back (0 with "none")."""
+  """(new, n): the state ``new`` after a step from ``state`` (its kind and phase choose
+  the particles) with the bound of ``walls.confine`` applied (module doc) to its
+  positions and both velocity levels, and n [] int32 the particles it put back;
+  unchanged, and 0, with "none"."""
   if physics.confine == "none":
     return new, jnp.asarray(0, jnp.int32)
   position, velocity, velocity_prev, n = _confined(state, new.position, new.velocity,
