@@ -122,7 +122,7 @@ def symplectic_advance(state: ParticleState, half: ParticleState, d_half: Deriva
 
 
 def kick_drift_advance(state: ParticleState, d: Derivatives, drho_dt, dt,
-                       physics: Physics) -> ParticleState:
+                       physics: Physics) -> tuple[ParticleState, jnp.ndarray]:
   """The kick-drift leapfrog from the rates ``d`` at t^n and the continuity rate
   ``drho_dt(velocity)`` at other velocities (rhs.split_rhs): the kick, then the density and
   the drift from the kicked velocity (velocities live at the half steps),

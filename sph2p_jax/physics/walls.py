@@ -132,8 +132,7 @@ def bound_kick(state, velocity, dt, physics):
 
 
 def _confined(state, position, velocity, velocity_prev, physics):
-  if physics.confine == "none":
-    return position, velocity, velocity_prev, jnp.asarray(0, jnp.int32)
+  """bound's clamp (physics.confine other than "none"): position, both velocities, n."""
   chosen = fluid_of(state, physics.confine)
   lo = jnp.asarray(physics.confine_lo, position.dtype)
   hi = jnp.asarray(physics.confine_hi, position.dtype)
