@@ -181,14 +181,20 @@ def test_rollout_is_the_drivers_time_loop():
 
 def test_kick_drift_rollout_is_differentiable_in_its_coefficients():
   """Reverse mode through a kick-drift rollout (two passes a step, the barrier between
-  them) gives the central difference of a pressure probe in delta and gas_alpha within
-  what holding the step fixed (stop_gradient, as in every scheme) allows."""
+  them) with the air bounded (walls.confine = "air", the bound engaged: its limit of the
+  kick is continuous, walls.bound_kick) gives the central difference of a pressure probe
+  in delta and gas_alpha within what holding the step fixed (stop_gradient, as in every
+  scheme) allows. Measured (float64): -1210.9 against -1211.7 in delta, 111.0 against
+  109.6 in gas_alpha, the differences the same at eps 1e-4 and 1e-5; the clamp before it
+  (the velocity into the face zeroed past the bound) gave differences that jumped with
+  eps (-1126 / -1074 / -1208 at 1e-3 / 1e-4 / 1e-5)."""
   from sph2p_jax import api
   from sph2p_jax.io import config
   from sph2p_jax.measure import probes
   from sph2p_jax.numerics import integrator
   sc = api.build(config.validate(tiny_dam_break(
-      0.01, numerics={"precision": "float64"}, time={"scheme": "kick_drift"})))
+      0.01, numerics={"precision": "float64"}, time={"scheme": "kick_drift"},
+      walls={"confine": "air"})))
   search = api.make_search(sc)
   probe = probes.from_config(sc.config, sc.physics)["P"]
   carry = (sc.state, search.allocate(sc.state.position),
@@ -199,17 +205,18 @@ def test_kick_drift_rollout_is_differentiable_in_its_coefficients():
     (st, _, hl), values = integrator.rollout(integrator.make_step(ph, search, sc.limits),
                                              carry, np.asarray([0.005, 0.01]), 200,
                                              save=lambda c: probe(c[0]))
-    return jnp.sum(values), hl.cause
+    return jnp.sum(values), (hl.cause, hl.confined)
 
   theta = jnp.asarray([0.1, 0.5])
-  (value, cause), grad = jax.value_and_grad(p_end, has_aux=True)(theta)
+  (value, (cause, confined)), grad = jax.value_and_grad(p_end, has_aux=True)(theta)
   assert int(cause) == 0 and np.all(np.isfinite(np.asarray(grad)))
+  assert int(confined) > 100                  # the bound acts (385 particle-steps)
   f = jax.jit(lambda th: p_end(th)[0])
   for i, eps in enumerate((1e-4, 1e-4)):
     e = jnp.zeros(2).at[i].set(eps)
     fd = (float(f(theta + e)) - float(f(theta - e))) / (2 * eps)
     # rel 0.05 as tests/test_calibrate.py: the differences move the step, the gradient
-    # holds it (measured 136.1 against 133.4 in gas_alpha, 2 %)
+    # holds it (measured 111.0 against 109.6 in gas_alpha, 1.3 %)
     assert float(grad[i]) == pytest.approx(fd, rel=0.05), i
   assert abs(float(grad[0])) > 0.0
 

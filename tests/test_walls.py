@@ -319,6 +319,42 @@ def test_bound_counts_the_particles_it_puts_back():
                     ("air", False): 2}
 
 
+def test_the_kick_drifts_bound_limits_the_kick_continuously():
+  """walls.bound_kick (the kick-drift's bound): an air particle whose drift would cross
+  the floor's bound (y = dp / 2) arrives on it, its velocity into the floor
+  (y_bound - y) / dt; one on the bound stops; one whose drift ends inside keeps its kick
+  (water too, with "air"); the limit is continuous in the position (a particle just short
+  of the crossing and one just past it get velocities within the gap between them over
+  dt); a step of dt = 0 limits nothing; and walls.bound under the kick-drift then puts
+  back only the positions (a shift beyond the bound), its velocities left alone."""
+  dt, lo = 1e-3, 0.01
+  y = np.array([0.012, 0.01, 0.25, 0.012, 0.012 + 1e-6, 0.012 - 1e-6])
+  v_y = np.array([-5.0, -1.0, -1.0, -5.0, -2.0005, -2.0005])
+  x = np.stack([np.full(6, 0.5), y], axis=1)
+  v = np.stack([np.full(6, 0.3), v_y], axis=1)
+  st = make_state(x, v, np.ones(6), np.ones(6), [AIR, AIR, AIR, WATER, AIR, AIR],
+                  [FLUID] * 6, jnp.float64)
+  ph = params.make_physics(dim=2, dp=0.02, gravity=[0.0, -9.81], water_depth=0.3,
+                           two_phase=True, confine="air", tank=[1.0, 0.5], lid=True,
+                           scheme="kick_drift", dtype=jnp.float64)
+  limited, n = walls.bound_kick(st, st.velocity, dt, ph)
+  limited = np.asarray(limited)
+  assert int(n) == 3                        # particles 0, 1 and 5 (whose drift crosses)
+  np.testing.assert_allclose(limited[0], [0.3, (lo - 0.012) / dt])      # arrives on it
+  np.testing.assert_allclose(limited[1], [0.3, 0.0])                    # on it: stops
+  np.testing.assert_allclose(limited[[2, 3, 4]], v[[2, 3, 4]])          # inside; water
+  # 0.012 + 1e-6 drifts to lo + 5e-7: kept; 0.012 - 1e-6 would cross: limited
+  assert abs(limited[4, 1] - limited[5, 1]) <= 2e-6 / dt + 1e-9
+  np.testing.assert_allclose(lo - (y[:2] + dt * limited[:2, 1]), 0.0, atol=1e-12)
+  still, n0 = walls.bound_kick(st, st.velocity, 0.0, ph)
+  assert int(n0) == 0 and np.array_equal(np.asarray(still), v)
+  # walls.bound under the kick-drift: a position beyond the bound put back, velocity kept
+  shifted = st.replace(position=st.position.at[0, 1].set(0.004), time=st.time + dt)
+  new, nb = walls.bound(st, shifted, ph)
+  assert int(nb) == 1 and float(new.position[0, 1]) == pytest.approx(lo)
+  np.testing.assert_allclose(np.asarray(new.velocity), v)
+
+
 def test_confine_needs_the_tank():
   with pytest.raises(ValueError, match="inner sizes"):
     params.make_physics(dim=2, dp=0.02, gravity=[0.0, -9.81], water_depth=0.3,

@@ -66,7 +66,12 @@ the surface than half a spacing is put back at half a spacing): after each step 
 fluid particle of the chosen phase that lies nearer a face of the tank than dp / 2 (the
 lattice's distance at rest) is put back at dp / 2, and the component of its velocity
 into that wall (of both the new velocity and the one the leapfrog keeps) is removed,
-an inelastic contact. The wall models repel a particle only by pressure: a soft air
+an inelastic contact. Under the kick-drift the bound acts on the kick instead
+(``bound_kick``): the velocity into a face is limited to the one that ends the drift on
+the bound, (x_bound - x) / dt, so the particle arrives on it and stops there; unlike the
+clamp, whose velocity jumps between a particle just short of the bound and one just
+past it, the limit is continuous in the state, and a differentiated rollout
+(``python -m sph2p_jax.calibrate``) gets the gradient central differences give. The wall models repel a particle only by pressure: a soft air
 (c_air = c_water) moving at a tenth of its sound speed or more, or one below ambient
 pressure, is pulled into the wall layers where it meets its own pressure on every side
 and runs along them out of the tank (docs/validation.md, "A wall bound for the soft
@@ -106,11 +111,23 @@ def confine_bounds(tank, dp: float, lid: bool, dim: int) -> tuple[tuple, tuple]:
 
 def bound(state, new, physics):
   """(new, n): the state ``new`` after a step from ``state`` (its kind and phase choose
-  the particles) with the bound of ``walls.confine`` applied (module doc) to its
-  positions and both velocity levels, and n [] int32 the particles it put back;
-  unchanged, and 0, with "none"."""
+  the particles) with the bound of ``walls.confine`` applied (module doc), and n [] int32
+  the particles it put back; unchanged, and 0, with "none". Under Verlet and Symplectic
+  a particle beyond the bound is put back on it and the velocity into the face removed
+  from both velocity levels; under the kick-drift, whose drift bound_kick has already
+  limited, only the positions are put back (the shift's part beyond the bound, or
+  rounding), which keeps the step continuous in the state."""
   if physics.confine == "none":
     return new, jnp.asarray(0, jnp.int32)
+  if physics.scheme == "kick_drift":
+    # bound_kick has limited the drift: only the shift (or rounding) ends a particle
+    # beyond the bound, and it is put back there, its velocity left (continuous)
+    chosen = fluid_of(state, physics.confine)[:, None]
+    lo = jnp.asarray(physics.confine_lo, new.position.dtype)
+    hi = jnp.asarray(physics.confine_hi, new.position.dtype)
+    position = jnp.where(chosen, jnp.clip(new.position, lo, hi), new.position)
+    n = jnp.sum(jnp.any(position != new.position, axis=1), dtype=jnp.int32)
+    return new.replace(position=position), n
   position, velocity, velocity_prev, n = _confined(state, new.position, new.velocity,
                                                    new.velocity_prev, physics)
   return new.replace(position=position, velocity=velocity,
@@ -118,17 +135,30 @@ def bound(state, new, physics):
 
 
 def bound_kick(state, velocity, dt, physics):
-  """The kick-drift's kicked velocity [N, d] without its component into a face of the
-  tank for the particles of ``walls.confine`` whose drift, state.position + dt velocity,
-  would end beyond the bound: the velocity that the density (eq. 3 of the kick) and the
-  drift then use is the one the bound leaves, as under Verlet, whose density follows
-  the velocity of t^n after the bound (unchanged with "none"). Returns (velocity, n),
-  n [] int32 the particles whose kick it bounded."""
+  """The kick-drift's kicked velocity [N, d] limited, for the particles of
+  ``walls.confine``, so that the drift state.position + dt velocity ends on the bound and
+  not beyond it: the component into a face becomes (bound - x) / dt where the kick would
+  carry the particle past it (zero for a particle already on the bound). The density
+  (eq. 3 of the kick) and the drift then use the velocity the bound leaves, as under
+  Verlet, whose density follows the velocity of t^n after the bound; and the limit is
+  continuous in the state (a particle just short of the bound and one just past it are
+  limited alike), so a differentiated rollout sees no jump (unchanged with "none").
+  Returns (velocity, n), n [] int32 the particles whose kick it limited."""
   if physics.confine == "none":
     return velocity, jnp.asarray(0, jnp.int32)
-  _, bounded, _, n = _confined(state, state.position + dt * velocity, velocity, velocity,
-                               physics)
-  return bounded, n
+  chosen = fluid_of(state, physics.confine)[:, None]
+  lo = jnp.asarray(physics.confine_lo, velocity.dtype)
+  hi = jnp.asarray(physics.confine_hi, velocity.dtype)
+  x = state.position
+  # the slowest velocity into each face that keeps the drift inside (0 for a particle
+  # on or beyond the face; no limit for a step of dt = 0, which does not drift)
+  moves = dt > 0
+  inv_dt = jnp.where(moves, 1.0 / jnp.where(moves, dt, 1.0), 0.0)
+  v_lo = jnp.where(moves, (jnp.minimum(lo, x) - x) * inv_dt, -jnp.inf)
+  v_hi = jnp.where(moves, (jnp.maximum(hi, x) - x) * inv_dt, jnp.inf)
+  limited = jnp.where(chosen, jnp.clip(velocity, v_lo, v_hi), velocity)
+  n = jnp.sum(jnp.any(limited != velocity, axis=1), dtype=jnp.int32)
+  return limited, n
 
 
 def _confined(state, position, velocity, velocity_prev, physics):
