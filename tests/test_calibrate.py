@@ -616,9 +616,11 @@ def test_two_parameter_zoom_sweeps_one_axis_after_the_other(delta0):
 
 
 def test_cli_says_what_to_change_when_the_start_is_unstable(tmp_path, capsys):
-  """A start the scene cannot run (delta 0.3 with Verlet every 40 steps: docs/stability.md)
-  stops before anything is written, with exit 3 and the limit it passed, not a traceback."""
-  raw = tiny_dam_break(0.03, scene={"dp": 0.02}, physics={"delta": 0.3, "gas_alpha": 0.3})
+  """A start the scene cannot run (delta 0.3 with Verlet every 40 steps: docs/stability.md;
+  the kick-drift, the default, runs it) stops before anything is written, with exit 3 and
+  the limit it passed, not a traceback."""
+  raw = tiny_dam_break(0.03, scene={"dp": 0.02}, physics={"delta": 0.3, "gas_alpha": 0.3},
+                       time={"scheme": "verlet"})
   scene = tmp_path / "high_delta.toml"
   scene.write_text(config.to_toml(config.validate(raw)))
   data = tmp_path / "p.csv"

@@ -377,7 +377,8 @@ def test_defaults_filled(tmp_path):
   assert cfg["physics"]["viscosity_form"] == "monaghan"
   assert cfg["scene"]["gravity"] == [0.0, -9.81]
   assert cfg["scene"]["boundary_layers"] == 4
-  assert cfg["time"]["cfl"] == 0.2
+  assert (cfg["time"]["scheme"], cfg["time"]["cfl"]) == ("kick_drift", 0.4)
+  assert cfg["walls"]["confine"] == "air"
   assert cfg["numerics"]["precision"] == "float32"
   assert cfg["probes"]["front"] == [{"name": "front", "min_particles": 3}]
   assert cfg["health"]["water_band"] == [0.8, 1.25]
@@ -530,13 +531,14 @@ def test_the_soft_air_fragment_lays_the_water_sound_speed_and_the_impedance_form
       "interface", "impedance")
   assert (base["numerics"]["skin"], cfg["numerics"]["skin"]) == (0.1, 0.3)
   assert (base["physics"]["shifting"], cfg["physics"]["shifting"]) == ("none", "air")
-  assert (base["walls"]["confine"], cfg["walls"]["confine"]) == ("none", "air")
+  # the fragment sets the bound itself (the soft air needs it whatever the default)
+  assert (base["walls"]["confine"], cfg["walls"]["confine"]) == ("air", "air")
   assert (list(base["health"]["air_band"]), list(cfg["health"]["air_band"])) == (
       [0.3, 3.0], [0.3, 6.0])
   changed = {(s, k) for s in base for k in base[s] if base[s][k] != cfg[s][k]}
   assert changed == {("physics", "c_air_rule"), ("physics", "c_air_ratio"),
                      ("physics", "pressure_form"), ("physics", "shifting"),
-                     ("walls", "confine"), ("numerics", "skin"), ("health", "air_band")}
+                     ("numerics", "skin"), ("health", "air_band")}
   from sph2p_jax import api
   ph = api.build(cfg).physics
   assert float(ph.c0_air) == pytest.approx(float(ph.c0_water), rel=1e-6)
@@ -544,6 +546,26 @@ def test_the_soft_air_fragment_lays_the_water_sound_speed_and_the_impedance_form
   assert ph.confine == "air"
   assert ph.confine_lo == pytest.approx((0.015, 0.015))
   assert ph.confine_hi == pytest.approx((3.195, 0.975))
+
+
+def test_the_verlet_fragment_gives_back_the_papers_scheme_and_unbounded_walls():
+  """configs/fragments/verlet.toml over the two-phase Zhou scene: the defaults until
+  2026-12-25, the paper's Verlet at its cfl 0.2 and walls.confine = "none"; nothing
+  else changes, and the Physics is the scheme's and the bound's."""
+  root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+  scene = os.path.join(root, "configs", "zhou1999_two_phase.toml")
+  frag = os.path.join(root, "configs", "fragments", "verlet.toml")
+  base, cfg = config.load_scene(scene), config.load_scene(scene, [], [frag])
+  assert (base["time"]["scheme"], base["time"]["cfl"], base["walls"]["confine"]) == (
+      "kick_drift", 0.4, "air")
+  assert (cfg["time"]["scheme"], cfg["time"]["cfl"], cfg["walls"]["confine"]) == (
+      "verlet", 0.2, "none")
+  changed = {(s, k) for s in base for k in base[s] if base[s][k] != cfg[s][k]}
+  assert changed == {("time", "scheme"), ("time", "cfl"), ("walls", "confine")}
+  from sph2p_jax import api
+  ph = api.build(cfg).physics
+  assert (ph.scheme, ph.confine, ph.confine_lo) == ("verlet", "none", ())
+  assert float(ph.cfl) == pytest.approx(0.2)
 
 
 def test_air_rule_resolved_once_and_conflicts_refused():
@@ -612,7 +634,8 @@ def test_validation_is_idempotent(scene, overrides):
 
 
 @pytest.mark.parametrize("overrides,cfl", [
-    ((), 0.2), (('time.scheme="symplectic"',), 0.2), (('time.scheme="kick_drift"',), 0.4),
+    ((), 0.4), (('time.scheme="verlet"',), 0.2), (('time.scheme="symplectic"',), 0.2),
+    (('time.scheme="kick_drift"',), 0.4),
     (('time.scheme="kick_drift"', "time.cfl=0.3"), 0.3), (("time.cfl=0.1",), 0.1)])
 def test_cfl_defaults_by_scheme(overrides, cfl):
   """time.cfl unset is the scheme's (config.DEFAULT_CFL: each about half the smallest

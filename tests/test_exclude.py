@@ -119,7 +119,7 @@ def test_no_other_particle_sees_an_excluded_one(scene, variant):
 
 
 def test_a_particle_off_the_domain_is_excluded_where_it_is(scene):
-  i = _fluid_id(scene, AIR)
+  i = _fluid_id(scene, WATER)          # the air is bounded (walls.confine = "air")
   far = jnp.asarray([scene.hi[0] + 1.0, scene.hi[1] + 1.0], scene.dtype)
   st = scene.state.replace(position=scene.state.position.at[i].set(far))
   half = api.simulate(scene, 0.002, state=st).state

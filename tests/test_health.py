@@ -81,8 +81,9 @@ def test_cfl_3_stops_with_a_named_cause_via_api():
 
 def test_advice_names_the_measured_limit_that_was_passed():
   """A failed run says which measured limit of docs/stability.md it passed and what to set;
-  inside the limits (the float32 defaults 0.1 and 0.2 included) it says nothing."""
-  ph = api.build(_cfg()).physics                     # delta 0.1, cfl 0.2, Verlet every 40
+  inside the limits (the float32 defaults 0.1 and 0.2 included) it says nothing. Verlet's
+  limits first (the paper's scheme, configs/fragments/verlet.toml), then the kick-drift's."""
+  ph = api.build(_cfg(time__scheme="verlet")).physics   # delta 0.1, cfl 0.2, every 40
   assert float(ph.delta) != 0.1 and ph.delta.dtype == jnp.float32
   for bits in (health.DENSITY, health.OUTSIDE, health.NONFINITE | health.DENSITY):
     assert health.advice(bits, ph) == []
@@ -108,7 +109,7 @@ def test_advice_names_the_measured_limit_that_was_passed():
 def test_a_differentiated_rollouts_failure_says_what_it_does_not_record():
   """calibrate's rollout keeps neither the step nor the failing ids (driver.failure's -1
   and []): the message says so instead of printing "step -1" and "particles []"."""
-  ph = api.build(_cfg()).physics.replace(delta=jnp.float32(0.13))
+  ph = api.build(_cfg(time__scheme="verlet")).physics.replace(delta=jnp.float32(0.13))
   msg = str(health.SimulationUnstable(driver.failure(0.02, -1, health.DENSITY, [], ph)))
   assert msg.startswith("simulation unstable at t = 0.02 s (step and particles not "
                         "recorded in a differentiated rollout): density")
@@ -131,7 +132,7 @@ def test_cfl_3_via_cli_exits_3_with_one_line_and_readable_outputs(tmp_path, caps
   assert lines[0].startswith("unstable: simulation unstable at t = ")
   assert "(step " in lines[0] and "particles [" in lines[0]
   assert lines[0].endswith(f"outputs up to then are in {out}")
-  assert "; time.cfl = 3 is above 0.2, the largest measured" in lines[0]
+  assert "; time.cfl = 3 is above 0.7, the largest measured" in lines[0]   # kick-drift's
   assert "nan" not in lines[0].split("; outputs")[0].lower()
   assert "Traceback" not in captured.err
 
@@ -156,7 +157,7 @@ def test_cfl_3_via_cli_exits_3_with_one_line_and_readable_outputs(tmp_path, caps
 
 def test_particle_outside_the_domain(healthy):
   scene = healthy
-  i = _fluid_id(scene, AIR)
+  i = _fluid_id(scene, WATER)          # the air is bounded (walls.confine = "air")
   far = jnp.asarray([scene.hi[0] + 1.0, scene.hi[1] + 1.0], scene.dtype)
   st = scene.state.replace(position=scene.state.position.at[i].set(far))
   d, rows = _simulate(scene, st)

@@ -173,8 +173,8 @@ def test_layouts_agree_with_ordered_sparse(layout, wall_model):
 @pytest.mark.parametrize("two_phase", [False, True])
 @pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
 def test_momentum_conserved_over_100_steps(two_phase, dtype):
-  """No walls: over exactly 100 healthy steps the total momentum changes by M g t to
-  round-off, and the mass is fixed.
+  """No walls: over exactly 100 healthy steps (the default kick-drift) the total momentum
+  changes by the impulse of gravity to round-off, and the mass is fixed.
 
   Gravity is on because the gas correction's p_coh is proportional to |g| (zero without
   it). The layout is "dense", the configuration's default, where each pair is evaluated
@@ -202,7 +202,10 @@ def test_momentum_conserved_over_100_steps(two_phase, dtype):
   m = np.asarray(st.mass, float)
   mom0 = np.sum(m[:, None] * np.asarray(st.velocity, float), axis=0)
   mom1 = np.sum(np.asarray(out.mass, float)[:, None] * np.asarray(out.velocity, float), axis=0)
-  impulse = m.sum() * g * float(out.time)
+  # the kick-drift's velocities (the default scheme) are those of t - dt_last / 2:
+  # the sum of its kicks is M g (t - dt_last / 2)
+  assert ph.scheme == "kick_drift"
+  impulse = m.sum() * g * (float(out.time) - 0.5 * float(out.dt_prev))
   scale = np.sum(m * np.linalg.norm(np.asarray(st.velocity, float), axis=1))
   eps = 1e-14 if dtype == jnp.float64 else 1e-6     # measured 4e-16 and 2e-7
   assert np.max(np.abs(mom1 - mom0 - impulse)) < eps * scale

@@ -103,9 +103,10 @@ def test_default_float32_as_users_run_it_matches_float64():
   np.testing.assert_allclose(f32["probes"]["front"], ref.probes["front"], atol=1e-4)
   assert np.abs(np.asarray(f32["position"]) - np.asarray(ref.state.position)).max() < 1e-4
   # the left wall 0.04 m above the floor, behind the released column: below rho g 0.16 m
-  # and falling as the release wave passes (measured 0.86 rho g 0.16 m at 2.5 ms with
-  # c_coef 20; the wave runs at c0, so a softer water reads more of the rest pressure)
-  assert 0.75 * 1000.0 * 9.81 * 0.16 < p[0] < 1000.0 * 9.81 * 0.16 and np.all(np.diff(p) < 0)
+  # and falling as the release wave passes (measured 0.75 rho g 0.16 m at 2.5 ms under the
+  # kick-drift, 0.86 under Verlet, with c_coef 20; the wave runs at c0, so a softer water
+  # reads more of the rest pressure)
+  assert 0.65 * 1000.0 * 9.81 * 0.16 < p[0] < 1000.0 * 9.81 * 0.16 and np.all(np.diff(p) < 0)
 
 
 def test_a_moving_block_is_wall_particles_after_the_tank_s_walls():

@@ -249,12 +249,13 @@ def test_soft_air_runs_with_the_impedance_form_and_not_with_the_mean():
   """With c_air = c_water (B_air = 2.2 kPa, SPHinXsys' and TrixiParticles' choice) the
   arithmetic-mean pressure term drives the air at the column's face with half the
   water's hydrostatic pressure: the tiny dam break leaves the air's density band within
-  0.005 s (the Zhou scene at dp 0.03 in 130 steps, docs/validation.md). With the
+  0.05 s (0.035 s under the kick-drift with the air bounded, the defaults; 0.005 s under
+  Verlet unbounded; the Zhou scene at dp 0.03 in 130 steps, docs/validation.md). With the
   impedance form (momentum.py, continuity.interface_weights) it runs past the impact on
   the far wall, the air's density within 10 % of rho0 and the water's within 1 %."""
   with pytest.raises(health.SimulationUnstable) as err:
     _soft_air_run("interface", 0.3)
-  assert err.value.diagnostic["time"] < 0.005 and "density" in err.value.diagnostic["cause"]
+  assert err.value.diagnostic["time"] < 0.05 and "density" in err.value.diagnostic["cause"]
   ok = _soft_air_run("impedance", 0.3)
   assert len(ok.times) == 6 and int(ok.health.cause) == 0
   st = ok.state

@@ -258,8 +258,10 @@ def _confined(mode, lid=True):
   phase = [AIR, AIR, AIR, WATER, WATER, AIR]
   kind = [FLUID] * 4 + [BOUNDARY, FLUID]
   st = make_state(x, v, np.ones(6), np.ones(6), phase, kind)
+  # the clamp of Verlet and Symplectic (the kick-drift limits the kick instead: below)
   ph = params.make_physics(dim=2, dp=0.02, gravity=[0.0, -9.81], water_depth=0.3,
-                           two_phase=True, confine=mode, tank=[1.0, 0.5], lid=lid)
+                           two_phase=True, confine=mode, tank=[1.0, 0.5], lid=lid,
+                           scheme="verlet")
   prev = jnp.asarray(v[::-1].copy(), jnp.float32)
   new, _ = walls.bound(st, st.replace(velocity_prev=prev), ph)
   out = (new.position, new.velocity, new.velocity_prev)

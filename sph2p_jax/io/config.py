@@ -123,13 +123,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "slip": Key("str", "free_slip", choices=choices.WALL_SLIPS,
                 doc="no_slip: the artificial viscosity acts between fluid and wall; "
                     "free_slip: it does not"),
-    "confine": Key("str", "none", choices=choices.WALL_CONFINE,
+    "confine": Key("str", "air", choices=choices.WALL_CONFINE,
                    doc="which fluid particles the tank's inner faces bound: a particle "
                        "of that phase (air, or all) nearer a face than dp / 2 is put "
                        "back at dp / 2 and loses its velocity into the wall (SPHinXsys' "
                        "static-confinement bounding; summary.json's "
                        "confined_particle_steps counts them); none: the wall model alone "
-                       "holds the fluid; see docs/model.md"),
+                       "holds the fluid (the default until 2026-12-25); see docs/model.md"),
   },
   "time": {
     "t_end": Key("float", required=True, lo=0.0, lo_open=True, hi=1e4,
@@ -137,12 +137,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "cfl": Key("float", None, lo=0.0, lo_open=True, hi=10.0,
                doc="CFL coefficient (eq. 14) (default by time.scheme: 0.2 verlet and "
                    "symplectic, 0.4 kick_drift)"),
-    "scheme": Key("str", "verlet", choices=choices.TIME_SCHEMES,
-                  doc="time integrator: the paper's Verlet with a periodic Euler step "
-                      "(eq. 12-13), DualSPHysics' Symplectic (two rate evaluations a "
-                      "step), or kick_drift (the velocity kicked, then the density and "
-                      "positions from the kicked velocity: one evaluation and a pass of "
-                      "eq. 3's velocity term; docs/model.md)"),
+    "scheme": Key("str", "kick_drift", choices=choices.TIME_SCHEMES,
+                  doc="time integrator: kick_drift (the velocity kicked, then the "
+                      "density and positions from the kicked velocity: one evaluation "
+                      "and a pass of eq. 3's velocity term, at twice Verlet's cfl; "
+                      "docs/model.md), the paper's Verlet with a periodic Euler step "
+                      "(eq. 12-13; the default until 2026-12-25), or DualSPHysics' "
+                      "Symplectic (two rate evaluations a step)"),
     "verlet_steps": Key("int", 40, lo=1, hi=100000,
                         doc="an Euler step every so many steps (scheme verlet)"),
     "chunk": Key("int", 64, lo=1, hi=100000, doc="steps per compiled lax.scan chunk"),

@@ -134,7 +134,7 @@ def make_physics(*, dim: int, dp: float, gravity, water_depth: float,
                  shifting_coef: float = _default("physics", "shifting_coef"),
                  viscosity_form: str = _default("physics", "viscosity_form"),
                  scheme: str = _default("time", "scheme"),
-                 confine: str = _default("walls", "confine"),
+                 confine: str | None = None,
                  tank=None, lid: bool = _default("scene", "lid"),
                  dtype=jnp.float32) -> Physics:
   """Resolves the rules (h = h_factor dp, c_l, c_g by c_air_rule) into a Physics.
@@ -157,7 +157,10 @@ def make_physics(*, dim: int, dp: float, gravity, water_depth: float,
   choices.C_AIR_RULES, as config.validate resolves it for scenes; "equal_b" until
   2026-12-17).
 
-  confine other than "none", and wall_model "mdbc", need ``tank``, the inner tank as built [d] m
+  confine None is the scene key's default ("air") where ``tank`` is given and "none"
+  without one (a Physics for a right-hand side alone, with no tank to bound). confine
+  "all", "air" in a two-phase scene (in a single-phase one it bounds nothing: the
+  Physics of "none"), and wall_model "mdbc", need ``tank``, the inner tank as built [d] m
   (scene.built_tank), and ``lid`` (an open top bounds nothing upwards)."""
   if pressure_form not in PRESSURE_FORMS:
     raise ValueError(f"pressure_form must be one of {PRESSURE_FORMS}, got {pressure_form!r}")
@@ -176,8 +179,12 @@ def make_physics(*, dim: int, dp: float, gravity, water_depth: float,
     raise ValueError(f"wall_slip must be one of {walls.SLIPS}, got {wall_slip!r}")
   if shifting not in shifting_mod.MODES:
     raise ValueError(f"shifting must be one of {shifting_mod.MODES}, got {shifting!r}")
+  if confine is None:                # the scene key's default where there is a tank to bound
+    confine = _default("walls", "confine") if tank is not None else "none"
   if confine not in walls.CONFINE:
     raise ValueError(f"confine must be one of {walls.CONFINE}, got {confine!r}")
+  if confine == "air" and not two_phase:
+    confine = "none"                 # no air to bound: the physics of confine = "none"
   bounds = walls.confine_bounds(tank, dp, lid, dim) if confine != "none" else ((), ())
   if wall_model == "mdbc" and two_phase:
     raise ValueError(walls.MDBC_SINGLE_PHASE)
