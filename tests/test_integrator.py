@@ -203,13 +203,14 @@ def test_kick_drift_rollout_is_differentiable_in_its_coefficients():
   def p_end(theta):
     ph = sc.physics.replace(delta=theta[0], gas_alpha=theta[1])
     (st, _, hl), values = integrator.rollout(integrator.make_step(ph, search, sc.limits),
-                                             carry, np.asarray([0.005, 0.01]), 200,
+                                             carry, np.asarray([0.005, 0.01]), 70,
                                              save=lambda c: probe(c[0]))
-    return jnp.sum(values), (hl.cause, hl.confined)
+    return jnp.sum(values), (hl.cause, hl.confined, st.time)
 
   theta = jnp.asarray([0.1, 0.5])
-  (value, (cause, confined)), grad = jax.value_and_grad(p_end, has_aux=True)(theta)
+  (value, (cause, confined, t)), grad = jax.value_and_grad(p_end, has_aux=True)(theta)
   assert int(cause) == 0 and np.all(np.isfinite(np.asarray(grad)))
+  assert float(t) == pytest.approx(0.01, abs=1e-12)      # 70 steps an instant: enough (53)
   assert int(confined) > 100                  # the bound acts (385 particle-steps)
   f = jax.jit(lambda th: p_end(th)[0])
   for i, eps in enumerate((1e-4, 1e-4)):

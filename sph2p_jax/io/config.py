@@ -126,8 +126,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "confine": Key("str", "air", choices=choices.WALL_CONFINE,
                    doc="which fluid particles the tank's inner faces bound: a particle "
                        "of that phase (air, or all) nearer a face than dp / 2 is put "
-                       "back at dp / 2 and loses its velocity into the wall (SPHinXsys' "
-                       "static-confinement bounding; summary.json's "
+                       "back at dp / 2 and loses its velocity into the wall (under the "
+                       "kick-drift its kick into the face is limited so that it arrives "
+                       "there; SPHinXsys' static-confinement bounding; summary.json's "
                        "confined_particle_steps counts them); none: the wall model alone "
                        "holds the fluid (the default until 2026-12-25); see docs/model.md"),
   },

@@ -150,7 +150,7 @@ def bound_kick(state, velocity, dt, physics):
   lo = jnp.asarray(physics.confine_lo, velocity.dtype)
   hi = jnp.asarray(physics.confine_hi, velocity.dtype)
   x = state.position
-  # the slowest velocity into each face that keeps the drift inside (0 for a particle
+  # the fastest velocity into each face that keeps the drift inside (0 for a particle
   # on or beyond the face; no limit for a step of dt = 0, which does not drift)
   moves = dt > 0
   inv_dt = jnp.where(moves, 1.0 / jnp.where(moves, dt, 1.0), 0.0)
