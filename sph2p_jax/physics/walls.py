@@ -122,9 +122,7 @@ def bound(state, new, physics):
   if physics.scheme == "kick_drift":
     # bound_kick has limited the drift: only the shift (or rounding) ends a particle
     # beyond the bound, and it is put back there, its velocity left (continuous)
-    chosen = fluid_of(state, physics.confine)[:, None]
-    lo = jnp.asarray(physics.confine_lo, new.position.dtype)
-    hi = jnp.asarray(physics.confine_hi, new.position.dtype)
+    chosen, lo, hi = _chosen_and_bounds(state, physics, new.position.dtype)
     position = jnp.where(chosen, jnp.clip(new.position, lo, hi), new.position)
     n = jnp.sum(jnp.any(position != new.position, axis=1), dtype=jnp.int32)
     return new.replace(position=position), n
@@ -146,9 +144,7 @@ def bound_kick(state, velocity, dt, physics):
   Returns (velocity, n), n [] int32 the particles whose kick it limited."""
   if physics.confine == "none":
     return velocity, jnp.asarray(0, jnp.int32)
-  chosen = fluid_of(state, physics.confine)[:, None]
-  lo = jnp.asarray(physics.confine_lo, velocity.dtype)
-  hi = jnp.asarray(physics.confine_hi, velocity.dtype)
+  chosen, lo, hi = _chosen_and_bounds(state, physics, velocity.dtype)
   x = state.position
   # the fastest velocity into each face that keeps the drift inside (0 for a particle
   # on or beyond the face; no limit for a step of dt = 0, which does not drift)
@@ -161,13 +157,17 @@ def bound_kick(state, velocity, dt, physics):
   return limited, n
 
 
+def _chosen_and_bounds(state, physics, dtype):
+  """The particles walls.confine bounds [N, 1] bool and its faces lo, hi [d] (dtype)."""
+  return (fluid_of(state, physics.confine)[:, None],
+          jnp.asarray(physics.confine_lo, dtype), jnp.asarray(physics.confine_hi, dtype))
+
+
 def _confined(state, position, velocity, velocity_prev, physics):
   """bound's clamp (physics.confine other than "none"): position, both velocities, n."""
-  chosen = fluid_of(state, physics.confine)
-  lo = jnp.asarray(physics.confine_lo, position.dtype)
-  hi = jnp.asarray(physics.confine_hi, position.dtype)
-  below = chosen[:, None] & (position < lo)
-  above = chosen[:, None] & (position > hi)
+  chosen, lo, hi = _chosen_and_bounds(state, physics, position.dtype)
+  below = chosen & (position < lo)
+  above = chosen & (position > hi)
 
   def no_inflow(v):
     return jnp.where(below, jnp.maximum(v, 0.0), jnp.where(above, jnp.minimum(v, 0.0), v))
