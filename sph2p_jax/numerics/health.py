@@ -58,7 +58,7 @@ class Health:
   bad_step [] int32; bad_time [] s; rebuilds [] int32: neighbour-list rebuilds made
   by the steps this record has followed (a counter for the cost of a run, not a
   check); confined [] int32: the particle-steps in which walls.confine put a particle
-  back at its bound or, under the kick-drift, took its kick into a face off (a counter
+  back at its bound or, under the kick-drift, limited its kick into a face (a counter
   of how often the bound acted, resting contact included, not a check)."""
   t_target: jax.Array
   dt_first: jax.Array

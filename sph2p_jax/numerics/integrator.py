@@ -132,13 +132,14 @@ def kick_drift_advance(state: ParticleState, d: Derivatives, drho_dt, dt,
     r^{n+1}   = r^n + dt_n v^{n+1/2}                     (+ the particle shift)
 
   exact for a constant acceleration; a particle's velocity is that of t^n - dt_{n-1} / 2.
-  Returns (state, n): n [] int32 the particles whose kick walls.confine's bound took
-  into a face off (walls.bound_kick; 0 without the bound)."""
+  Returns (state, n): n [] int32 the particles whose kick into a face walls.confine's
+  bound limited (walls.bound_kick; 0 without the bound)."""
   factor = jnp.where(state.step == 0, 0.5 * dt, 0.5 * (state.dt_prev + dt))
   velocity = state.velocity + factor * d.accel       # walls: a = 0, their own velocity
-  # the bound (walls.confine) takes the kick's component into a face off before the
-  # density and the drift use it: a particle held on the bound while the water above
-  # kicks it into the wall otherwise reads that kick as the water drawing away from it
+  # the bound (walls.confine) limits the kick into a face to the one that ends the drift
+  # on the bound, before the density and the drift use it: a particle held on the bound
+  # while the water above kicks it into the wall otherwise reads that kick as the water
+  # drawing away from it
   velocity, bounded = walls.bound_kick(state, velocity, dt, physics)
   density = state.density + dt * drho_dt(velocity)
   position = _shift(state, state.position + dt * velocity, d, velocity, dt, physics)
