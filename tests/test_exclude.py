@@ -19,7 +19,7 @@ import pytest
 from sph2p_jax import api, run as run_mod
 from sph2p_jax.io import config, output
 from sph2p_jax.measure import post
-from sph2p_jax.numerics import health, neighbours
+from sph2p_jax.numerics import driver, health, neighbours
 from sph2p_jax.physics.state import AIR, EXCLUDED, FLUID, WATER, counts
 
 from helpers import tiny_dam_break
@@ -154,6 +154,7 @@ def test_a_lone_failure_without_exclude_stops_and_advises_it():
     api.simulate(plain, 0.01, state=st)
   d = err.value.diagnostic
   assert d["cause_bits"] == health.DENSITY and d["particles"] == [i]
+  assert d["step"] == 0 and d["advice"][0] == driver.START_ADVICE   # the input's fault
   assert any(line.startswith("1 particle(s) failed alone") and "health.exclude = true" in line
              for line in d["advice"]), d["advice"]
   assert health.advice(health.DENSITY, plain.physics, plain.limits, 40) == []   # not alone

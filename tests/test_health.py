@@ -34,12 +34,20 @@ def _cfg(**overrides):
   return config.validate(raw)
 
 
-def _simulate(scene, state=None, runner=None, t_end=0.01):
-  """Runs to t_end; returns (diagnostic or None, probe rows written before it)."""
+def _simulate(scene, state=None, runner=None, t_end=0.01, fresh=True):
+  """Runs to t_end; returns (diagnostic or None, probe rows written before it).
+  fresh=False: as a resumed run (a health record given), so that the state is not
+  checked before the first step (driver.checked_start) and the steps' checks catch it."""
   rows = []
+  record = lambda t, s, v: rows.append((t, v))
   try:
-    api.simulate(scene, t_end, state=state, runner=runner,
-                 on_output=lambda t, s, v: rows.append((t, v)))
+    if fresh:
+      api.simulate(scene, t_end, state=state, runner=runner, on_output=record)
+    else:
+      driver.simulate(state, scene.physics, t_end, search=api.make_search(scene),
+                      limits=scene.limits, every=scene.spec.output.every,
+                      on_output=record, health=health.initial(float(state.time),
+                                                              state.density.dtype))
   except health.SimulationUnstable as err:
     assert str(err).startswith("simulation unstable at t = ")
     return err.diagnostic, rows
@@ -57,11 +65,11 @@ def _fluid_id(scene, phase=WATER) -> int:
   return int(np.nonzero((kind == FLUID) & (ph == phase))[0][5])
 
 
-def _check_diagnostic(d, bits, t_max):
+def _check_diagnostic(d, bits, t_max, step_min=1):
   assert DIAGNOSTIC_KEYS <= set(d)
   assert d["cause_bits"] == bits, d
   assert d["cause"] == health.describe(bits) == health.CAUSES[bits]
-  assert isinstance(d["step"], int) and d["step"] >= 1
+  assert isinstance(d["step"], int) and d["step"] >= step_min
   assert isinstance(d["particles"], list)
   assert math.isfinite(d["time"]) and 0.0 <= d["time"] <= t_max
 
@@ -155,14 +163,28 @@ def test_cfl_3_via_cli_exits_3_with_one_line_and_readable_outputs(tmp_path, caps
     assert np.all(np.isfinite(snap["position"])) and np.all(np.isfinite(snap["density"]))
 
 
-def test_particle_outside_the_domain(healthy):
+def _check_start_failure(d, bits, i, rows):
+  """A state that fails before its first step: reported at step 0 as the input's fault."""
+  _check_diagnostic(d, bits, 0.0, step_min=0)
+  assert d["step"] == 0 and d["time"] == 0.0 and d["particles"] == [i] and rows == []
+  assert d["advice"][0] == driver.START_ADVICE
+
+
+@pytest.mark.parametrize("phase", [WATER, AIR])
+def test_particle_outside_the_domain(healthy, phase):
   scene = healthy
-  i = _fluid_id(scene, WATER)          # the air is bounded (walls.confine = "air")
+  assert scene.physics.confine == "air"      # the air is bounded at the tank's faces
+  i = _fluid_id(scene, phase)
   far = jnp.asarray([scene.hi[0] + 1.0, scene.hi[1] + 1.0], scene.dtype)
   st = scene.state.replace(position=scene.state.position.at[i].set(far))
-  d, rows = _simulate(scene, st)
-  _check_diagnostic(d, health.OUTSIDE, 0.01)
-  assert d["particles"] == [i] and d["step"] == 1 and rows == []
+  d, rows = _simulate(scene, st)            # a fresh start: the input is checked
+  _check_start_failure(d, health.OUTSIDE, i, rows)
+  d, rows = _simulate(scene, st, fresh=False)
+  if phase == WATER:                        # the step's own check
+    _check_diagnostic(d, health.OUTSIDE, 0.01)
+    assert d["particles"] == [i] and d["step"] == 1 and rows == []
+  else:                                     # the bound puts the air back: no failure
+    assert d is None and rows
 
 
 def test_density_out_of_band(healthy):
@@ -171,7 +193,9 @@ def test_density_out_of_band(healthy):
   rho = 1.5 * float(scene.physics.rho0_water)          # water band is [0.8, 1.25] rho0
   st = scene.state.replace(density=scene.state.density.at[i].set(rho),
                            density_prev=scene.state.density_prev.at[i].set(rho))
-  d, _ = _simulate(scene, st)
+  d, rows = _simulate(scene, st)
+  _check_start_failure(d, health.DENSITY, i, rows)
+  d, _ = _simulate(scene, st, fresh=False)
   _check_diagnostic(d, health.DENSITY, 0.01)
   assert d["particles"] == [i] and d["step"] == 1
 
@@ -195,17 +219,18 @@ def nan_run(healthy):
   scene = healthy
   i = _fluid_id(scene, WATER)
   st = scene.state.replace(velocity=scene.state.velocity.at[i, 0].set(jnp.nan))
-  return _simulate(scene, st)
+  return _simulate(scene, st, fresh=False) + (_simulate(scene, st), i)
 
 
 def test_nan_velocity_is_nonfinite(nan_run):
-  d, rows = nan_run
+  d, rows, start, i = nan_run
   _check_diagnostic(d, health.NONFINITE, 0.01)
   assert d["step"] == 1 and d["particles"] and rows == []   # NaN spreads through dt to all
+  _check_start_failure(start[0], health.NONFINITE, i, start[1])
 
 
 def test_nan_velocity_diagnostic_time_is_finite(nan_run):
-  d, _ = nan_run
+  d = nan_run[0]
   assert math.isfinite(d["time"]), d
 
 

@@ -221,6 +221,36 @@ def failure(time: float, step: int, cause: int, particles: list, physics,
           "advice": health_mod.advice(cause, physics, limits, failing_count)}
 
 
+_failing = compiler.jit(health_mod.failing, static_argnums=(1,))
+
+START_ADVICE = ("the state the run starts from fails this check before its first step: "
+                "the scene or the state given puts these particles there (a water or air "
+                "box outside the tank, a density outside its phase's band, a non-finite "
+                "value); fix them in the input")
+
+
+def checked_start(state: ParticleState, limits: health_mod.Limits,
+                  physics: Physics) -> ParticleState:
+  """``state``, checked by the health checks before a fresh run's first step.
+
+  A state that fails raises health.SimulationUnstable at its own time and step (0), with
+  START_ADVICE first in its advice: the steps would otherwise hide some failures
+  (walls.confine puts an air particle placed outside the tank back on its bound). With ``limits.exclude`` the
+  failing particles (none non-finite) are excluded instead, as a step excludes them, and
+  the first step's check counts them against ``exclude_max``."""
+  bits = np.asarray(_failing(state, limits, physics))
+  if not bits.any():
+    return state
+  nonfinite = bool(np.any(bits & health_mod.NONFINITE))
+  if limits.exclude and not nonfinite:
+    return health_mod.exclude(state, limits, physics)
+  ids = np.flatnonzero(bits)
+  d = failure(float(state.time), int(state.step), int(np.bitwise_or.reduce(bits)),
+              ids[:10].tolist(), physics, limits, len(ids))
+  d["advice"] = [START_ADVICE] + d["advice"]
+  raise health_mod.SimulationUnstable(d, state)
+
+
 def output_times(t_start: float, t_end: float, every: float) -> np.ndarray:
   """The instants every, 2 every, ... after t_start up to t_end (t_end included).
 
@@ -247,9 +277,13 @@ def simulate(state: ParticleState, physics: Physics, t_end: float, *,
   search and limits, whose compiled chunks are reused; the run uses ``physics``, not
   the runner's own (a chunk compiles again only if its static fields differ).
   Raises health.SimulationUnstable on the first failed check; ``on_output`` has already
-  been called for every instant completed before it.
+  been called for every instant completed before it. A fresh start (no ``health``) checks
+  ``state`` itself first (``checked_start``): a state that fails before its first step is
+  the input's fault, reported as such at step 0, not put back by walls.confine's bound.
   """
   runner = runner or Runner(physics, search, limits, chunk)
+  if health is None:
+    state = checked_start(state, limits, physics)
   probes = dict(probes or {})
   probe_fn = compiler.jit(lambda s: {k: f(s) for k, f in probes.items()})
   if nbrs is None:
