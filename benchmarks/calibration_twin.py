@@ -29,7 +29,10 @@ import time
 
 import numpy as np
 
-SETS = ["scene.dp=0.08", "time.t_end=1.3", "physics.gas_alpha=0.5"]
+# the twin's results (docs/calibration.md) ran the paper's Verlet with unbounded walls,
+# the defaults until 2026-12-25: pinned, so that a re-run measures the same thing
+SETS = ["scene.dp=0.08", "time.t_end=1.3", "physics.gas_alpha=0.5", 'time.scheme="verlet"',
+        'walls.confine="none"']
 TRUTH, WINDOW = 0.5, (0.4, 1.3)
 WIDTHS = (0.0, 0.01, 0.02, 0.05, 0.1)
 

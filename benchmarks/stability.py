@@ -46,14 +46,17 @@ from sph2p_jax.physics.state import AIR, FLUID, WATER, counts  # noqa: E402
 CFLS = (0.1, 0.2, 0.4, 0.7, 1.0)
 FORMS = ("interface", "printed")
 # The map of docs/stability.md was measured with DBC walls and no particle shifting
-# (before 2026-12-15), c = 10 sqrt(gL) and Monaghan's switched viscosity (before
-# 2026-12-17); all are pinned so that a re-run measures the same thing (re-measuring it
-# with the current defaults is open work).
+# (before 2026-12-15), c = 10 sqrt(gL), Monaghan's switched viscosity, h = 1.5 dp with 3
+# wall layers and the paper's equal-B air (before 2026-12-17), and the paper's Verlet
+# without the tank's bound (before 2026-12-25); all are pinned so that a re-run measures
+# the same thing (re-measuring it with the current defaults is open work).
 BASE = {"time.cfl": 0.2, "physics.delta": 0.1, "physics.gas_alpha": 0.5,
         "physics.pressure_form": "interface", "scene.air": True,
         "physics.visc_alpha": 0.1, "numerics.precision": "float32",
         "walls.model": "dbc", "walls.slip": "no_slip", "physics.shifting": "none",
-        "physics.u_max": 0.0, "physics.viscosity_form": "monaghan"}
+        "physics.u_max": 0.0, "physics.viscosity_form": "monaghan",
+        "scene.h_factor": 1.5, "scene.boundary_layers": 3,
+        "physics.c_air_rule": "equal_b", "time.scheme": "verlet", "walls.confine": "none"}
 NOISE_WINDOW = 0.05   # [s]
 
 
