@@ -1,7 +1,7 @@
 """The named choices of a scene, in one place: config.SCHEMA validates the TOML against
 them and the modules that implement each choice check their arguments against the same
-tuples. Free of jax (config imports it before jax is loaded). The first entry of each
-is its default in configs.
+tuples. Free of jax (config imports it before jax is loaded). The defaults are not the
+first entries: they live in config.SCHEMA alone (docs/configuration.md).
 """
 WALL_MODELS = ("mirror", "dbc", "adami", "mdbc")   # walls.py
 WALL_SLIPS = ("free_slip", "no_slip")            # walls.py
