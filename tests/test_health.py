@@ -163,6 +163,28 @@ def test_cfl_3_via_cli_exits_3_with_one_line_and_readable_outputs(tmp_path, caps
     assert np.all(np.isfinite(snap["position"])) and np.all(np.isfinite(snap["density"]))
 
 
+def test_a_band_the_scene_at_rest_does_not_fit_stops_at_step_0_via_cli(tmp_path, capsys):
+  """A health band narrower than the scene's own hydrostatic densities is the input's
+  fault: exit 3 at t = 0, step 0, the start's advice first, the t = 0 snapshot written."""
+  scene_file = tmp_path / "band.toml"
+  scene_file.write_text(config.to_toml(_cfg(health__water_band=[0.99, 1.001])))
+  out = str(tmp_path / "run")
+  rc = cli.main(["run", str(scene_file), "--out", out, "--no-progress"])
+  err = capsys.readouterr().err
+  assert rc == 3 and len(err.splitlines()) == 1, err
+  assert err.startswith("unstable: simulation unstable at t = 0 s (step 0): density "
+                        "outside its band; particles [")
+  with open(os.path.join(out, "summary.json")) as f:
+    d = json.load(f)["diagnostic"]
+  assert d["step"] == 0 and d["time"] == 0.0 and d["cause_bits"] == health.DENSITY
+  assert d["advice"][0] == driver.START_ADVICE and "health.water_band" in d["advice"][0]
+  scene = api.build(_cfg())
+  rho = np.asarray(scene.state.density)[d["particles"]] / float(scene.physics.rho0_water)
+  assert np.all(rho > 1.001)                   # the ones named are the ones over the band
+  run = output.read_run(out)
+  assert [s["time"] for s in run["snapshots"]] == [0.0]
+
+
 def _check_start_failure(d, bits, i, rows):
   """A state that fails before its first step: reported at step 0 as the input's fault."""
   _check_diagnostic(d, bits, 0.0, step_min=0)

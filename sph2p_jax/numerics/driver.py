@@ -224,9 +224,10 @@ def failure(time: float, step: int, cause: int, particles: list, physics,
 _failing = compiler.jit(health_mod.failing, static_argnums=(1,))
 
 START_ADVICE = ("the state the run starts from fails this check before its first step: "
-                "the scene or the state given puts these particles there (a water or air "
-                "box outside the tank, a density outside its phase's band, a non-finite "
-                "value); fix them in the input")
+                "the scene, the state given or the health limits put these particles "
+                "there (a water or air box outside the tank, a density outside its "
+                "phase's band, health.water_band or health.air_band, a non-finite "
+                "value); fix the input")
 
 
 def checked_start(state: ParticleState, limits: health_mod.Limits,
