@@ -234,11 +234,12 @@ def checked_start(state: ParticleState, limits: health_mod.Limits,
                   physics: Physics) -> ParticleState:
   """``state``, checked by the health checks before a fresh run's first step.
 
-  A state that fails raises health.SimulationUnstable at its own time and step (0), with
-  START_ADVICE first in its advice: the steps would otherwise hide some failures
-  (walls.confine puts an air particle placed outside the tank back on its bound). With ``limits.exclude`` the
-  failing particles (none non-finite) are excluded instead, as a step excludes them, and
-  the first step's check counts them against ``exclude_max``."""
+  A state that fails raises health.SimulationUnstable at its own time and step (0 for a
+  scene's first state), with START_ADVICE first in its advice: the steps would otherwise
+  hide some failures (walls.confine puts an air particle placed outside the tank back on
+  its bound). With ``limits.exclude`` the failing particles (none non-finite) are
+  excluded instead, as a step excludes them, and the first step's check counts them
+  against ``exclude_max``."""
   bits = np.asarray(_failing(state, limits, physics))
   if not bits.any():
     return state
