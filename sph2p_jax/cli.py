@@ -227,6 +227,11 @@ def _plot(args) -> int:
       return _error(str(err))
   files = plots.plot_run(args.dir, compare=args.compare)
   print("wrote " + ", ".join(files))
+  bare = [d for d in [args.dir] + ([args.compare] if args.compare else [])
+          if not output.snapshot_files(d)]
+  if bare:
+    print(f"not drawn: {' and '.join(plots.SNAPSHOT_FIGURES)} ({', '.join(bare)} "
+          "holds no snapshots: output.snapshots was off)", file=sys.stderr)
   return 0
 
 

@@ -57,13 +57,26 @@ def _label(run: dict, d: str) -> str:
           f"gas_alpha={spec.physics.gas_alpha:g})")
 
 
+SNAPSHOT_FIGURES = ("profiles.png", "pocket.png")
+
+
+def without_snapshots(runs) -> list[str]:
+  """The directories among ``runs`` ((dir, read_run) pairs) that hold no snapshot
+  (output.snapshots = false): the figures of SNAPSHOT_FIGURES are not drawn for them."""
+  return [d for d, r in runs if not r["snapshots"]]
+
+
 def plot_run(run_dir: str, compare: str | None = None) -> list[str]:
+  """Draws the run's figures (and ``compare``'s beside it) into run_dir/figures and
+  returns their paths. The figures read from the snapshots (SNAPSHOT_FIGURES) are drawn
+  only where every run holds snapshots; the rest come from probes.csv."""
   runs = [(run_dir, read_run(run_dir))]
   if compare:
     runs.append((compare, read_run(compare)))
   fig_dir = os.path.join(run_dir, "figures")
   os.makedirs(fig_dir, exist_ok=True)
-  files = [profiles(runs, os.path.join(fig_dir, "profiles.png"))]
+  snapshots = not without_snapshots(runs)
+  files = [profiles(runs, os.path.join(fig_dir, "profiles.png"))] if snapshots else []
   spec = _spec(runs[0][1])
   pname, gauges = zhou_gauges(spec)
   names = [p.name for p in spec.probes.pressure]
@@ -76,7 +89,7 @@ def plot_run(run_dir: str, compare: str | None = None) -> list[str]:
   refs = zhou_reference_probes(spec)
   if refs:
     files.append(wall_pressure(runs, refs, os.path.join(fig_dir, "wall_pressure.png")))
-  if any(len(r["snapshots"]) > 1 for _, r in runs):
+  if snapshots and any(len(r["snapshots"]) > 1 for _, r in runs):
     files.append(pocket(runs, os.path.join(fig_dir, "pocket.png")))
   forces = [p.name for p in spec.probes.force]
   if forces:

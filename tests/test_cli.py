@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import shutil
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -276,6 +277,24 @@ def test_plot_writes_the_figures(run_dir, capsys):
       assert f.read(8) == b"\x89PNG\r\n\x1a\n", name
     assert os.path.getsize(path) > 10_000, name
     assert path in stdout
+
+
+def test_plot_of_a_run_without_snapshots_draws_the_probes_figures_and_says_so(
+    run_dir, tmp_path, capsys):
+  """output.snapshots = false leaves probes.csv only: the figures read from it are drawn,
+  those read from the snapshots are not, and stderr says which and why."""
+  bare = str(tmp_path / "bare")
+  shutil.copytree(run_dir[0], bare, ignore=shutil.ignore_patterns("figures"))
+  for _, path in output.snapshot_files(bare):
+    os.remove(path)
+  os.remove(os.path.join(bare, "results.xdmf"))
+  assert cli.main(["plot", bare, "--compare", run_dir[0]]) == 0
+  captured = capsys.readouterr()
+  drawn = sorted(os.listdir(os.path.join(bare, "figures")))
+  assert drawn == ["forces.png", "levels.png", "lobovsky.png", "pressure.png",
+                   "wall_pressure.png"], drawn
+  assert captured.err == (f"not drawn: profiles.png and pocket.png ({bare} holds no "
+                          "snapshots: output.snapshots was off)\n")
 
 
 def test_plot_of_a_directory_without_a_run_exits_2(tmp_path, capsys):
