@@ -236,6 +236,10 @@ def test_missing_file(tmp_path):
   with pytest.raises(config.ConfigError) as info:
     config.load_scene(path)
   assert str(info.value) == f"scene file not found: {path}"
+  scene = os.path.join(ROOT, "configs", "zhou1999_two_phase.toml")
+  with pytest.raises(config.ConfigError) as info:      # a missing --with names itself
+    config.read_scene(scene, fragments=[path])
+  assert str(info.value) == f"fragment file not found: {path}"
 
 
 def test_directory_instead_of_file(tmp_path):

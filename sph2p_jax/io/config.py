@@ -813,12 +813,13 @@ def apply_overrides(raw: dict, overrides) -> dict:
   return raw
 
 
-def read_toml(path) -> dict:
+def read_toml(path, what: str = "scene file") -> dict:
+  """The TOML file ``path`` as a dict; raises ConfigError naming it as ``what``."""
   path = os.fspath(path)
   if not os.path.exists(path):
-    raise ConfigError("", f"scene file not found: {path}")
+    raise ConfigError("", f"{what} not found: {path}")
   if os.path.isdir(path):
-    raise ConfigError("", f"scene file is a directory: {path}")
+    raise ConfigError("", f"{what} is a directory: {path}")
   try:
     with open(path, "rb") as f:
       return tomllib.load(f)
@@ -856,7 +857,7 @@ def read_scene(path, overrides=(), fragments=()) -> dict:
   scene as given, not yet validated; raises ConfigError."""
   raw = read_toml(path)
   for frag in fragments or ():
-    raw = merge_fragment(raw, read_toml(frag), os.fspath(frag))
+    raw = merge_fragment(raw, read_toml(frag, "fragment file"), os.fspath(frag))
   return apply_overrides(raw, overrides)
 
 
