@@ -230,8 +230,9 @@ def _plot(args) -> int:
   bare = [d for d in [args.dir] + ([args.compare] if args.compare else [])
           if not output.snapshot_files(d)]
   if bare:
-    print(f"not drawn: {' and '.join(plots.SNAPSHOT_FIGURES)} ({', '.join(bare)} "
-          "holds no snapshots: output.snapshots was off)", file=sys.stderr)
+    print(f"not drawn: {' and '.join(plots.SNAPSHOT_FIGURES)} ({' and '.join(bare)} "
+          f"{'holds' if len(bare) == 1 else 'hold'} no snapshots: output.snapshots was "
+          "off)", file=sys.stderr)
   return 0
 
 
