@@ -240,11 +240,11 @@ AGAINST = ("auto", "zhou", "lobovsky", "surge")
 
 
 def _experiment_of(spec, against: str) -> str:
-  """Which table ``metrics`` prints for a run: "waves" (a wavemaker's), "zhou",
-  "lobovsky" or "surge" (a column twice as high as wide: its front); ``against`` as
-  --against. Raises ValueError for --against lobovsky or surge on a scene not of the
-  shape (lobovsky.geometry, surge.column say how)."""
-  from sph2p_jax.measure import lobovsky, metrics, surge, waves
+  """Which table ``metrics`` prints for a run: "waves" (a wavemaker's), "bore" (a
+  piston's, with level gauges), "zhou", "lobovsky" or "surge" (a column twice as high as
+  wide: its front); ``against`` as --against. Raises ValueError for --against lobovsky or
+  surge on a scene not of the shape (lobovsky.geometry, surge.column say how)."""
+  from sph2p_jax.measure import bore, lobovsky, metrics, surge, waves
   shape = {"lobovsky": lobovsky.geometry, "surge": surge.column}
   if against in shape:
     shape[against](spec)
@@ -253,6 +253,8 @@ def _experiment_of(spec, against: str) -> str:
     return "zhou"
   if waves.paddle(spec) is not None:
     return "waves"
+  if bore.piston(spec) is not None and spec.probes.level:
+    return "bore"
   if abs(float(spec.scene.tank[0]) - metrics.ZHOU_TANK_LENGTH) > 1e-6:
     for kind, check in shape.items():
       try:
@@ -264,7 +266,7 @@ def _experiment_of(spec, against: str) -> str:
 
 
 def _metrics(args) -> int:
-  from sph2p_jax.measure import lobovsky, metrics, surge, waves
+  from sph2p_jax.measure import bore, lobovsky, metrics, surge, waves
   from sph2p_jax.io import config, output, spec as spec_mod
   if args.windows is not None:
     try:
@@ -295,6 +297,7 @@ def _metrics(args) -> int:
                   + "): give each kind its own command")
   if kinds[0] != "zhou":
     table, read = {"waves": (waves.table, waves.run_waves),        # measure/waves.py
+                   "bore": (bore.table, bore.run_bore),            # measure/bore.py
                    "lobovsky": (lobovsky.table, lobovsky.run_lobovsky),
                    "surge": (surge.table, surge.run_surge)}[kinds[0]]
     try:
