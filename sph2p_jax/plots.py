@@ -256,8 +256,9 @@ def pressure(runs, name, path, zhou: bool, face: str | None = None) -> str:
   for d, run in runs:
     pr = run["probes"]
     line, = ax.plot(pr["t"], pr[name] / 1e3, lw=1.2, label=_label(run, d))
-    if face and face in pr:
-      ax.plot(pr["t"], pr[face] / 1e3, "--", lw=0.9, c=line.get_color(),
+    if face and face in pr:          # a darker shade: it lies on the point's line
+      dark = 0.55 * np.asarray(matplotlib.colors.to_rgb(line.get_color()))
+      ax.plot(pr["t"], pr[face] / 1e3, "--", lw=0.9, c=tuple(dark),
               label=f"{_label(run, d)}, {face} (sensor face)")
   ax.set_xlabel("t [s]")
   ax.set_ylabel(f"gauge pressure at {name} [kPa]")
