@@ -227,8 +227,7 @@ def _plot(args) -> int:
       return _error(str(err))
   files = plots.plot_run(args.dir, compare=args.compare)
   print("wrote " + ", ".join(files))
-  bare = [d for d in [args.dir] + ([args.compare] if args.compare else [])
-          if not output.snapshot_files(d)]
+  bare = plots.without_snapshots([args.dir] + ([args.compare] if args.compare else []))
   if bare:
     print(f"not drawn: {' and '.join(plots.SNAPSHOT_FIGURES)} ({' and '.join(bare)} "
           f"{'holds' if len(bare) == 1 else 'hold'} no snapshots: output.snapshots was "

@@ -35,7 +35,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from sph2p_jax.io import config, data  # noqa: E402
-from sph2p_jax.io.output import read_run  # noqa: E402
+from sph2p_jax.io.output import read_run, snapshot_files  # noqa: E402
 from sph2p_jax.measure.metrics import (LEVEL_RISE_M, enclosed_void_of, zhou_face_probe,  # noqa: E402
                                        zhou_gauges, zhou_reference_probes)
 from sph2p_jax.io.spec import of as spec_of  # noqa: E402
@@ -60,10 +60,10 @@ def _label(run: dict, d: str) -> str:
 SNAPSHOT_FIGURES = ("profiles.png", "pocket.png")
 
 
-def without_snapshots(runs) -> list[str]:
-  """The directories among ``runs`` ((dir, read_run) pairs) that hold no snapshot
-  (output.snapshots = false): the figures of SNAPSHOT_FIGURES are not drawn for them."""
-  return [d for d, r in runs if not r["snapshots"]]
+def without_snapshots(run_dirs) -> list[str]:
+  """The run directories among ``run_dirs`` that hold no snapshot (output.snapshots =
+  false): the figures of SNAPSHOT_FIGURES are not drawn where one of them is plotted."""
+  return [d for d in run_dirs if not snapshot_files(d)]
 
 
 def plot_run(run_dir: str, compare: str | None = None) -> list[str]:
@@ -75,7 +75,7 @@ def plot_run(run_dir: str, compare: str | None = None) -> list[str]:
     runs.append((compare, read_run(compare)))
   fig_dir = os.path.join(run_dir, "figures")
   os.makedirs(fig_dir, exist_ok=True)
-  snapshots = not without_snapshots(runs)
+  snapshots = not without_snapshots([d for d, _ in runs])
   files = [profiles(runs, os.path.join(fig_dir, "profiles.png"))] if snapshots else []
   spec = _spec(runs[0][1])
   pname, gauges = zhou_gauges(spec)
