@@ -83,6 +83,23 @@ def test_two_phase_tank_at_rest(model, scheme):
   assert inside
 
 
+def test_a_coarser_air_holds_the_water_at_rest():
+  """scene.air_spacing 1.5 (the air on its own lattice, about 1.5 dp apart: 16 air
+  particles in two rows here where the one lattice has 48 in four) under the defaults' scheme: the water settles to
+  the same bounds as under the one lattice's air, and the air stays still."""
+  sc, sol, depth = _settle(air=True, dp=0.025, width=0.3, t_end=0.7,
+                           walls={"model": "adami"}, scheme="kick_drift", air_spacing=1.5)
+  air = (np.asarray(sc.state.kind) == FLUID) & (np.asarray(sc.state.phase) == AIR)
+  assert air.sum() == 16
+  err, vmax, inside = _check(sc, sol, depth, 0.025)
+  p95, mean = REST_BOUNDS["adami"]
+  assert np.percentile(err, 95) < p95 and err.mean() < mean
+  assert vmax < 0.02
+  assert inside
+  v_air = np.linalg.norm(np.asarray(sol.state.velocity)[air], axis=1)
+  assert v_air.max() < 0.05 * np.sqrt(9.81 * depth)
+
+
 # The 3-D code path (kernel normalisation, walls, cell list in 3-D) at h = 1.5 dp with 3
 # wall layers: 2,616 particles, 2.4x fewer pairs a particle than at the default 2 dp with
 # 4 layers (3,968 particles; 2.5x the time: 32 against 13 s alone). Measured 2026-12-18

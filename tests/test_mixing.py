@@ -33,6 +33,22 @@ def test_pocket_area_is_counted_and_free_air_is_not():
   assert entrapped_air_area(*_box(pocket=False)) == 0.0
 
 
+def test_a_coarser_air_lattice_counts_each_pocket_particle_as_its_cell():
+  """scene.air_spacing: the pocket's air on a lattice of 0.03 m (its 4 x 4 particles at
+  0.155-0.245 m) in water on 0.02 m: the area is the particles' cells, 16 x 0.03^2, as
+  io.scene.air_volume gives a run's cell."""
+  pos, phase, kind, dp = _box(pocket=False)
+  out = (np.abs(pos[:, 0] - 0.2) < 0.06) & (np.abs(pos[:, 1] - 0.2) < 0.06) & (kind == FLUID)
+  g = 0.155 + 0.03 * np.arange(4)
+  air = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
+  pos = np.concatenate([pos[~out], air])
+  phase = np.concatenate([phase[~out], np.full(16, AIR)])
+  kind = np.concatenate([kind[~out], np.full(16, FLUID)])
+  assert entrapped_air_area(pos, phase, kind, dp, volume=0.03 ** 2) == pytest.approx(
+      16 * 0.03 ** 2, rel=1e-9)
+  assert entrapped_air_area(pos, phase, kind, dp) == pytest.approx(16 * dp ** 2, rel=1e-9)
+
+
 def test_spray_above_free_air_does_not_make_it_entrapped():
   assert entrapped_air_area(*_box(pocket=False, spray=True)) == 0.0
   assert entrapped_air_area(*_box(spray=True)) == pytest.approx(0.12 * 0.12, rel=1e-9)

@@ -60,6 +60,66 @@ def test_air_top_lays_the_air_up_to_its_height_in_balance_under_its_own_column()
                              1000 * (p_water / float(ph.B) + 1) ** (1 / 7), rtol=1e-6)
 
 
+def test_air_spacing_lays_the_air_on_its_own_coarser_lattice():
+  """scene.air_spacing: the water as on the one lattice, the air on a lattice of about
+  air_spacing dp (each side of the tank in whole spacings), at least dp from the water,
+  half its spacing inside the tank's faces, each particle's mass its own cell's; the
+  hydrostatic start as with one lattice; 1.0 is the one lattice itself."""
+  from scipy.spatial import cKDTree
+  from sph2p_jax.io import config
+  from sph2p_jax.physics.state import WATER
+  base = {"scene": {"dp": 0.02, "tank": [0.6, 0.4], "air": True,
+                    "water": [{"origin": [0.0, 0.0], "size": [0.2, 0.2]}]},
+          "time": {"t_end": 0.1}}
+  one = api.build(base)
+  coarse = api.build({**base, "scene": {**base["scene"], "air_spacing": 1.5}})
+  same = api.build({**base, "scene": {**base["scene"], "air_spacing": 1.0}})
+  for name in ("position", "mass", "density", "phase", "kind"):
+    np.testing.assert_array_equal(np.asarray(getattr(same.state, name)),
+                                  np.asarray(getattr(one.state, name)))
+
+  def parts(sc):
+    st = sc.state
+    kind, phase = np.asarray(st.kind), np.asarray(st.phase)
+    return (np.asarray(st.position, float), np.asarray(st.mass, float),
+            np.asarray(st.density, float), (kind == FLUID) & (phase == AIR),
+            (kind == FLUID) & (phase == WATER), kind == BOUNDARY)
+  x, m, rho, air, water, wall = parts(coarse)
+  x1, m1, _, air1, water1, wall1 = parts(one)
+  # the water and the walls as on the one lattice (the fluid in the lattice's order)
+  np.testing.assert_array_equal(x[water], x1[water1])
+  np.testing.assert_array_equal(x[wall], x1[wall1])
+  assert np.all(np.diff(x[:int((~wall).sum()), 0]) >= 0)
+  # 0.6 / 0.03 = 20 and 0.4 / 0.03 -> 13 spacings: the air's lattice 0.03 x 0.4 / 13
+  sx, sy = 0.03, 0.4 / 13
+  assert air.sum() < air1.sum() / 2 and air1.sum() == 30 * 20 - 10 * 10
+  np.testing.assert_allclose(m[air], 1.29 * sx * sy, rtol=1e-6)
+  from sph2p_jax.io.scene import air_volume
+  assert air_volume(coarse.spec) == pytest.approx(sx * sy) and air_volume(one.spec) == 0.02 ** 2
+  np.testing.assert_allclose(m[water], m1[water1])
+  assert np.isclose(x[air, 0].min(), sx / 2) and np.isclose(x[air, 1].max(), 0.4 - sy / 2)
+  d_water = cKDTree(x[water]).query(x[air])[0]
+  assert d_water.min() >= 0.02 * (1 - 1e-6) and d_water.min() < 0.02 + max(sx, sy)
+  d_air = cKDTree(x[air]).query(x[air], k=2)[0][:, 1]
+  np.testing.assert_allclose(d_air, min(sx, sy), rtol=1e-6)
+  # every air cell that does not reach within dp of the water is filled: the air's
+  # volume is the tank's less the water's, less at most one air spacing along the
+  # water's two faces
+  v_air = (m[air] / 1.29).sum()
+  gap = 0.4 * 0.6 - 0.2 * 0.2 - v_air
+  assert 0 <= gap < (0.2 + 0.2) * max(sx, sy)
+  # the hydrostatic start, each particle at its own height
+  p_air = 1.29 * 9.81 * (0.4 - x[air, 1])
+  np.testing.assert_allclose(rho[air], 1.29 * (p_air / float(coarse.physics.B_air) + 1) ** (1 / 1.4),
+                             rtol=1e-6)
+  # refused: without air, and with fewer than 1.25 air spacings in h
+  for scene, message in (({"air": False, "air_spacing": 1.5}, "needs scene.air = true"),
+                         ({"air_spacing": 1.7}, "at most 1.6"),
+                         ({"air_spacing": 1.3, "h_factor": 1.5}, "at most 1.2")):
+    with pytest.raises(config.ConfigError, match=message):
+      config.validate({**base, "scene": {**base["scene"], **scene}})
+
+
 DAM = tiny_dam_break(0.01, every=0.0025,
                      probes={"pressure": [{"name": "P", "point": [0.0, 0.04]}],
                              "front": [{"name": "front"}]},

@@ -63,6 +63,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                    doc="with air: the air fills the tank up to this height [m] (default: "
                        "the tank's top); above it the tank is empty, the air's surface "
                        "free at zero gauge pressure (an atmosphere above): docs/model.md"),
+    "air_spacing": Key("float", 1.0, lo=1.0, hi=2.0,
+                       doc="with air: the air's particle spacing in multiples of dp (1: the "
+                           "water's lattice; 1.5: 2.25x fewer air particles in 2-D, the same h "
+                           "for both phases, at most h_factor / 1.25): docs/model.md"),
     "boundary_layers": Key("int", 4, lo=1, hi=10,
                            doc="layers of wall particles per wall (4: the 2h support "
                                "of h = 2 dp)"),
@@ -383,6 +387,7 @@ def validate(raw: dict) -> dict:
   _check_geometry(cfg)
   resolve_defaults(cfg)
   _check_air_top(cfg)
+  _check_air_spacing(cfg)
   _check_mdbc(cfg)
   _check_moving(cfg)
   _check_damping(cfg)
@@ -519,6 +524,26 @@ def _check_air_top(cfg: dict) -> None:
                       f"{AIR_TOP_MAX_RATIO:g} c_water (physics.c_air_ratio), not "
                       f"{shown}: its surface does not stay put in a stiffer air; use "
                       "configs/fragments/soft_air.toml, or leave scene.air_top unset")
+
+
+AIR_SPACING_MIN_H = 1.25   # h over the air's spacing at least this (Wendland: h / dx >= 1.2)
+
+
+def _check_air_spacing(cfg: dict) -> None:
+  """A coarser air lattice (``scene.air_spacing`` > 1) needs air, and enough air
+  neighbours within the one h of both phases: h / (air_spacing dp) >= AIR_SPACING_MIN_H
+  (at the default h = 2 dp, air_spacing at most 1.6)."""
+  sc = cfg["scene"]
+  spacing = sc["air_spacing"]
+  if spacing == 1.0:
+    return
+  if not sc["air"]:
+    raise ConfigError("scene.air_spacing", "sets the air's lattice: it needs scene.air = true")
+  top = sc["h_factor"] / AIR_SPACING_MIN_H
+  if spacing > top * (1 + 1e-9):
+    raise ConfigError("scene.air_spacing", f"{spacing:g} leaves h = {sc['h_factor']:g} dp "
+                      f"under {AIR_SPACING_MIN_H:g} air spacings: at most {top:g} with "
+                      f"scene.h_factor = {sc['h_factor']:g}")
 
 
 DEFAULT_C_AIR_RULE = choices.C_AIR_RULES[0]

@@ -81,6 +81,44 @@ def built_tank(tank, dp: float) -> np.ndarray:
   return _spacings(tank, dp) * dp
 
 
+def air_spacings(tank, dp: float, spacing: float) -> np.ndarray:
+  """The air lattice's spacing along each axis [m] (``scene.air_spacing``): each side of
+  the built tank ``tank`` in whole spacings of about ``spacing`` dp (at 1.0, dp)."""
+  tank = np.asarray(tank, float)
+  if spacing == 1.0:
+    return np.full(tank.shape, float(dp))
+  return tank / np.maximum(np.round(tank / (spacing * dp)).astype(int), 1)
+
+
+def air_volume(cfg) -> float:
+  """The volume [m^d] an air particle stands for at rest (m / rho0): dp^d, or its cell
+  of the coarser air lattice of ``scene.air_spacing``."""
+  sc = spec_mod.of(cfg).scene
+  return float(np.prod(air_spacings(built_tank(sc.tank, sc.dp), sc.dp, sc.air_spacing)))
+
+
+def air_lattice(tank, dp: float, spacing: float, air_height: float, solid):
+  """The air's own lattice (``scene.air_spacing`` > 1): (positions [M, d], the volume of
+  one air particle [m^d]).
+
+  Along each axis the built tank's side ``tank[i]`` in whole spacings, s_i = tank[i] /
+  round(tank[i] / (spacing dp)), so that the air meets every tank face as the water's
+  lattice does (half a spacing inside); points (k + 1/2) s_i below ``air_height``, kept
+  where they stand at least dp from every point of ``solid`` (the water's and the moving
+  blocks' lattice points): no air particle starts nearer the water than in the one
+  lattice of air_spacing 1, and where the two lattices do not line up the nearest air
+  stands up to one air spacing farther off (1-2.5 dp at air_spacing 1.5, against the
+  (1 + air_spacing) / 2 = 1.25 dp of lattices that line up)."""
+  from scipy.spatial import cKDTree
+  s = air_spacings(tank, dp, spacing)
+  pos = (_lattice(np.round(np.asarray(tank, float) / s).astype(int)) + 0.5) * s
+  pos = pos[pos[:, -1] < air_height]
+  if len(solid):
+    dist, _ = cKDTree(np.asarray(solid, float)).query(pos)
+    pos = pos[dist >= dp * (1 - 1e-9)]
+  return pos, float(np.prod(s))
+
+
 def physics_of(cfg, dtype=jnp.float32) -> Physics:
   """The Physics of a scene (a RunSpec or a config dict; ``params.make_physics`` with the
   scene's keys): what ``build`` runs with, also for host-side readers of a run directory
@@ -139,9 +177,19 @@ def build(cfg) -> Scene:
   air_height = sc.air_height
   in_air = (~in_water) & (pos_in[:, up] < air_height) if sc.air else np.zeros_like(in_water)
   in_air &= block_of < 0
-  fluid_keep = in_water | in_air
-  fluid_pos = pos_in[fluid_keep]
-  fluid_phase = np.where(in_water[fluid_keep], WATER, AIR)
+  air_cell = dp ** dim                 # an air particle's volume at rest
+  if sc.air and sc.air_spacing != 1.0:
+    air_pos, air_cell = air_lattice(n_in * dp, dp, sc.air_spacing, air_height,
+                                    pos_in[in_water | (block_of >= 0)])
+    fluid_pos = np.concatenate([pos_in[in_water], air_pos])
+    fluid_phase = np.concatenate([np.full(int(in_water.sum()), WATER),
+                                  np.full(len(air_pos), AIR)])
+    order = np.lexsort(fluid_pos.T[::-1])   # the lattice's order, first axis slowest
+    fluid_pos, fluid_phase = fluid_pos[order], fluid_phase[order]
+  else:
+    fluid_keep = in_water | in_air
+    fluid_pos = pos_in[fluid_keep]
+    fluid_phase = np.where(in_water[fluid_keep], WATER, AIR)
 
   n_out = n_in + 2 * layers
   k = _lattice(n_out) - layers
@@ -196,7 +244,7 @@ def build(cfg) -> Scene:
     # (their density is not used, and their volume is mass / rho0)
     wall_rho = np.maximum(density, rho_w) if physics.wall_model == "dbc" else rho_w
     density = np.where(kind == BOUNDARY, wall_rho, density)
-  mass = np.where((kind == FLUID) & (phase == AIR), rho_a, rho_w) * dp**dim
+  mass = np.where((kind == FLUID) & (phase == AIR), rho_a * air_cell, rho_w * dp**dim)
   state = make_state(position, np.zeros_like(position), density, mass, phase, kind, dtype)
   if moving:                  # a block moving from t = 0 starts with its velocity
     vel = motion.wall_velocity(state, state.time, physics)

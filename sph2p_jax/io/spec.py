@@ -67,6 +67,7 @@ class SceneSpec:
   air: bool
   lid: bool
   air_top: float | None
+  air_spacing: float
   boundary_layers: int
   h_factor: float
   hydrostatic: bool

@@ -383,9 +383,10 @@ def run_metrics(run_dir: str, at_p: str | None = None) -> dict:
   area, top = (None, None), (None, None)
   air = {"mach": None, "density_change": None}
   physics = None
-  from sph2p_jax.io.scene import built_tank, physics_of
+  from sph2p_jax.io.scene import air_volume, built_tank, physics_of
   if sc.air:
     physics = physics_of(spec)
+    cell = air_volume(spec)
   built = built_tank(sc.tank, sc.dp)
   deep, past = (None, None), None
   void = []
@@ -396,7 +397,8 @@ def run_metrics(run_dir: str, at_p: str | None = None) -> dict:
     if y is not None and (top[0] is None or y > top[0]):
       top = (y, snap["time"])
     if physics is not None:
-      a = mixing.entrapped_air_area(snap["position"], snap["phase"], snap["kind"], sc.dp)
+      a = mixing.entrapped_air_area(snap["position"], snap["phase"], snap["kind"], sc.dp,
+                                    volume=cell)
       if area[0] is None or a > area[0]:
         area = (a, snap["time"])
       for key, value in air_compression(snap, physics).items():

@@ -252,8 +252,11 @@ def enclosed_void_area(position, phase, kind, dp: float, up: int = -1,
 
 
 def entrapped_air_area(position, phase, kind, dp: float, up: int = -1,
-                       min_water: int = 3) -> float:
+                       min_water: int = 3, volume: float | None = None) -> float:
   """The area (2-D, m^2; volume in 3-D) of air enclosed by water from above and below
-  (``entrapped_air``); each particle stands for dp^d."""
+  (``entrapped_air``); each particle stands for ``volume`` (default dp^d; a coarser air
+  lattice's cell: io.scene.air_volume)."""
   inside = entrapped_air(position, phase, kind, dp, up, min_water)
-  return int(inside.sum()) * dp ** np.asarray(position).shape[1]
+  if volume is None:
+    volume = dp ** np.asarray(position).shape[1]
+  return int(inside.sum()) * volume
