@@ -87,36 +87,36 @@ def air_spacings(tank, dp: float, spacing: float) -> np.ndarray:
   tank = np.asarray(tank, float)
   if spacing == 1.0:
     return np.full(tank.shape, float(dp))
-  return tank / np.maximum(np.round(tank / (spacing * dp)).astype(int), 1)
+  return tank / _spacings(tank, spacing * dp)
 
 
 def air_volume(cfg) -> float:
   """The volume [m^d] an air particle stands for at rest (m / rho0): dp^d, or its cell
   of the coarser air lattice of ``scene.air_spacing``."""
   sc = spec_mod.of(cfg).scene
+  if sc.air_spacing == 1.0:
+    return float(sc.dp) ** sc.dim
   return float(np.prod(air_spacings(built_tank(sc.tank, sc.dp), sc.dp, sc.air_spacing)))
 
 
-def air_lattice(tank, dp: float, spacing: float, air_height: float, solid):
-  """The air's own lattice (``scene.air_spacing`` > 1): (positions [M, d], the volume of
-  one air particle [m^d]).
+def air_lattice(tank, dp: float, spacing: float, air_height: float, solid) -> np.ndarray:
+  """The air's own lattice (``scene.air_spacing`` > 1): positions [M, d].
 
-  Along each axis the built tank's side ``tank[i]`` in whole spacings, s_i = tank[i] /
-  round(tank[i] / (spacing dp)), so that the air meets every tank face as the water's
-  lattice does (half a spacing inside); points (k + 1/2) s_i below ``air_height``, kept
+  Along each axis the built tank's side ``tank[i]`` in whole spacings
+  (``air_spacings``: s_i = tank[i] / round(tank[i] / (spacing dp))), so that the air
+  meets every tank face as the water's lattice does (half a spacing inside); points (k + 1/2) s_i below ``air_height``, kept
   where they stand at least dp from every point of ``solid`` (the water's and the moving
   blocks' lattice points): no air particle starts nearer the water than in the one
   lattice of air_spacing 1, and where the two lattices do not line up the nearest air
   stands up to one air spacing farther off (1-2.5 dp at air_spacing 1.5, against the
   (1 + air_spacing) / 2 = 1.25 dp of lattices that line up)."""
   from scipy.spatial import cKDTree
-  s = air_spacings(tank, dp, spacing)
-  pos = (_lattice(np.round(np.asarray(tank, float) / s).astype(int)) + 0.5) * s
+  pos = (_lattice(_spacings(tank, spacing * dp)) + 0.5) * air_spacings(tank, dp, spacing)
   pos = pos[pos[:, -1] < air_height]
   if len(solid):
     dist, _ = cKDTree(np.asarray(solid, float)).query(pos)
     pos = pos[dist >= dp * (1 - 1e-9)]
-  return pos, float(np.prod(s))
+  return pos
 
 
 def physics_of(cfg, dtype=jnp.float32) -> Physics:
@@ -177,10 +177,10 @@ def build(cfg) -> Scene:
   air_height = sc.air_height
   in_air = (~in_water) & (pos_in[:, up] < air_height) if sc.air else np.zeros_like(in_water)
   in_air &= block_of < 0
-  air_cell = dp ** dim                 # an air particle's volume at rest
+  air_cell = air_volume(spec)          # an air particle's volume at rest
   if sc.air and sc.air_spacing != 1.0:
-    air_pos, air_cell = air_lattice(n_in * dp, dp, sc.air_spacing, air_height,
-                                    pos_in[in_water | (block_of >= 0)])
+    air_pos = air_lattice(n_in * dp, dp, sc.air_spacing, air_height,
+                          pos_in[in_water | (block_of >= 0)])
     fluid_pos = np.concatenate([pos_in[in_water], air_pos])
     fluid_phase = np.concatenate([np.full(int(in_water.sum()), WATER),
                                   np.full(len(air_pos), AIR)])
