@@ -185,13 +185,15 @@ def ensemble(path, points=(0.45, 0.55), members=4, sigma=1e-3):
     for k in range(members):
       t1 = time.time()
       pos = jnp.asarray(np.asarray(st0.position) + sigma * dp * noise[k] * fluid, dtype)
-      (l, (ov, cause, t_end)), g = vg(theta, pos)
+      (l, (ov, cause, reached)), g = vg(theta, pos)
+      short = bool(pb._short(reached))        # some instant not reached: its value early
       rows.append({"member": k, "loss": float(l), "grad": float(g[0]),
-                   "overflow": bool(ov), "cause": int(cause), "t_end": float(t_end),
-                   "wall_s": time.time() - t1})
+                   "overflow": bool(ov), "cause": int(cause), "t_end": float(reached[-1]),
+                   "short": short, "wall_s": time.time() - t1})
       print(f"gas_alpha {a} member {k}: loss {float(l):.6g} d L/d theta {float(g[0]):.6g} "
             f"({rows[-1]['wall_s']:.0f} s){' overflow' if ov else ''}"
-            f"{' unstable' if int(cause) else ''}", flush=True)
+            f"{' unstable' if int(cause) else ''}{' short of steps' if short else ''}",
+            flush=True)
     g = np.array([r["grad"] for r in rows])
     out["points"].append({"gas_alpha": a, "members": rows, "grad_mean": float(g.mean()),
                           "grad_std": float(g.std(ddof=1)) if len(g) > 1 else None,

@@ -204,17 +204,20 @@ class Problem:
                          for i, n in enumerate(self.params)})
 
   def series(self, physics, state=None):
-    """Probe values at the output instants, plus (overflowed, cause, final time): one
-    ``integrator.rollout`` of K steps an instant, checkpointed for reverse mode, from
-    ``state`` (default the scene's; benchmarks/calibration_twin.py perturbs it)."""
+    """Probe values at the output instants, plus (overflowed, cause, the time reached at
+    each instant [T]): one ``integrator.rollout`` of K steps an instant, checkpointed for
+    reverse mode, from ``state`` (default the scene's; benchmarks/calibration_twin.py
+    perturbs it). A run short of steps at one instant can reach the next with the steps
+    it has to spare there: its value at the first is then read early, which only the
+    time reached at every instant tells (``_checked``)."""
     probe = probes.from_config(self.spec, physics)[self.probe_name]
     st = self.sc.state if state is None else state
     carry = (st, self.nbrs, health.initial(0.0, st.density.dtype))
-    (st, nbrs, hl), values = integrator.rollout(
+    (st, nbrs, hl), (values, reached) = integrator.rollout(
         integrator.make_step(physics, self.search, self.sc.limits), carry,
         jnp.asarray(self.times, st.density.dtype), self.steps_per_interval,
-        save=lambda c: probe(c[0]), checkpoint=True)
-    return values, (nbrs.did_buffer_overflow, hl.cause, st.time)
+        save=lambda c: (probe(c[0]), c[0].time), checkpoint=True)
+    return values, (nbrs.did_buffer_overflow, hl.cause, reached)
 
   def loss_of_series(self, values, t_ref=None, p_ref=None):
     """The loss of a probe series at the output instants (docs/calibration.md).
@@ -260,12 +263,12 @@ class Problem:
       from jax.sharding import Mesh, NamedSharding, PartitionSpec
       mesh = Mesh(np.asarray(devices), ("candidates",))
       thetas = jax.device_put(thetas, NamedSharding(mesh, PartitionSpec("candidates")))
-    losses, values, (overflow, cause, t_final) = self._batched_fn()(thetas, *self._reference())
+    losses, values, (overflow, cause, reached) = self._batched_fn()(thetas, *self._reference())
     n = len(cand)
     losses, values = np.array(losses)[:n], np.array(values)[:n]
     failed = np.asarray(cause)[:n] != 0           # a failed member stops where it failed
     redo = (np.asarray(overflow)[:n].astype(bool)
-            | ((np.asarray(t_final)[:n] < self.times[-1] * (1 - 1e-6)) & ~failed))
+            | (self._short(np.asarray(reached)[:n]) & ~failed))
     unstable = ~redo & failed
     losses[unstable], values[unstable] = np.inf, np.nan
     for i in np.nonzero(redo)[0]:
@@ -289,14 +292,14 @@ class Problem:
     def save(c):
       if progress is not None:            # the batch's time at each output instant
         jax.debug.callback(progress, jnp.min(c[0].time))
-      return probe(c[0], physics)
+      return probe(c[0], physics), c[0].time
 
-    (st, nb, hl), values = integrator.rollout(
+    (st, nb, hl), (values, reached) = integrator.rollout(
         integrator.make_batched_step(physics, self.search, self.sc.limits), init,
         jnp.asarray(self.times, st0.density.dtype), self.steps_per_interval, save=save)
     values = values.T                                             # [C, T]
     return (jax.vmap(lambda v: self.loss_of_series(v, t_ref, p_ref))(values), values,
-            (nb.did_buffer_overflow, hl.cause, st.time))
+            (nb.did_buffer_overflow, hl.cause, reached.T))
 
   def _batched_fn(self):
     """The compiled ``_batched_losses``, kept while the list and the step count stand
@@ -312,31 +315,39 @@ class Problem:
     1.5x the steps an instant while the run ended short, as ``value_and_grad`` does,
     without compiling a gradient. Raises health.SimulationUnstable."""
     def attempt(i):
-      losses, values, (overflow, cause, t_final) = self._batched_fn()(
+      losses, values, (overflow, cause, reached) = self._batched_fn()(
           jnp.asarray(theta)[None], *self._reference())
-      redo = self._checked(bool(overflow[0]), int(cause[0]), float(t_final[0]), theta)
+      redo = self._checked(bool(overflow[0]), int(cause[0]), np.asarray(reached[0]), theta)
       return (None, redo) if redo else ((float(losses[0]), np.asarray(values[0])), None)
 
     return driver.retry(attempt)
 
-  def _checked(self, overflowed: bool, cause: int, t_final: float, theta) -> str | None:
-    """After a rollout of ``theta``: where the list overflowed, a larger one (capacity
-    x 1.5); else where a health check failed, health.SimulationUnstable; else where the
-    rollout ended short of the last instant, 1.5x the steps an instant. A resize makes
-    the compiled gradient stale. Returns why the rollout is to be redone (None: it
-    stands)."""
+  def _short(self, reached) -> np.ndarray:
+    """Whether a rollout fell short of any output instant: ``reached`` [..., T], the time
+    reached at each (a run short at one instant may reach the later ones)."""
+    return np.any(np.asarray(reached) < self.times * (1 - 1e-6), axis=-1)
+
+  def _checked(self, overflowed: bool, cause: int, reached, theta) -> str | None:
+    """After a rollout of ``theta`` (``reached``: the time reached at each instant):
+    where the list overflowed, a larger one (capacity x 1.5); else where a health check
+    failed, health.SimulationUnstable; else where the rollout fell short of any instant,
+    1.5x the steps an instant. A resize makes the compiled gradient stale. Returns why
+    the rollout is to be redone (None: it stands)."""
     if overflowed:
       self.capacity *= 1.5
       self.nbrs = self.search.allocate_for_rollout(self.sc.state.position, self.capacity)
       self._value_and_grad = self._batched = None
       return "the neighbour list overflowed"
+    reached = np.asarray(reached)
     if cause:
       raise health.SimulationUnstable(
-          driver.failure(t_final, -1, cause, [], self.physics_for(theta)))
-    if t_final < self.times[-1] * (1 - 1e-6):
+          driver.failure(float(reached[-1]), -1, cause, [], self.physics_for(theta)))
+    if self._short(reached):
+      first = int(np.argmax(reached < self.times * (1 - 1e-6)))
       self.steps_per_interval = int(self.steps_per_interval * 1.5) + 1
       self._value_and_grad = self._batched = None
-      return f"the rollout ended short of {self.times[-1]:.6g} s"
+      return (f"the rollout fell short of {self.times[first]:.6g} s (reached "
+              f"{reached[first]:.6g} s)")
     return None
 
   def value_and_grad(self, theta):
@@ -361,8 +372,8 @@ class Problem:
       if self._value_and_grad is None:
         self._value_and_grad = compiler.jit(jax.value_and_grad(self.loss_fn, has_aux=True))
       (loss, (values, aux)), grad = self._value_and_grad(theta, *self._reference())
-      overflow, cause, t_final = aux
-      redo = self._checked(bool(overflow), int(cause), float(t_final), theta)
+      overflow, cause, reached = aux
+      redo = self._checked(bool(overflow), int(cause), np.asarray(reached), theta)
       return (None, redo) if redo else ((float(loss), np.asarray(grad), np.asarray(values)), None)
 
     return driver.retry(attempt)

@@ -56,8 +56,13 @@ def _theta(**values):
 def twin():
   """The twin problem in gas_alpha. Its data are the probe series of a run with
   gas_alpha = 0.3 (the truth), evaluated by this very Problem before it is pointed at
-  them (``set_reference``): the truth and the fit share one scene set-up and one compile."""
-  pb = calibrate.Problem(_cfg(), "P", TIMES, np.zeros(len(TIMES)), None, ("gas_alpha",))
+  them (``set_reference``): the truth and the fit share one scene set-up and one compile.
+  The scene is the command line's (gas_alpha 0.45, the fits' start, ``_cli_files``): a
+  Problem sizes its steps an instant by a forward run of its scene (76 here, 75 at 0.3),
+  so the command-line tests' Problems compile the very programs of this one and load them
+  from the session's compilation cache (tests/conftest.py) instead of compiling again."""
+  pb = calibrate.Problem(_cfg(gas_alpha=0.45), "P", TIMES, np.zeros(len(TIMES)), None,
+                         ("gas_alpha",))
   _, _, truth = pb.value_and_grad(_theta(gas_alpha=0.3))
   pb.set_reference(pb.times, truth)
   return pb
@@ -523,6 +528,27 @@ def test_landscape_redoes_a_member_short_of_steps_forward_only(twin):
   assert np.isfinite(twin.landscape([[0.35]])[0]).all()
   assert twin._batched is compiled and compiled._cache_size() == 1
   assert short._batched is not compiled                     # its own steps: its own program
+
+
+def test_a_rollout_short_at_any_instant_is_redone_not_only_at_the_last(twin):
+  """K steps an instant bound each interval: a run short of one instant reads its value
+  there early and may still reach the later instants with the steps it has to spare in
+  them. Such a run is redone with more steps, whatever its last instant reads (measured
+  before 2026-12-25, thirty-seventh session, when only the last instant was checked: the
+  landscape's member at 0.45 with 58 steps an instant scored 2.71e-4 against 2.44e-4)."""
+  pb = twin.with_params(("gas_alpha",))
+  theta = _theta(gas_alpha=0.45)
+  times = np.asarray(pb.times)
+  k = pb.steps_per_interval
+  assert pb._checked(False, 0, times.copy(), theta) is None
+  early = times.copy()
+  early[2] -= 0.3 * (times[2] - times[1])               # short at the third instant only
+  why = pb._checked(False, 0, early, theta)
+  assert why is not None and f"short of {times[2]:.6g} s" in why
+  assert pb.steps_per_interval == int(k * 1.5) + 1 and pb._batched is None
+  with pytest.raises(calibrate.health.SimulationUnstable):
+    pb._checked(False, 1, early, theta)                  # a failed run is not redone
+  assert list(pb._short(np.stack([times, early]))) == [False, True]
 
 
 def test_reproducibility_says_when_the_zooms_gain_is_round_off():

@@ -276,8 +276,10 @@ def rollout(step_fn: Callable, carry, times, length: int, save: Callable | None 
   series). Pure: jit, vmap or differentiate it as you need.
 
   Returns (carry, saved). ``length`` bounds the steps per instant: a run that needs more
-  ends short of its instant (``state.time < t``), which the caller checks (the driver
-  calls it again from there; calibration grows ``length``). With ``checkpoint`` every
+  ends short of its instant (``state.time < t``), which the caller checks at every
+  instant, not only the last (save the time beside what it records: a run short of one
+  instant can reach the later ones with the steps it has to spare there; the driver
+  calls it again from there, calibration grows ``length``). With ``checkpoint`` every
   interval and every step is a ``jax.checkpoint``: reverse mode stores one carry per
   instant and one per step of the interval being replayed (memory grows with T + length,
   not T x length x pairs).
