@@ -30,7 +30,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 # Where the suite's time goes: SPH2P_COMPILE_REPORT=FILE writes, per test, the seconds JAX
-# spent tracing, lowering and compiling in this process (subprocesses are not counted) and
+# spent tracing, lowering and compiling in this process (subprocesses are not counted), the
+# programs loaded from the session's compilation cache and the compile time they saved, and
 # prints the totals. Off by default; used to decide which tests to merge or shrink
 # (docs/performance.md, "The test suite").
 _REPORT = os.environ.get("SPH2P_COMPILE_REPORT")
@@ -43,7 +44,9 @@ if _REPORT:
 
   _EVENTS = {"/jax/core/compile/jaxpr_trace_duration": "trace",
              "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower",
-             "/jax/core/compile/backend_compile_duration": "compile"}
+             "/jax/core/compile/backend_compile_duration": "compile",
+             # a program loaded from the session's cache: the compile it was spared
+             "/jax/compilation_cache/compile_time_saved_sec": "cache_saved"}
   _per_test = defaultdict(lambda: defaultdict(float))
   _per_function = defaultdict(lambda: defaultdict(float))
   _current = ["(collection)"]
@@ -52,6 +55,9 @@ if _REPORT:
     kind = _EVENTS.get(event)
     if kind:
       _per_test[_current[0]][kind] += duration
+      if kind == "cache_saved":
+        _per_test[_current[0]]["cache_hits"] += 1
+        _per_function[str(fun_name)]["cache_hits"] += 1
       if kind == "compile":
         _per_test[_current[0]]["programs"] += 1
         _per_function[str(fun_name)]["compile"] += duration
