@@ -92,11 +92,16 @@ def report(run_dir):
 
 
 def main(argv=None) -> int:
-  dirs = sys.argv[1:] if argv is None else argv
-  if not dirs:
-    print(__doc__)
-    return 2
-  for d in dirs:
+  import argparse
+  ap = argparse.ArgumentParser(prog="python -m benchmarks.ringing", description=__doc__,
+                               formatter_class=argparse.RawDescriptionHelpFormatter)
+  ap.add_argument("run_dirs", nargs="+", metavar="RUN_DIR",
+                  help="a Zhou run directory (probes.csv, config.toml, snapshots/)")
+  args = ap.parse_args(argv)
+  missing = [d for d in args.run_dirs if not os.path.isfile(os.path.join(d, output.CONFIG))]
+  if missing:
+    ap.error(f"not a run directory (no {output.CONFIG}): {', '.join(missing)}")
+  for d in args.run_dirs:
     report(d)
   return 0
 

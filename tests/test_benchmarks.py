@@ -330,3 +330,20 @@ def test_kick_drift_benchmark_times_both_programs_and_draws_them(tmp_path):
   png = tmp_path / "kd.png"
   kd.figure([rec, dict(rec, dp=0.05)], str(png))
   assert png.stat().st_size > 5000
+
+
+def test_ringing_finds_the_frequency_of_a_known_oscillation_and_refuses_a_non_run(tmp_path, capsys):
+  """benchmarks.ringing (docs/validation.md, "What rings at P after t* 5.8"): the spectrum
+  peak of a synthetic 7.5 Hz oscillation sampled as probes.csv is (every 0.005 s) is found
+  within the padded FFT's bin, its std is the sine's; a directory without config.toml is
+  refused with exit 2, named."""
+  import numpy as np
+  from benchmarks import ringing
+  t = np.arange(0.005, 1.75 + 1e-9, 0.005)
+  p = 0.3 + 0.2 * np.sin(2 * np.pi * 7.5 * t) + 0.05 * np.sin(2 * np.pi * 2.0 * t)
+  std, f = ringing.spectrum_peak(t, p, 1.0, 1.75)
+  assert f == pytest.approx(7.5, abs=1 / (8192 * 0.005))
+  assert std == pytest.approx(0.2 / np.sqrt(2), rel=0.15)
+  with pytest.raises(SystemExit) as stop:
+    ringing.main([str(tmp_path)])
+  assert stop.value.code == 2 and f"no config.toml): {tmp_path}" in capsys.readouterr().err
