@@ -122,7 +122,10 @@ def prepare_resume(out_dir: str, overrides=()) -> tuple[RunSpec, dict]:
     raise ResumeError(f"{out_dir}/config.toml differs from the checkpoint's config in "
                       f"{', '.join(bad)}: resuming would not continue the same run")
   t_end = spec.time.t_end
-  if ck["time"] >= t_end - 1e-9 * max(t_end, 1.0):
+  # a float32 clock at t_end reads just short of it (0.69999999 of 0.7): the instants'
+  # own tolerance, not 1e-9 (before 2026-12-25 a finished float32 run resumed, took no
+  # step and wrote its last instant a second time)
+  if ck["time"] >= t_end - simulate_mod.reached_tolerance(spec.output.every):
     raise ResumeError(f"{out_dir} already reached t = {ck['time']:g} s (time.t_end = "
                       f"{t_end:g} s): nothing to resume; extend it with --set time.t_end=...")
   return spec, ck

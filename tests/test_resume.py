@@ -324,6 +324,24 @@ def test_resume_of_a_finished_run_says_so(interrupted, capsys):
   assert err.count("\n") == 1 and "nothing to resume" in err and "time.t_end" in err
 
 
+def test_resume_of_a_finished_float32_run_says_so_and_writes_nothing(tmp_path, capsys):
+  """A float32 clock ends just short of t_end (float32 0.06 is 0.0599999987, short by
+  more than the 1e-9 s that the check allowed before): the run is finished all the same. Before 2026-12-25 (thirty-seventh session) its resume took no
+  step, wrote the last instant's probe row a second time and reported "completed"."""
+  d = str(tmp_path / "run")
+  run.run(_cfg("numerics.precision=float32", f"time.t_end={T_END}", "output.snapshots=false"),
+          d, progress=False)
+  assert T_END - 1e-7 < checkpoint.load(checkpoint.path_in(d))["time"] < T_END - 1e-9
+  rows = _csv_rows(d)
+  assert cli.main(["run", "--resume", d, "--no-progress"]) == 2
+  assert "nothing to resume" in capsys.readouterr().err
+  assert _csv_rows(d) == rows
+  # the instants left to a state at t_end: none (the driver's rule, output_times)
+  from sph2p_jax.numerics import driver
+  assert len(driver.output_times(float(np.float32(0.7)), 0.7, 0.005)) == 0
+  assert driver.output_times(float(np.float32(0.695)), 0.7, 0.005) == pytest.approx([0.7])
+
+
 def test_periodic_checkpoints_and_extending_a_finished_run(tmp_path, reference):
   d = str(tmp_path / "run")
   summary = run.run(_cfg("time.t_end=0.02", "output.checkpoint_every=0.01",

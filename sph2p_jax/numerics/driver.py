@@ -256,14 +256,23 @@ def checked_start(state: ParticleState, limits: health_mod.Limits,
 def output_times(t_start: float, t_end: float, every: float) -> np.ndarray:
   """The instants every, 2 every, ... after t_start up to t_end (t_end included).
 
-  t_start within 1e-4 every of an instant counts as that instant (float32 clocks).
+  t_start within 1e-4 every of an instant counts as that instant (float32 clocks), t_end
+  included: a state already at t_end (float32 0.69999999 of 0.7) has no instant left.
   """
+  if t_start >= t_end - reached_tolerance(every):
+    return np.zeros(0)
   k0 = int(math.floor(t_start / every + 1e-4)) + 1   # a float32 clock at 0.0199999 is at 0.02
   k1 = int(math.floor(t_end / every + 1e-9))
   times = [k * every for k in range(k0, k1 + 1)]
   if not times or times[-1] < t_end - 1e-9 * max(t_end, 1.0):
     times.append(t_end)
   return np.asarray(times)
+
+
+def reached_tolerance(every: float) -> float:
+  """How far short of an instant a clock may read and be at it: 1e-4 of the output
+  interval (a float32 clock at 0.7 reads 0.69999999, 1.2e-8 short)."""
+  return 1e-4 * every
 
 
 def simulate(state: ParticleState, physics: Physics, t_end: float, *,
