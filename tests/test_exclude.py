@@ -118,6 +118,35 @@ def test_no_other_particle_sees_an_excluded_one(scene, variant):
                             np.asarray(ends[0].density)[others])
 
 
+def test_a_batch_masks_an_excluded_particle_at_once_as_one_run_does(scene):
+  """The landscape's batched step (integrator.make_batched_step, calibrate.Problem) takes
+  each member's list from its step, which masks the pairs of a particle it excludes: no
+  row lists it from that step on, as in one run. Before 2026-12-25 (thirty-seventh
+  session) the batch kept the list it had given the step, and the excluded particle
+  pushed on its neighbours with its frozen, out-of-band density until the next rebuild."""
+  import jax
+  from sph2p_jax.numerics import integrator
+  i = _fluid_id(scene)
+  st = _with_density(scene.state, i, 1.5 * float(scene.physics.rho0_water))
+  search = api.make_search(scene)
+  one = (st, search.allocate(st.position), health.initial(1.0, st.density.dtype))
+  lead = lambda tree: jax.tree.map(lambda x: jnp.asarray(x)[None], tree)
+  batch = tuple(lead(c) for c in one)
+  step_one = jax.jit(integrator.make_step(scene.physics, search, scene.limits))
+  step_batch = jax.jit(integrator.make_batched_step(lead(scene.physics), search,
+                                                    scene.limits))
+  one, batch = step_one(one), step_batch(batch)
+  assert int(one[0].kind[i]) == EXCLUDED and int(batch[0].kind[0, i]) == EXCLUDED
+  assert not bool(batch[1].did_buffer_overflow[0])
+  idx = np.asarray(batch[1].idx[0])
+  assert not np.any(idx == i)                        # padding in every row, its own too
+  np.testing.assert_array_equal(idx, np.asarray(one[1].idx))
+  for _ in range(4):
+    one, batch = step_one(one), step_batch(batch)
+  np.testing.assert_allclose(np.asarray(batch[0].density[0]), np.asarray(one[0].density),
+                             rtol=1e-6)
+
+
 def test_a_particle_off_the_domain_is_excluded_where_it_is(scene):
   i = _fluid_id(scene, WATER)          # the air is bounded (walls.confine = "air")
   far = jnp.asarray([scene.hi[0] + 1.0, scene.hi[1] + 1.0], scene.dtype)

@@ -231,7 +231,9 @@ def make_batched_step(physics: Physics, search, limits: health_mod.Limits) -> Ca
   any particle of any member has moved beyond half the skin; under a plain vmap
   jax-md's test is a select and every member would rebuild at every step, and a list
   rebuilt early is still exact); a member that has reached its target or failed a health
-  check keeps its state while the others go on.
+  check keeps its state while the others go on. Under ``health.exclude`` each member
+  goes on with the list its step returns, whose pairs of a particle it excluded are
+  padding from that step on (``masked``), as in one run.
   """
   vstep = jax.vmap(lambda st, nb, hl, ph: step(st, nb, hl, ph, search, limits,
                                                update_lists=False))
@@ -244,10 +246,12 @@ def make_batched_step(physics: Physics, search, limits: health_mod.Limits) -> Ca
     if limits.exclude:             # the rebuilt lists list the excluded again
       nb = jax.vmap(lambda n, k: masked(n, k, search.format, rebuilt))(nb, st.kind)
     active = jax.vmap(is_active)(st, hl)
-    new_st, _, new_hl = vstep(st, nb, hl, physics)
+    new_st, new_nb, new_hl = vstep(st, nb, hl, physics)
     new_hl = new_hl.replace(rebuilds=new_hl.rebuilds + rebuilt.astype(jnp.int32))
     keep = lambda new, old: jnp.where(
         active.reshape(active.shape + (1,) * (new.ndim - 1)), new, old)
+    if limits.exclude:             # a member's step masks the pairs of what it excluded
+      nb = jax.tree.map(keep, new_nb, nb)
     return jax.tree.map(keep, new_st, st), nb, jax.tree.map(keep, new_hl, hl)
 
   return step_fn
