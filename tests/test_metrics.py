@@ -77,6 +77,12 @@ def test_pressure_metrics_in_si_match_the_nondimensional_ones():
   assert m["plateau_p_star"] == pytest.approx(0.54, abs=0.02)
   assert m["second_peak_t_star"] == pytest.approx(5.83, abs=0.05)
   assert m["impact_time_s"] is not None and m["impact_time_s"] > m["impact_t_star"] * scale_t
+  # a run stopped at t* 5 (1.24 s): no RMSE over [2.2, 7], in Pa as in p* (the Pa one was
+  # scored over the part of the window the run had until 2026-12-25)
+  cut = t < 5.0 * scale_t
+  short = metrics.pressure_metrics(t[cut], p[cut])
+  assert short["rmse_buchner_P1_Pa"] is None and short["rmse_p_star_2.2_7"] is None
+  assert short["rmse_p_star_2.2_5.5"] is None and short["impact_t_star"] == m["impact_t_star"]
 
 
 def test_p2_rmse_against_buchner_p2_and_the_probe_in_the_shipped_scenes():

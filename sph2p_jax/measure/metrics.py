@@ -101,7 +101,11 @@ def pressure_metrics(t, p) -> dict:
     out["second_peak_Pa"], out["second_peak_time_s"] = float(p[k]), float(t[k])
   ref = data.load("buchner-P1")
   window = tuple(w / np.sqrt(data.G / data.H_COLUMN) for w in RMSE_WINDOW)
-  out["rmse_buchner_P1_Pa"] = rmse_against(t, p, ref.t, ref.value, window)
+  # as the p* RMSEs: None for a run that does not cover the window (a run stopped early
+  # would otherwise be scored over the part of it that it has)
+  if t.size and t.min() <= window[0] and t.max() >= window[1] - 1e-3 / np.sqrt(
+      data.G / data.H_COLUMN):
+    out["rmse_buchner_P1_Pa"] = rmse_against(t, p, ref.t, ref.value, window)
   scale_p = data.RHO_WATER * data.G * data.H_COLUMN
   out.update(p_star_metrics(data.nondimensional_time(t), p / scale_p,
                             data.nondimensional_time(ref.t), ref.value / scale_p))
