@@ -110,7 +110,9 @@ def timed_steps(overrides, steps: int, warm_chunks: int = 1, order: str = "built
   """Builds the Zhou scene with overrides, compiles, then times ``steps`` steps
   (particles in the given ``order``, see ``reorder``). run_s is the time of the steps;
   a chunk whose list overflowed is redone (driver.Runner.run_chunk), and it, the
-  reallocation and the recompile are reported apart (reallocations, realloc_s).
+  reallocation and the recompile are reported apart (reallocations, realloc_s). A run
+  that fails a health check raises health.SimulationUnstable (its later steps are
+  skipped, so their time would not be a step's).
   fluid_rows=False: the dense pair loop over every row, walls' included (the code
   before NeighbourSearch.fluid_rows), for comparison. fragments: files laid over the
   scene before the overrides (as ``run --with``)."""
@@ -132,7 +134,7 @@ def timed_steps(overrides, steps: int, warm_chunks: int = 1, order: str = "built
   n_chunks = max(steps // chunk, 1)
   run_s = realloc_s = 0.0
   compiled_before, reallocs_before = runner.stats.compile_s, runner.stats.reallocations
-  rebuilds_before = int(hl.rebuilds)
+  rebuilds_before, step_before = int(hl.rebuilds), int(st.step)
   for _ in range(n_chunks):
     st, nbrs, hl, kept_s, lost_s = runner.run_chunk(st, nbrs, hl)
     # the lost chunks, the new lists and their compiles are counted apart (realloc_s):
@@ -141,7 +143,9 @@ def timed_steps(overrides, steps: int, warm_chunks: int = 1, order: str = "built
     realloc_s += lost_s
   realloc_s += runner.stats.compile_s - compiled_before
   reallocs = runner.stats.reallocations - reallocs_before
-  done = n_chunks * chunk
+  if int(hl.cause):      # the steps after a failed check are skipped: no time a step
+    raise health.SimulationUnstable(driver.diagnostic(st, hl, sc.limits, sc.physics))
+  done = int(st.step) - step_before          # the steps taken, not the ones asked for
   n = st.n
   pairs = neighbours.pair_count(nbrs)
   return {"overrides": list(overrides), "order": order, "fluid_rows": search.fluid_rows,

@@ -347,3 +347,15 @@ def test_ringing_finds_the_frequency_of_a_known_oscillation_and_refuses_a_non_ru
   with pytest.raises(SystemExit) as stop:
     ringing.main([str(tmp_path)])
   assert stop.value.code == 2 and f"no config.toml): {tmp_path}" in capsys.readouterr().err
+
+
+def test_timed_steps_counts_the_steps_taken_and_refuses_a_failed_run():
+  """benchmarks.common.timed_steps: a step's time is run_s over the steps the state took
+  (its counter), and a run that fails a health check raises instead of reporting the
+  skipped steps after the failure as steps (before 2026-12-25 it divided by the steps
+  asked for, and only a 'healthy' field that nothing read said so)."""
+  from sph2p_jax.numerics import health
+  rec = common.timed_steps(["scene.dp=0.1", "time.chunk=16"], steps=32)
+  assert rec["steps"] == 32 and rec["s_per_step"] == pytest.approx(rec["run_s"] / 32)
+  with pytest.raises(health.SimulationUnstable, match="density"):
+    common.timed_steps(["scene.dp=0.1", "health.water_band=[0.9999, 1.0001]"], steps=32)
