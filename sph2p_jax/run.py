@@ -32,6 +32,9 @@ from sph2p_jax.physics.state import AIR, EXCLUDED, as_built, counts
 # the model, the neighbour search or the layout of the output files.
 RESUMABLE_SECTIONS = ("time", "health")
 RESUMABLE_KEYS = ("output.checkpoint_every",)
+# what a state means depends on its scheme (the kick-drift carries the velocity of its
+# half step, Verlet the previous step's fields): a resume keeps the scheme it was run with
+NOT_RESUMABLE = ("time.scheme",)
 STATS_FIELDS = ("steps", "chunks", "reallocations", "rebuilds", "confined", "compile_s",
                 "run_s", "reallocation_s")
 
@@ -83,6 +86,8 @@ def resume_prepared(out_dir: str, spec: RunSpec, ck: dict, *, progress: bool = T
 
 
 def _resumable(path: str) -> bool:
+  if path in NOT_RESUMABLE:
+    return False
   return path.split(".")[0] in RESUMABLE_SECTIONS or path in RESUMABLE_KEYS
 
 
@@ -109,8 +114,8 @@ def prepare_resume(out_dir: str, overrides=()) -> tuple[RunSpec, dict]:
     key = config_mod.parse_override(text)[0]
     if not _resumable(".".join(key)):
       raise ResumeError(f"--set {'.'.join(key)}: a resumed run may change only "
-                        f"{', '.join(s + '.*' for s in RESUMABLE_SECTIONS)} and "
-                        f"{', '.join(RESUMABLE_KEYS)}")
+                        f"{', '.join(s + '.*' for s in RESUMABLE_SECTIONS)} (not "
+                        f"{', '.join(NOT_RESUMABLE)}) and {', '.join(RESUMABLE_KEYS)}")
   spec = spec_mod.load_stored(os.path.join(out_dir, output.CONFIG), overrides)
   ck = checkpoint.load(ck_path)
   try:

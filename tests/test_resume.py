@@ -480,6 +480,9 @@ def test_resume_refuses_changes_that_would_change_the_run(interrupted, capsys, t
   assert cli.main(["run", "--resume", d, "--set", "scene.dp=0.05", "--no-progress"]) == 2
   err = capsys.readouterr().err
   assert "--set scene.dp: a resumed run may change only time.*, health.*" in err
+  # nor its time scheme: the kick-drift's state is not a Verlet state
+  assert cli.main(["run", "--resume", d, "--set", 'time.scheme="verlet"', "--no-progress"]) == 2
+  assert "--set time.scheme: a resumed run may change only" in capsys.readouterr().err
   # a hand-edited config.toml that changes the physics
   import shutil
   copy = str(tmp_path / "copy")
