@@ -186,7 +186,7 @@ def ensemble(path, points=(0.45, 0.55), members=4, sigma=1e-3):
       t1 = time.time()
       pos = jnp.asarray(np.asarray(st0.position) + sigma * dp * noise[k] * fluid, dtype)
       (l, (ov, cause, reached)), g = vg(theta, pos)
-      short = bool(pb._short(reached))        # some instant not reached: its value early
+      short = bool(pb._short(reached).any())  # some instant not reached: its value early
       rows.append({"member": k, "loss": float(l), "grad": float(g[0]),
                    "overflow": bool(ov), "cause": int(cause), "t_end": float(reached[-1]),
                    "short": short, "wall_s": time.time() - t1})

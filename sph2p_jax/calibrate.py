@@ -268,7 +268,7 @@ class Problem:
     losses, values = np.array(losses)[:n], np.array(values)[:n]
     failed = np.asarray(cause)[:n] != 0           # a failed member stops where it failed
     redo = (np.asarray(overflow)[:n].astype(bool)
-            | (self._short(np.asarray(reached)[:n]) & ~failed))
+            | (self._short(np.asarray(reached)[:n]).any(axis=-1) & ~failed))
     unstable = ~redo & failed
     losses[unstable], values[unstable] = np.inf, np.nan
     for i in np.nonzero(redo)[0]:
@@ -323,9 +323,11 @@ class Problem:
     return driver.retry(attempt)
 
   def _short(self, reached) -> np.ndarray:
-    """Whether a rollout fell short of any output instant: ``reached`` [..., T], the time
-    reached at each (a run short at one instant may reach the later ones)."""
-    return np.any(np.asarray(reached) < self.times * (1 - 1e-6), axis=-1)
+    """[..., T] bool: the output instants a rollout fell short of, from ``reached``
+    [..., T], the time reached at each (a run short at one instant may reach the later
+    ones), by the driver's rule for a clock at an instant (driver.reached_tolerance)."""
+    every = self.spec.output.every
+    return np.asarray(reached) < self.times - driver.reached_tolerance(every)
 
   def _checked(self, overflowed: bool, cause: int, reached, theta) -> str | None:
     """After a rollout of ``theta`` (``reached``: the time reached at each instant):
@@ -342,8 +344,9 @@ class Problem:
     if cause:
       raise health.SimulationUnstable(
           driver.failure(float(reached[-1]), -1, cause, [], self.physics_for(theta)))
-    if self._short(reached):
-      first = int(np.argmax(reached < self.times * (1 - 1e-6)))
+    short = self._short(reached)
+    if short.any():
+      first = int(np.argmax(short))
       self.steps_per_interval = int(self.steps_per_interval * 1.5) + 1
       self._value_and_grad = self._batched = None
       return (f"the rollout fell short of {self.times[first]:.6g} s (reached "

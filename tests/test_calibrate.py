@@ -548,7 +548,8 @@ def test_a_rollout_short_at_any_instant_is_redone_not_only_at_the_last(twin):
   assert pb.steps_per_interval == int(k * 1.5) + 1 and pb._batched is None
   with pytest.raises(calibrate.health.SimulationUnstable):
     pb._checked(False, 1, early, theta)                  # a failed run is not redone
-  assert list(pb._short(np.stack([times, early]))) == [False, True]
+  assert list(pb._short(np.stack([times, early])).any(axis=-1)) == [False, True]
+  assert list(np.nonzero(pb._short(early))[0]) == [2]
 
 
 def test_reproducibility_says_when_the_zooms_gain_is_round_off():
