@@ -233,6 +233,19 @@ def test_a_level_gauge_by_window_and_the_instant_it_rises():
   assert m["level_rise_H1_s"] == pytest.approx(1.357, abs=0.005)
   dry = metrics.zhou_metrics(t, {"S1": np.zeros_like(t)}, None, {"S1": "zhou-H2"})
   assert dry["level_rise_S1_s"] is None
+  # the level RMSE over t = 0 to 1.75 s (LEVEL_WINDOW_S): 2 cm high before t* 4 gives
+  # the RMSE of those samples among the window's; a run stopped at 1.0 s, before the
+  # thrown-back wave, gets none (it would otherwise be scored over its own 1.0 s)
+  inside = (ref.t >= 0.0) & (ref.t <= 1.75)
+  high = inside & (data.nondimensional_time(ref.t) < 4.0)
+  m = metrics.zhou_metrics(t, {"H1": level}, None, {"H1": "zhou-H1"})
+  assert m["rmse_level_H1_m"] == pytest.approx(0.02 * math.sqrt(high.sum() / inside.sum()),
+                                               rel=1e-6)
+  early = t <= 1.0
+  m = metrics.zhou_metrics(t[early], {"H1": level[early]}, None, {"H1": "zhou-H1"})
+  assert m["rmse_level_H1_m"] is None
+  assert metrics.level_rmse(t[early], exact[early] + 0.02, "zhou-H1") is None
+  assert metrics.level_rmse(t, exact + 0.02, "zhou-H1") == pytest.approx(0.02, rel=1e-6)
 
 
 def test_bore_meets_mass_and_momentum_across_its_front():

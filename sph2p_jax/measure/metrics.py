@@ -35,6 +35,12 @@ SECOND_PEAK_WINDOW = (5.0, 7.5)
 # the wave thrown back from the impact wall at a level gauge: the first instant its level
 # exceeds H / 3 (the front's layer stays under 0.14 m at both of Zhou's gauges)
 LEVEL_RISE_M = 0.2
+# a level gauge's RMSE against Zhou's record: over t = 0 to 1.75 s (the Zhou scenes'
+# t_end, t* 7.07: the P window's end and the wave thrown back past both gauges), and only
+# for a run that covers it (the record runs to 3.7-4.1 s: an RMSE over whatever span a run
+# happened to reach would score a run stopped before the thrown-back wave, the gauges'
+# largest error, as a good one)
+LEVEL_WINDOW_S = (0.0, 1.75)
 
 
 def rmse_against(t_sim, v_sim, t_ref, v_ref, window=None):
@@ -248,8 +254,7 @@ def zhou_metrics(times, series: dict, pressure_probe: str | None,
     out["pressure_P2"] = p2_metrics(times, series[p2_probe])
   for name, ds in gauges.items():
     if name in series:
-      ref = data.load(ds)
-      out[f"rmse_level_{name}_m"] = rmse_against(times, series[name], ref.t, ref.value)
+      out[f"rmse_level_{name}_m"] = level_rmse(times, series[name], ds)
       out[f"level_rise_{name}_s"] = first_above(times, series[name], LEVEL_RISE_M)
   return out
 
@@ -524,6 +529,13 @@ def level_window_rmse(t, level, data_set: str, edges) -> list:
   ref = data.load(data_set)
   return _window_rmses(data.nondimensional_time(np.asarray(t)), np.asarray(level),
                        data.nondimensional_time(ref.t), ref.value, edges)
+
+
+def level_rmse(t, level, data_set: str) -> float | None:
+  """The RMSE [m] of a level gauge's reading against Zhou's gauge ``data_set`` over
+  ``LEVEL_WINDOW_S`` (t [s], level [m]); None for a run that does not cover it."""
+  w = data.nondimensional_time(np.asarray(LEVEL_WINDOW_S, float))
+  return level_window_rmse(t, level, data_set, [float(w[0]), float(w[1])])[0]
 
 
 def _window_series(run_dir: str, name: str | None):
