@@ -395,7 +395,7 @@ class Remembered:
     key = evaluations.fingerprint(
         scene=problem.spec.to_toml(), probe=problem.probe_name, t_ref=problem.t_ref,
         p_ref=problem.p_ref, times=problem.times, params=problem.params,
-        code=[code["version"], code["git_commit"]])
+        code=[code["version"], code["git_commit"], code["source_sha256"]])
     self.problem = problem
     self.file = evaluations.EvaluationFile(out_dir, key, problem.params, problem.times)
 

@@ -663,7 +663,8 @@ def test_cli_says_what_to_change_when_the_start_is_unstable(tmp_path, capsys):
   assert err.rstrip().endswith(f"run {scene} --set time.t_end=0.03` completes")
 
 
-def test_cli_zoom_refines_the_landscape_and_writes_the_same_report(twin_data, tmp_path, capsys):
+def test_cli_zoom_refines_the_landscape_and_writes_the_same_report(twin_data, tmp_path, capsys,
+                                                                   monkeypatch):
   from sph2p_jax.io import config as config_mod
   scene, data = _cli_files(twin_data, tmp_path)
   out = tmp_path / "zoom"
@@ -712,6 +713,13 @@ def test_cli_zoom_refines_the_landscape_and_writes_the_same_report(twin_data, tm
   # another calibration into the same DIR is refused, its files kept
   kept = (out / "evaluations.csv").read_text()
   assert cli.calibrate_main(argv[:-2] + ["--window", "0.02,0.06", "--out", str(out)]) == 2
+  assert "holds the evaluations of another calibration" in capsys.readouterr().err
+  assert (out / "evaluations.csv").read_text() == kept
+  # so is the same calibration after an edit of the package (uncommitted: the git
+  # commit is the same, the source hash not)
+  from sph2p_jax.io import output
+  monkeypatch.setattr(output, "source_sha256", lambda root=None: "0" * 64)
+  assert cli.calibrate_main(argv) == 2
   assert "holds the evaluations of another calibration" in capsys.readouterr().err
   assert (out / "evaluations.csv").read_text() == kept
 

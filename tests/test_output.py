@@ -252,6 +252,27 @@ def test_provenance_fields():
   assert prov["jax"] and prov["device"]
 
 
+def test_the_source_hash_follows_every_edit_and_not_the_bytecode(tmp_path):
+  """provenance's source_sha256: the package's files by path and bytes, so an
+  uncommitted edit (which the git commit does not show) changes it; __pycache__ not."""
+  import shutil
+  pkg = os.path.dirname(os.path.dirname(os.path.abspath(output.__file__)))
+  copy = tmp_path / "pkg"
+  shutil.copytree(pkg, copy, ignore=shutil.ignore_patterns("__pycache__"))
+  assert output.source_sha256(str(copy)) == output.source_sha256()
+  assert output.provenance()["source_sha256"] == output.source_sha256()
+  before = output.source_sha256(str(copy))
+  (copy / "io" / "__pycache__").mkdir(exist_ok=True)
+  (copy / "io" / "__pycache__" / "output.cpython-311.pyc").write_bytes(b"\0" * 8)
+  assert output.source_sha256(str(copy)) == before
+  metrics = copy / "measure" / "metrics.py"
+  metrics.write_text(metrics.read_text() + "\n# an edit\n")
+  edited = output.source_sha256(str(copy))
+  assert edited != before
+  metrics.rename(copy / "measure" / "metrics2.py")          # the same bytes, another path
+  assert output.source_sha256(str(copy)) not in (before, edited)
+
+
 def test_provenance_git_commit_is_none_when_git_fails(monkeypatch):
   def failed(*args, **kwargs):
     return subprocess.CompletedProcess(args[0], 128, stdout="HEAD\n",

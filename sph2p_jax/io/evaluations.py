@@ -3,7 +3,8 @@
 Each row holds the parameter values, the loss and the probe series at the output
 instants, appended (and flushed) as soon as its batch is done; DIR/evaluations.json
 holds what the rows are of: a fingerprint of the resolved scene, the probe, the data, the
-window, the fitted parameters and the code (package version and git commit), with the
+window, the fitted parameters and the code (package version, git commit and the sha256 of
+the package's files, so an uncommitted edit counts too: output.source_sha256), with the
 column names. A calibration started again with the same ``--out`` (after a kill, or to
 refine further) reads them back and does not run those points again; a calibration of
 anything else is refused (``EvaluationsError``) before a row is written, so no run's

@@ -2,7 +2,8 @@
 and read back.
 
   DIR/config.toml              the resolved scene (TOML)
-  DIR/provenance.json          package, git commit, jax, device, platform, compiler options
+  DIR/provenance.json          package, git commit, source sha256, jax, device, platform,
+                               compiler options
   DIR/probes.csv               t and one column a probe, one row an output instant
   DIR/snapshots/part_NNNNNN.h5 one snapshot a file: position [N,d], velocity [N,d],
                                density [N], pressure [N], phase [N], kind [N],
@@ -25,6 +26,7 @@ from __future__ import annotations
 
 import csv
 import glob
+import hashlib
 import io
 import json
 import os
@@ -49,6 +51,25 @@ class RunFilesError(ValueError):
   """A run directory's files do not hold what a checkpoint counts; str() is one line."""
 
 
+def source_sha256(root: str | None = None) -> str:
+  """sha256 over the package's own files (sources and shipped data; their paths inside
+  the package and their bytes, in sorted order; no __pycache__): what code ran, also
+  with uncommitted edits or without git, where a commit names only the last commit.
+  root: the folder to hash (the installed package unless given)."""
+  root = root or os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+  digest = hashlib.sha256()
+  for here, dirs, files in os.walk(root):
+    dirs[:] = sorted(d for d in dirs if d != "__pycache__")
+    for name in sorted(files):
+      if name.endswith((".pyc", ".pyo")):
+        continue
+      path = os.path.join(here, name)
+      digest.update(os.path.relpath(path, root).replace(os.sep, "/").encode() + b"\0")
+      with open(path, "rb") as f:
+        digest.update(hashlib.sha256(f.read()).digest())
+  return digest.hexdigest()
+
+
 def provenance() -> dict:
   import jax
   from sph2p_jax import __version__
@@ -61,6 +82,7 @@ def provenance() -> dict:
     commit = None
   from sph2p_jax.numerics import compiler
   return {"package": "sph2p_jax", "version": __version__, "git_commit": commit,
+          "source_sha256": source_sha256(),
           "jax": jax.__version__, "device": str(jax.devices()[0]),
           "platform": platform.platform(), "processor": platform.processor(),
           "compiler_options": compiler.options()}
