@@ -126,16 +126,22 @@ class Problem:
 
   def __init__(self, cfg, probe: str, t_ref, p_ref, window, params=("gas_alpha",),
                capacity: float = 1.5):
-    """cfg: the scene, a spec.RunSpec or a config dict (validated)."""
+    """cfg: the scene, a spec.RunSpec or a config dict (validated). Raises
+    config.ConfigError on output.every before anything is built or run where the run
+    has no output instant to compare at."""
     self.spec, self.params = spec_mod.of(cfg), tuple(params)
+    every, t_end = self.spec.output.every, self.spec.time.t_end
+    if every > t_end * (1 + 1e-9):
+      raise config.ConfigError(
+          "output.every", f"{every:g} s is longer than time.t_end = {t_end:g} s: the "
+          "calibration compares the probe with the data at the output instants (every, "
+          "2 every, ... t_end); make output.every at most time.t_end")
     self.sc = scene_mod.build(self.spec)
     self.search = make_search(self.sc)
     fns = probes.from_config(self.spec, self.sc.physics)
     if probe not in fns:
       raise ValueError(f"probe {probe!r} is not in the scene (probes: {sorted(fns)})")
     self.probe_name = probe
-    every = self.spec.output.every
-    t_end = self.spec.time.t_end
     self.times = np.arange(1, int(round(t_end / every)) + 1) * every
     self.scale, self.unit = probe_scale(self.spec, self.sc.physics, probe)
     self._recent = []      # (physical values, result) of the last evaluations
@@ -153,10 +159,17 @@ class Problem:
 
     The data enter the compiled gradient and landscape as arguments, not constants: new
     data with as many points in the window reuse them; another count compiles once more.
+    The data need not be sorted in time (the run is interpolated at their instants), but
+    must be finite: a NaN would make the loss NaN after the whole fit (ValueError).
     """
     t_end = self.times[-1]
     lo, hi = window if window is not None else (0.0, t_end)
     t_ref, p_ref = np.asarray(t_ref, float), np.asarray(p_ref, float)
+    bad = ~(np.isfinite(t_ref) & np.isfinite(p_ref))
+    if bad.any():
+      i = int(np.argmax(bad))
+      raise ValueError(f"the data are not finite at point {i} (t = {t_ref[i]} s, value "
+                       f"{p_ref[i]}): give finite numbers")
     keep = (t_ref >= max(lo, self.times[0])) & (t_ref <= min(hi, self.times[-1]))
     if keep.sum() < 2:
       raise ValueError(f"fewer than two data points inside the window [{lo}, {hi}] s "
@@ -858,11 +871,16 @@ def note_reproducibility(result: Calibration, loss_alone: float) -> dict:
 
 def reference(source: str, probe: str):
   """(t [s], value) of a data source: a shipped name (``SHIPPED``: the pressures in Pa,
-  Zhou's level gauges in m) or a CSV with t and a probe column."""
+  Zhou's level gauges in m) or a CSV with t and a probe column. A CSV's t and probe
+  column must be finite (data_mod.DataError naming the file, the column and the first
+  line where they are not), or the loss would be NaN after the whole fit; the shipped
+  series are (tests/test_data.py). Neither need increase in time: the loss
+  interpolates the run at the data's instants (``Problem.loss_of_series``), and
+  digitised series (lobovsky-S1, the De Courcy one) step back here and there."""
   if source in SHIPPED:
     s = data_mod.load(source)
   else:
-    s = data_mod.load_csv(source, probe)
+    s = data_mod.load_csv(source, probe, finite=True)
   return s.t, s.value
 
 

@@ -828,6 +828,98 @@ def test_data_of_another_unit_than_the_probe_are_refused(tmp_path, capsys):
   assert not out.exists()
 
 
+def _no_forward_run(monkeypatch):
+  """Makes building a scene or sizing its steps by a forward run fail the test."""
+  monkeypatch.setattr(calibrate.scene_mod, "build", lambda *a, **k: pytest.fail("built"))
+  monkeypatch.setattr(calibrate.Problem, "_estimate_steps",
+                      lambda self: pytest.fail("forward run"))
+
+
+def test_the_reference_csv_must_be_finite_but_need_not_increase(tmp_path):
+  """calibrate.reference refuses a CSV whose t or probe column holds nan or inf (the loss
+  would be NaN, found only after the whole fit), naming the file, the column and the
+  first t or line; a t that steps back is read as it is (the loss interpolates the run
+  at the data's instants, as digitised series need)."""
+  from sph2p_jax.io import data
+  nan_p = tmp_path / "nan_p.csv"
+  nan_p.write_text("t,P,H1\n0.01,10.0,nan\n0.02,nan,0.1\n0.03,30.0,0.1\n")
+  with pytest.raises(data.DataError) as info:
+    calibrate.reference(str(nan_p), "P")
+  assert str(info.value) == (f"{nan_p}: column 'P' is not finite (nan) at t = 0.02 s "
+                             "(line 3): the data to fit must be finite numbers; fix or "
+                             "remove that row")
+  inf_t = tmp_path / "inf_t.csv"
+  inf_t.write_text("t,P\n0.01,10.0\n0.02,20.0\ninf,30.0\n")
+  with pytest.raises(data.DataError, match=r"inf_t.csv: column 't' is not finite \(inf\) "
+                                           r"at line 4"):
+    calibrate.reference(str(inf_t), "P")
+  back = tmp_path / "back.csv"
+  back.write_text("t,P\n0.01,10.0\n0.03,30.0\n0.02,20.0\n")
+  t, p = calibrate.reference(str(back), "P")
+  np.testing.assert_array_equal(t, [0.01, 0.03, 0.02])
+  np.testing.assert_array_equal(p, [10.0, 30.0, 20.0])
+
+
+def test_output_every_beyond_t_end_is_refused_before_the_scene_is_built(monkeypatch):
+  """The loss compares at the output instants every, 2 every, ... t_end: with
+  output.every > time.t_end there is none (0.2 against 0.05 gave an IndexError) or the
+  one there is lies past t_end (0.06). Refused before the scene is built or run."""
+  _no_forward_run(monkeypatch)
+  for every in (0.2, 0.06):
+    cfg = config.validate(tiny_dam_break(0.05, every=every))
+    with pytest.raises(config.ConfigError) as info:
+      calibrate.Problem(cfg, "P", TIMES, np.zeros(len(TIMES)), None)
+    assert str(info.value) == (
+        f"output.every: {every:g} s is longer than time.t_end = 0.05 s: the calibration "
+        "compares the probe with the data at the output instants (every, 2 every, ... "
+        "t_end); make output.every at most time.t_end")
+
+
+def test_set_reference_refuses_data_that_are_not_finite(twin):
+  """Data given to a Problem directly are checked too (ValueError, the first point), and
+  the problem keeps the data it had."""
+  before = twin.p_ref.copy()
+  p = np.array(before, float)
+  p[2] = np.nan
+  with pytest.raises(ValueError) as info:
+    twin.set_reference(twin.times, p)
+  assert str(info.value) == ("the data are not finite at point 2 (t = 0.03 s, value nan): "
+                             "give finite numbers")
+  with pytest.raises(ValueError, match=r"at point 0 \(t = inf s"):
+    twin.set_reference(np.concatenate([[np.inf], twin.times[1:]]), before)
+  np.testing.assert_array_equal(twin.p_ref, before)
+
+
+def test_cli_refuses_bad_data_and_output_instants_before_running(tmp_path, capsys,
+                                                                 monkeypatch):
+  """The reviewer's three inputs end in one line `error: ...`, exit 2, before the scene's
+  forward sizing run and before anything is written: rows of two values under a header
+  of three columns, a NaN in the probe's column, and output.every > time.t_end."""
+  _no_forward_run(monkeypatch)
+  scene = tmp_path / "tiny.toml"
+  scene.write_text(config.to_toml(_cfg(gas_alpha=0.45)))
+  short, nan_p, good = tmp_path / "short.csv", tmp_path / "nan.csv", tmp_path / "good.csv"
+  short.write_text("t,X,P\n0.01,1.0\n0.02,2.0\n0.03,3.0\n")
+  nan_p.write_text("t,P\n0.01,1.0\n0.02,2.0\n0.03,nan\n")
+  good.write_text("t,P\n0.01,1.0\n0.02,2.0\n0.03,3.0\n")
+  out = tmp_path / "fit"
+  for args, message in (
+      (["--data", str(short)], f"error: {short}: line 2 has 2 values where the header "
+                               "(line 1) has 3 columns ['t', 'X', 'P']"),
+      (["--data", str(nan_p)], f"error: {nan_p}: column 'P' is not finite (nan) at t = "
+                               "0.03 s (line 4): the data to fit must be finite numbers; "
+                               "fix or remove that row"),
+      (["--data", str(good), "--set", "output.every=0.2", "--set",
+        "output.snapshot_every=0.2"],
+       "error: output.every: 0.2 s is longer than time.t_end = 0.06 s: the calibration "
+       "compares the probe with the data at the output instants (every, 2 every, ... "
+       "t_end); make output.every at most time.t_end")):
+    assert cli.calibrate_main([str(scene), "--out", str(out)] + args) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == message and "Traceback" not in err
+  assert not out.exists()
+
+
 def test_a_level_gauge_is_a_gradient_target():
   """A level's reading interpolates the crossing of phi = 1/2 between its samples
   (probes.wetted_length): its loss has a gradient through the rollout, equal to central

@@ -154,6 +154,79 @@ def test_load_csv_malformed(tmp_path, text, match):
     data.load_csv(_csv(tmp_path, text), "P")
 
 
+def test_a_row_of_another_width_than_the_header_names_its_line(tmp_path):
+  """A row with fewer (or more) values than the header has columns is refused with its
+  line number in the file (comments and blank lines counted), not an IndexError."""
+  path = _csv(tmp_path, "t,X,P\n0.01,1.0\n0.02,2.0\n", name="two.csv")
+  with pytest.raises(data.DataError) as info:
+    data.load_csv(path, "P")
+  assert str(info.value) == (f"{path}: line 2 has 2 values where the header (line 1) has "
+                             "3 columns ['t', 'X', 'P']")
+  path = _csv(tmp_path, "# source\n\nt,P\n0.01,1.0\n0.02,2.0,7.0\n0.03,3.0\n")
+  with pytest.raises(data.DataError, match=r"probes.csv: line 5 has 3 values where the "
+                                           r"header \(line 3\) has 2 columns"):
+    data.load_csv(path, "P")
+  with pytest.raises(data.DataError) as info:
+    data.load_csv(_csv(tmp_path, "t,P\n0.1,1.0\n0.2,abc\n"), "P")
+  assert str(info.value).endswith("probes.csv: line 3: non-numeric data row '0.2,abc'")
+
+
+def test_a_last_line_cut_short_by_a_kill_is_skipped_as_a_runs_readers_do(tmp_path):
+  """A run's probes.csv grows a flushed row at a time: a kill leaves at most its last
+  line cut short, without its newline (io/output.py), and load_csv skips it as
+  output.read_probes does. A whole last row without a newline is kept; a short row that
+  ends with its newline was written so, and is refused."""
+  from sph2p_jax.io import output
+  whole = "t,P,H1\n0.1,10.0,0.5\n0.2,20.0,0.25\n"
+  for cut in ("0.3,30.0", "0.3,3", "0.3,"):
+    path = _csv(tmp_path, whole + cut)
+    np.testing.assert_array_equal(data.load_csv(path, "P").value, [10.0, 20.0])
+    np.testing.assert_array_equal(output.read_table(path)["P"], [10.0, 20.0])
+  np.testing.assert_array_equal(data.load_csv(_csv(tmp_path, whole + "0.3,30.0,0.125"),
+                                              "P").value, [10.0, 20.0, 30.0])
+  with pytest.raises(data.DataError, match="line 4 has 2 values"):
+    data.load_csv(_csv(tmp_path, whole + "0.3,30.0\n"), "P")
+  with pytest.raises(data.DataError, match="needs at least two data rows"):
+    data.load_csv(_csv(tmp_path, "t,P\n0.1,1.0\n0.2,"), "P")
+
+
+@pytest.mark.parametrize("text,message", [
+    ("t,P\n0.01,1.0\n0.02,nan\n0.03,inf\n",
+     "column 'P' is not finite (nan) at t = 0.02 s (line 3)"),
+    ("# a comment\nt,P\n0.01,1.0\n0.02,2.0\n0.03,-inf\n",
+     "column 'P' is not finite (-inf) at t = 0.03 s (line 5)"),
+    ("t,P\n0.01,1.0\nnan,2.0\n0.03,3.0\n", "column 't' is not finite (nan) at line 3"),
+    ("t,P\n0.01,1.0\n0.02,2.0\ninf,nan\n", "column 't' is not finite (inf) at line 4"),
+])
+def test_load_csv_refuses_non_finite_data_when_asked(tmp_path, text, message):
+  """finite=True (the calibration's reference): the first t or value of the column that
+  is not a finite number, with its t and line; without it the numbers are read as they
+  are (a run's probes.csv may hold NaN in a probe that was never wetted)."""
+  path = _csv(tmp_path, text, name="p.csv")
+  with pytest.raises(data.DataError) as info:
+    data.load_csv(path, "P", finite=True)
+  assert str(info.value) == (f"{path}: {message}: the data to fit must be finite numbers; "
+                             "fix or remove that row")
+  s = data.load_csv(path, "P")                           # read as they are
+  assert len(s.t) == 3 and not (np.isfinite(s.t).all() and np.isfinite(s.value).all())
+
+
+def test_a_runs_probes_csv_with_nan_in_another_probe_reads_finite(tmp_path):
+  """NaN in one probe of a run directory's probes.csv does not stop another probe's
+  series being read as finite data, nor the run's own readers."""
+  from helpers import write_run_dir
+  from sph2p_jax.io import output
+  t = [0.01, 0.02, 0.03]
+  write_run_dir(str(tmp_path / "run"), "", t, {"P": [1.0, 2.0, 3.0],
+                                                "H1": [math.nan, 0.2, math.nan]}, {})
+  s = data.load_csv(str(tmp_path / "run" / "probes.csv"), "P", finite=True)
+  np.testing.assert_array_equal(s.t, t)
+  np.testing.assert_array_equal(s.value, [1.0, 2.0, 3.0])
+  assert np.isnan(output.read_probes(str(tmp_path / "run"))["H1"]).sum() == 2
+  with pytest.raises(data.DataError, match="column 'H1' is not finite \\(nan\\) at t = 0.01 s"):
+    data.load_csv(str(tmp_path / "run" / "probes.csv"), "H1", finite=True)
+
+
 REFERENCE = ["trixi-H400-P006", "trixi-H400-P030", "trixi-H400-P060", "trixi-H400-P160"]
 
 

@@ -89,6 +89,13 @@ class DataError(FileNotFoundError):
 
 
 def _read(path_or_name: str):
+  """(column names, values [rows, columns], "#" header lines, each row's line number in
+  the file) of a shipped name (FILES) or a CSV path: its first line that is neither
+  blank nor a comment names the columns, every later one is a row of as many numbers.
+  The last line is dropped when it ends the file without a newline and is not such a
+  row: a run's probes.csv grows by one flushed row at a time, and a kill leaves at most
+  that line cut short, which its readers skip (io/output.py). Any other row of another
+  width or not numeric is refused with its line number (DataError)."""
   if path_or_name in FILES:
     ref = importlib.resources.files("sph2p_jax.io") / "data" / FILES[path_or_name]
     try:
@@ -102,25 +109,45 @@ def _read(path_or_name: str):
         text = f.read()
     except OSError as err:
       raise DataError(f"cannot read data file {path_or_name}: {err.strerror}") from None
-  header = tuple(l for l in text.splitlines() if l.startswith("#"))
-  rows = [l for l in text.splitlines() if l.strip() and not l.startswith("#")]
+  lines = text.splitlines()
+  header = tuple(l for l in lines if l.startswith("#"))
+  rows = [(n, l) for n, l in enumerate(lines, 1) if l.strip() and not l.startswith("#")]
   if not rows:
     raise DataError(f"{path_or_name}: no data rows")
-  names = [c.strip() for c in rows[0].split(",")]
-  try:
-    values = np.array([[float(c) for c in r.split(",")] for r in rows[1:]], float)
-  except ValueError:
-    raise DataError(f"{path_or_name}: non-numeric data row") from None
-  if values.ndim != 2 or values.shape[0] < 2:
+  (names_line, first), rows = rows[0], rows[1:]
+  names = [c.strip() for c in first.split(",")]
+  parsed = [(n, _numbers(l, len(names))) for n, l in rows]
+  if parsed and parsed[-1][1] is None and not text.endswith(("\n", "\r")):
+    parsed, rows = parsed[:-1], rows[:-1]             # cut short by a kill: skipped
+  for (n, values), (_, line) in zip(parsed, rows):
+    if values is None:
+      cells = line.split(",")
+      if len(cells) != len(names):
+        raise DataError(f"{path_or_name}: line {n} has {len(cells)} values where the "
+                        f"header (line {names_line}) has {len(names)} columns {names}")
+      raise DataError(f"{path_or_name}: line {n}: non-numeric data row {line.strip()!r}")
+  if len(parsed) < 2:
     raise DataError(f"{path_or_name}: needs at least two data rows")
-  return names, values, header
+  return (names, np.array([v for _, v in parsed], float), header,
+          np.array([n for n, _ in parsed]))
+
+
+def _numbers(line: str, width: int):
+  """The floats of a CSV row of ``width`` cells; None where it is not one."""
+  cells = line.split(",")
+  if len(cells) != width:
+    return None
+  try:
+    return [float(c) for c in cells]
+  except ValueError:
+    return None
 
 
 def load(name: str) -> Series:
   """A shipped series by name (see FILES), in time since release [s] and SI units."""
   if name not in FILES:
     raise DataError(f"unknown data set {name!r}; choose one of {sorted(FILES)}")
-  names, v, header = _read(name)
+  names, v, header, _ = _read(name)
   if name in COLUMN:
     v = v[:, [0, names.index(COLUMN[name])]]
   if name.startswith("zhou"):
@@ -141,14 +168,30 @@ def column_height(name: str) -> float:
   return LOBOVSKY_H if name in LOBOVSKY_SENSOR_HEIGHT else H_COLUMN
 
 
-def load_csv(path: str, column: str) -> Series:
-  """A series from a CSV with a ``t`` column [s] (for example a run's probes.csv)."""
-  names, v, header = _read(path)
+def load_csv(path: str, column: str, finite: bool = False) -> Series:
+  """A series from a CSV with a ``t`` column [s] (for example a run's probes.csv).
+
+  finite: refuse (DataError, with the first line where it is not) a t or a value of
+  ``column`` that is not a finite number (nan, inf), as data to fit must be. Not by
+  default: a run's probes.csv may hold NaN in one probe's column, which matters only
+  to a reader of that column.
+  """
+  names, v, header, line = _read(path)
   if "t" not in names:
     raise DataError(f"{path}: no 't' column (columns: {names})")
   if column not in names:
     raise DataError(f"{path}: no column {column!r} (columns: {names})")
-  return Series(column, v[:, names.index("t")], v[:, names.index(column)], "", header)
+  t, value = v[:, names.index("t")], v[:, names.index(column)]
+  if finite:
+    for name, x in (("t", t), (column, value)):
+      bad = ~np.isfinite(x)
+      if bad.any():
+        i = int(np.argmax(bad))
+        at = (f"at t = {t[i]:.6g} s (line {line[i]})" if name != "t" and np.isfinite(t[i])
+              else f"at line {line[i]}")
+        raise DataError(f"{path}: column {name!r} is not finite ({x[i]}) {at}: the data "
+                        "to fit must be finite numbers; fix or remove that row")
+  return Series(column, t, value, "", header)
 
 
 def nondimensional_time(t, h: float = H_COLUMN):
