@@ -163,9 +163,13 @@ def _run(args) -> int:
       spec, ck = run.prepare_resume(out, args.set)
     else:
       spec, ck = spec_mod.load(args.scene, args.set, args.fragments), None
+      run.check_dir(out, args.force)
     config.check_memory(spec)
-  except (run.ResumeError, config.ConfigError) as err:
+    built = run.build(spec)          # before the run directory is touched
+  except (run.ResumeError, run.RunDirExists, run.RunDirUnusable, config.ConfigError) as err:
     return _error(str(err))
+  except MemoryError:
+    return _error("out of memory: raise scene.dp")
   except Exception as err:  # noqa: BLE001 - a scene that crashes the checks is still input
     where = args.scene if args.resume is None else os.path.join(out, "config.toml")
     return _error(f"{where}: the scene could not be checked ({type(err).__name__}: "
@@ -174,10 +178,12 @@ def _run(args) -> int:
   try:
     with _sigterm_interrupts():
       if ck is not None:
-        summary = run.resume_prepared(out, spec, ck, progress=not args.no_progress)
+        summary = run.resume_prepared(out, spec, ck, progress=not args.no_progress,
+                                      built=built)
       else:
-        summary = run.run(spec, out, progress=not args.no_progress, force=args.force)
-  except (run.RunDirExists, run.ResumeError, config.ConfigError) as err:
+        summary = run.run(spec, out, progress=not args.no_progress, force=args.force,
+                          built=built)
+  except (run.RunDirExists, run.RunDirUnusable, run.ResumeError, config.ConfigError) as err:
     return _error(str(err))
   except health.SimulationUnstable as err:
     print(f"unstable: {err}; outputs up to then are in {out}", file=sys.stderr)
@@ -225,13 +231,18 @@ def _plot(args) -> int:
       output.require_run_dir(d)
     except FileNotFoundError as err:
       return _error(str(err))
-  files = plots.plot_run(args.dir, compare=args.compare)
+  try:
+    files = plots.plot_run(args.dir, compare=args.compare)
+  except plots.PlotError as err:
+    return _error(str(err))
   print("wrote " + ", ".join(files))
+  for name, why in files.skipped.items():
+    print(f"not drawn: {name} ({why})", file=sys.stderr)
   bare = plots.without_snapshots([args.dir] + ([args.compare] if args.compare else []))
   if bare:
     print(f"not drawn: {' and '.join(plots.SNAPSHOT_FIGURES)} ({' and '.join(bare)} "
           f"{'holds' if len(bare) == 1 else 'hold'} no snapshots: output.snapshots was "
-          "off)", file=sys.stderr)
+          "off, or the run stopped before its first)", file=sys.stderr)
   return 0
 
 
@@ -383,6 +394,15 @@ def calibrate_main(argv=None) -> int:
                                      f"values >= 0, got {args.landscape!r}") from None
       if "gas_alpha" not in params:
         raise config_mod.ConfigError("--landscape", "scans gas_alpha: add it to --params")
+    if not 1 <= args.iters <= 100000:
+      raise config_mod.ConfigError("--iters", f"the gradient stage's Adam steps: must be 1 "
+                                   f"to 100000, got {args.iters}")
+    if not (math.isfinite(args.lr) and args.lr > 0):
+      raise config_mod.ConfigError("--lr", f"Adam's learning rate: must be a positive "
+                                   f"number, got {args.lr}")
+    if os.path.exists(args.out) and not os.path.isdir(args.out):
+      raise config_mod.ConfigError("--out", f"{args.out} is a file, not a directory: "
+                                   "choose another --out")
     widths = None
     if args.refine == "zoom":
       if landscape is None:
@@ -421,7 +441,10 @@ def calibrate_main(argv=None) -> int:
           f"sph2p_jax run {' '.join([args.scene] + [f'--set {kv}' for kv in args.set])}` "
           "completes", file=sys.stderr)
     return 3
-  os.makedirs(args.out, exist_ok=True)
+  try:
+    os.makedirs(args.out, exist_ok=True)
+  except OSError as err:
+    return _error(f"--out {args.out}: cannot be made ({err.strerror})")
   try:      # forward runs on file in DIR (a calibration started again) are not run again
     remembered = Remembered(problem, args.out)
   except EvaluationsError as err:

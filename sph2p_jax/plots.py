@@ -34,11 +34,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sph2p_jax.io import config, data  # noqa: E402
+from sph2p_jax.io import config, data, output  # noqa: E402
 from sph2p_jax.io.output import read_run, snapshot_files  # noqa: E402
 from sph2p_jax.measure.metrics import (LEVEL_RISE_M, enclosed_void_of, zhou_face_probe,  # noqa: E402
                                        zhou_gauges, zhou_reference_probes)
-from sph2p_jax.io.spec import of as spec_of  # noqa: E402
+from sph2p_jax.io.spec import load_stored, of as spec_of  # noqa: E402
 from sph2p_jax.measure import lobovsky as lobovsky_mod, surge as surge_mod  # noqa: E402
 from sph2p_jax.measure import waves as waves_mod  # noqa: E402
 
@@ -66,15 +66,87 @@ def without_snapshots(run_dirs) -> list[str]:
   return [d for d in run_dirs if not snapshot_files(d)]
 
 
-def plot_run(run_dir: str, compare: str | None = None) -> list[str]:
+class PlotError(ValueError):
+  """A run directory plot_run cannot draw from (its config.toml not a valid scene, its
+  probes.csv without a probe the config names); str() is one line naming the file."""
+
+
+class Figures(list):
+  """plot_run's answer: the paths of the figures drawn, and ``skipped``, figure file name
+  -> why it was not drawn (one line each), for the figures a run's analysis could not be
+  read for (a wavemaker run too short for its waves)."""
+
+  def __init__(self, paths=(), skipped=None):
+    super().__init__(paths)
+    self.skipped = dict(skipped or {})
+
+
+def _probe_columns(spec) -> list[str]:
+  """The probes.csv columns of every probe the scene names (a velocity gauge's one a
+  component, config.velocity_columns)."""
+  p = spec.probes
+  return ([q.name for kind in (p.pressure, p.level, p.maxz, p.front, p.force) for q in kind]
+          + [c for q in p.velocity for c in config.velocity_columns(q.name, spec.scene.dim)])
+
+
+def _read(run_dir: str) -> dict:
+  """read_run of a run directory that is whole enough to draw: its config.toml a valid
+  scene (read as ``metrics DIR`` reads it, spec.load_stored, with its ConfigError's
+  message) and its probes.csv a column for every probe the config names; PlotError
+  otherwise, before anything is drawn."""
+  path = os.path.join(run_dir, output.CONFIG)
+  try:
+    spec = load_stored(path)
+  except config.ConfigError as err:
+    message = str(err)
+    raise PlotError(message if path in message else f"{path}: {message}") from None
+  try:
+    run = read_run(run_dir)
+  except (OSError, ValueError) as err:       # provenance.json, a snapshot, probes.csv
+    raise PlotError(f"{run_dir}: cannot be read ({type(err).__name__}: {err})") from None
+  missing = [n for n in _probe_columns(spec) if n not in run["probes"]]
+  if missing:
+    raise PlotError(f"{os.path.join(run_dir, output.PROBES)} has no column "
+                    f"{', '.join(map(repr, missing))}: config.toml names "
+                    f"{'that probe' if len(missing) == 1 else 'those probes'}")
+  return run
+
+
+def _draw(files, runs, read, skipped, figure, draw, fig_dir) -> None:
+  """``draw(runs, path, analyses)`` into fig_dir/figure, appended to files, of the runs
+  whose ``read(d)`` (measure's run_waves, run_lobovsky, run_surge) reads: a compare run
+  that does not (too short, of another shape) is left out, as _series leaves out a
+  probe it lacks. Nothing drawn where the first run does not: ``skipped[figure]`` is its
+  one-line ValueError, the reason ``metrics DIR`` gives as its error."""
+  read_runs, analyses = [], []
+  for k, (d, run) in enumerate(runs):
+    try:
+      analyses.append(read(d))
+    except ValueError as err:
+      if k == 0:
+        skipped[figure] = str(err)
+        return
+      continue
+    read_runs.append((d, run))
+  files.append(draw(read_runs, os.path.join(fig_dir, figure), analyses))
+
+
+def plot_run(run_dir: str, compare: str | None = None) -> Figures:
   """Draws the run's figures (and ``compare``'s beside it) into run_dir/figures and
-  returns their paths. The figures read from the snapshots (SNAPSHOT_FIGURES) are drawn
-  only where every run holds snapshots; the rest come from probes.csv."""
-  runs = [(run_dir, read_run(run_dir))]
+  returns their paths (a list, Figures). The figures read from the snapshots
+  (SNAPSHOT_FIGURES) are drawn only where every run holds snapshots; the rest come from
+  probes.csv, the compare run's series where it has the probe. A figure whose analysis
+  (measure's waves, lobovsky, surge) cannot be read from the run (waves.png of a
+  wavemaker run too short for a whole period at a gauge) is not drawn: the answer's
+  ``skipped`` maps its file name to the reason, the one line ``metrics DIR`` gives as
+  its error (a compare run's that cannot be read is left out of it). Raises PlotError
+  (one line naming the file) for a run directory that cannot be drawn from (_read)."""
+  runs = [(run_dir, _read(run_dir))]
   if compare:
-    runs.append((compare, read_run(compare)))
-  fig_dir = os.path.join(run_dir, "figures")
+    runs.append((compare, _read(compare)))
+  fig_dir = os.path.join(run_dir, output.FIGURES)
   os.makedirs(fig_dir, exist_ok=True)
+  skipped = {}
   snapshots = not without_snapshots([d for d, _ in runs])
   files = [profiles(runs, os.path.join(fig_dir, "profiles.png"))] if snapshots else []
   spec = _spec(runs[0][1])
@@ -95,28 +167,31 @@ def plot_run(run_dir: str, compare: str | None = None) -> list[str]:
   if forces:
     files.append(force(runs, forces, spec.scene.dim, os.path.join(fig_dir, "forces.png")))
   if waves_mod.paddle(spec) is not None and spec.probes.level:
-    files.append(waves(runs, os.path.join(fig_dir, "waves.png")))
+    _draw(files, runs, waves_mod.run_waves, skipped, "waves.png", waves, fig_dir)
   if lobovsky_mod.sensors_of(spec):
-    files.append(lobovsky(runs, os.path.join(fig_dir, "lobovsky.png")))
+    _draw(files, runs, lobovsky_mod.run_lobovsky, skipped, "lobovsky.png", lobovsky, fig_dir)
   try:
     surge_mod.column(spec)
-    files.append(surge(runs, os.path.join(fig_dir, "surge.png")))
   except ValueError:                    # not a column twice as high as wide
     pass
-  return files
+  else:
+    _draw(files, runs, surge_mod.run_surge, skipped, "surge.png", surge, fig_dir)
+  return Figures(files, skipped)
 
 
-def surge(runs, path) -> str:
+def surge(runs, path, analyses=None) -> str:
   """surge.png: Z = z/a over T = t sqrt(2g/a) of each run's front (measure/surge.py),
-  against the three records and shallow-water theory's front from the column's face."""
+  against the three records and shallow-water theory's front from the column's face;
+  ``analyses``: each run's run_surge where already read."""
+  if analyses is None:
+    analyses = [surge_mod.run_surge(d) for d, _ in runs]
   fig, ax = plt.subplots(figsize=(7, 4))
   for name, marker in zip(data.FRONT_WIDTH, "os^"):
     T, Z = surge_mod.reference(name)
     ax.plot(T, Z, marker, mfc="none", c="k", ms=4,
             label=f"{name} (a = {1000 * data.FRONT_WIDTH[name]:.1f} mm)")
   t_end = 0.0
-  for d, run in runs:
-    r = surge_mod.run_surge(d)
+  for (d, run), r in zip(runs, analyses):
     ax.plot(r["T"], r["Z"], lw=1.2, label=f"{_label(run, d)}, {r['probe']}")
     t_end = max(t_end, float(r["T"].max()))
   ax.plot([0, t_end], [1, 1 + surge_mod.RITTER_SPEED * t_end], "k:", lw=0.8,
@@ -128,10 +203,13 @@ def surge(runs, path) -> str:
   return _save(fig, path)
 
 
-def lobovsky(runs, path) -> str:
+def lobovsky(runs, path, analyses=None) -> str:
   """lobovsky.png: a panel a Lobovsky sensor, p* over t* of each run (of the shape; by
-  similarity, with its own H) at the probe at that height over H, against his points."""
-  analyses = [(d, run, lobovsky_mod.run_lobovsky(d)) for d, run in runs]
+  similarity, with its own H) at the probe at that height over H, against his points;
+  ``analyses``: each run's run_lobovsky where already read."""
+  if analyses is None:
+    analyses = [lobovsky_mod.run_lobovsky(d) for d, _ in runs]
+  analyses = [(d, run, a) for (d, run), a in zip(runs, analyses)]
   names = [n for n in data.LOBOVSKY_SENSOR_HEIGHT
            if any(n in a["sensors"] for _, _, a in analyses)]
 
@@ -164,11 +242,12 @@ def _p_star_panels(names, draw, ylabel, path) -> str:
   return _save(fig, path)
 
 
-def waves(runs, path) -> str:
+def waves(runs, path, analyses=None) -> str:
   """waves.png: each level gauge of a wavemaker run (and the --compare run) against
   linear theory's crest and trough, d +- H / 2 (measure/waves.py), with the window its
-  height is read over."""
-  analyses = [waves_mod.run_waves(d) for d, _ in runs]
+  height is read over; ``analyses``: each run's run_waves where already read."""
+  if analyses is None:
+    analyses = [waves_mod.run_waves(d) for d, _ in runs]
   first = analyses[0]["gauges"]
 
   def theory(ax, name):
@@ -246,8 +325,8 @@ def profiles(runs, path) -> str:
 
 
 def pressure(runs, name, path, zhou: bool, face: str | None = None) -> str:
-  """The pressure at probe ``name`` over t, each run; ``face``, a probe with a sensor
-  face at the same point, dashed beside it."""
+  """The pressure at probe ``name`` over t, each run that has it (a compare run may not);
+  ``face``, a probe with a sensor face at the same point, dashed beside it."""
   fig, ax = plt.subplots(figsize=(7, 3.8))
   if zhou:
     z, b = data.load("zhou-P"), data.load("buchner-P1")
@@ -255,6 +334,8 @@ def pressure(runs, name, path, zhou: bool, face: str | None = None) -> str:
     ax.plot(b.t, b.value / 1e3, "k-", lw=1, label="Buchner 2002 (P1)")
   for d, run in runs:
     pr = run["probes"]
+    if name not in pr:
+      continue
     line, = ax.plot(pr["t"], pr[name] / 1e3, lw=1.2, label=_label(run, d))
     if face and face in pr:          # a darker shade: it lies on the point's line
       dark = 0.55 * np.asarray(matplotlib.colors.to_rgb(line.get_color()))
@@ -313,7 +394,7 @@ def force(runs, names, dim: int, path) -> str:
 
 def wall_pressure(runs, refs: dict, path) -> str:
   """p* over t* at each probe with a simulated reference (probe name -> data set), lowest
-  sensor first, against the reference."""
+  sensor first, against the reference; each run's where it has the probe (as _series)."""
   scale = data.RHO_WATER * data.G * data.H_COLUMN
   names = sorted(refs, key=lambda n: data.REFERENCE_SENSOR_HEIGHT[refs[n]])
 
@@ -328,8 +409,9 @@ def wall_pressure(runs, refs: dict, path) -> str:
               label="De Courcy et al. 2024, incompressible delta-SPH H/400")
     for d, run in runs:
       pr = run["probes"]
-      ax.plot(data.nondimensional_time(pr["t"]), pr[name] / scale, lw=1,
-              label=_label(run, d))
+      if name in pr:
+        ax.plot(data.nondimensional_time(pr["t"]), pr[name] / scale, lw=1,
+                label=_label(run, d))
   return _p_star_panels(names, draw, lambda name: f"p* at {name}", path)
 
 

@@ -15,6 +15,7 @@ import os
 import sys
 import time
 import tomllib
+from typing import NamedTuple
 
 import numpy as np
 
@@ -46,27 +47,69 @@ class RunDirExists(FileExistsError):
 ResumeError = checkpoint.CheckpointError
 
 
-def prepare_dir(out_dir: str, force: bool) -> None:
-  if os.path.exists(out_dir) and os.listdir(out_dir) and not force:
+class RunDirUnusable(ValueError):
+  """--out names something that cannot hold a run (a file, a path under a file)."""
+
+
+def check_dir(out_dir: str, force: bool) -> None:
+  """Refuses an --out that cannot take this run, touching nothing: one that holds a run
+  (without ``force``: RunDirExists) or that is not a directory (RunDirUnusable)."""
+  if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+    raise RunDirUnusable(f"--out {out_dir}: is a file, not a directory: choose another "
+                         "--out")
+  parent = os.path.dirname(os.path.abspath(out_dir))
+  while not os.path.exists(parent):
+    parent = os.path.dirname(parent)
+  if not os.path.isdir(parent):
+    raise RunDirUnusable(f"--out {out_dir}: {parent} is a file, not a directory: choose "
+                         "another --out")
+  if os.path.isdir(out_dir) and os.listdir(out_dir) and not force:
     raise RunDirExists(f"{out_dir} already holds a run; choose another --out or add --force")
-  os.makedirs(out_dir, exist_ok=True)
+
+
+def prepare_dir(out_dir: str, force: bool) -> None:
+  check_dir(out_dir, force)
+  try:
+    os.makedirs(out_dir, exist_ok=True)
+  except OSError as err:
+    raise RunDirUnusable(f"--out {out_dir}: cannot be made ({err.strerror})") from None
+
+
+class Built(NamedTuple):
+  """What a run steps and reads (``build``): made before its directory is touched."""
+  scene: scene_mod.Scene
+  search: object                 # neighbours.NeighbourSearch
+  probes: dict                   # name -> fn(state), probes.from_config
+  started: float                 # time.perf_counter() when the build began
+
+
+def build(spec: RunSpec) -> Built:
+  """The scene, its neighbour search and its probes. run() builds them before it touches
+  the run directory, so a scene that fails to build (config.ConfigError, a probe's
+  patch) leaves an earlier run there as it was, its checkpoint too."""
+  started = time.perf_counter()
+  scene = api.build(spec)
+  return Built(scene, api.make_search(scene), probes.from_config(spec, scene.physics),
+               started)
 
 
 def run(cfg: RunSpec | dict, out_dir: str, *, progress: bool = True,
-        force: bool = False) -> dict:
+        force: bool = False, built: Built | None = None) -> dict:
   """Runs a scene (a RunSpec, or a config dict: validated), writing every output into
-  out_dir; returns the summary.
+  out_dir; returns the summary. built: ``build(spec)`` when the caller made it already.
 
   Raises health.SimulationUnstable (after writing the summary) or KeyboardInterrupt
   (after closing the files); nothing completed before either is lost, and a checkpoint
   of the last output instant reached is left to resume from.
   """
-  spec = spec_mod.of(cfg)                # a bad scene is refused before DIR is touched
+  spec = spec_mod.of(cfg)                # a bad scene is refused before DIR is touched,
+  check_dir(out_dir, force)
+  built = built or build(spec)           # and so is one that does not build
   prepare_dir(out_dir, force)
   for stale in (checkpoint.path_in(out_dir), checkpoint.path_in(out_dir) + ".tmp"):
     if os.path.exists(stale):           # --force over an old run: its checkpoint goes
       os.remove(stale)
-  return _execute(spec, out_dir, progress, None)
+  return _execute(spec, out_dir, progress, None, built)
 
 
 def resume(out_dir: str, overrides=(), *, progress: bool = True) -> dict:
@@ -77,12 +120,13 @@ def resume(out_dir: str, overrides=(), *, progress: bool = True) -> dict:
   checkpoint, a config that would change the run) or config.ConfigError.
   """
   spec, ck = prepare_resume(out_dir, overrides)
-  return _execute(spec, out_dir, progress, ck)
+  return _execute(spec, out_dir, progress, ck, build(spec))
 
 
-def resume_prepared(out_dir: str, spec: RunSpec, ck: dict, *, progress: bool = True) -> dict:
-  """resume() with what prepare_resume(out_dir, ...) returned."""
-  return _execute(spec, out_dir, progress, ck)
+def resume_prepared(out_dir: str, spec: RunSpec, ck: dict, *, progress: bool = True,
+                    built: Built | None = None) -> dict:
+  """resume() with what prepare_resume(out_dir, ...) returned (and build(spec))."""
+  return _execute(spec, out_dir, progress, ck, built or build(spec))
 
 
 def _resumable(path: str) -> bool:
@@ -165,6 +209,15 @@ class _Run:
     self.wall_values = {}                # rhs.wall_values compiled, by argument shapes
     self.excluded = list(prior["excluded"])   # health.exclude: one record a particle
 
+  def on_snapshot_grid(self, t: float) -> bool:
+    """Whether the output instant t is one of snapshot_every's multiples: by its time,
+    not by the rows so far (a run extended past a t_end off the output grid has a row
+    at that t_end, which would shift every later snapshot by one row)."""
+    every = self.spec.output.every
+    n = round(t / every)
+    return (abs(t - n * every) <= simulate_mod.reached_tolerance(every)
+            and n % self.every_snap == 0)
+
   def stats_now(self) -> dict:
     """The counters as of now (a checkpoint keeps those of its own instant)."""
     st = self.runner.stats
@@ -235,7 +288,7 @@ class _Run:
     if self.scene.limits.exclude:
       self.note_excluded(t, state)
     self.k += 1
-    if self.snapshots_on and (self.k % self.every_snap == 0 or t >= self.t_end - 1e-12):
+    if self.snapshots_on and (self.on_snapshot_grid(t) or t >= self.t_end - 1e-12):
       self.snapshot(t, state, self.runner.nbrs)
     self.last = {"k": self.k, "state": state, "nbrs": self.runner.nbrs,
                  "hl": self.runner.health, "snapshots": len(self.writer.snapshots),
@@ -263,7 +316,8 @@ class _Run:
       summary["checkpoint_error"] = f"{type(err).__name__}: {err}"
     st = self.runner.stats
     summary.update({
-        "t_end_s": self.t_end, "steps": st.steps, "chunks": st.chunks,
+        "t_end_s": self.t_end, "t_reached_s": self.t_prev,   # its last output instant
+        "steps": st.steps, "chunks": st.chunks,
         "neighbour_reallocations": st.reallocations, "neighbour_rebuilds": st.rebuilds,
         "steps_per_rebuild": st.steps / st.rebuilds if st.rebuilds else None,
         "confined_particle_steps": st.confined,
@@ -294,12 +348,10 @@ class _Run:
     return summary
 
 
-def _execute(spec: RunSpec, out_dir: str, progress: bool, ck: dict | None) -> dict:
+def _execute(spec: RunSpec, out_dir: str, progress: bool, ck: dict | None,
+             built: Built) -> dict:
   """A run (ck None) or the rest of one (ck: its checkpoint) into out_dir."""
-  t_wall = time.perf_counter()
-  scene = api.build(spec)
-  search = api.make_search(scene)
-  probe_fns = probes.from_config(spec, scene.physics)
+  scene, search, probe_fns, t_wall = built
   toml = spec.to_toml()
   runner = simulate_mod.Runner(scene.physics, search, scene.limits, spec.time.chunk)
   prior = {"wall_s": 0.0, "resumes": [], "checkpoint_s": 0.0, "checkpoints": 0,

@@ -294,7 +294,19 @@ def test_plot_of_a_run_without_snapshots_draws_the_probes_figures_and_says_so(
   assert drawn == ["forces.png", "levels.png", "lobovsky.png", "pressure.png",
                    "wall_pressure.png"], drawn
   assert captured.err == (f"not drawn: profiles.png and pocket.png ({bare} holds no "
-                          "snapshots: output.snapshots was off)\n")
+                          "snapshots: output.snapshots was off, or the run stopped "
+                          "before its first)\n")
+
+
+def test_plot_of_a_damaged_run_exits_2_with_one_line(tmp_path, capsys):
+  """A config.toml that is not TOML: plots.PlotError, printed as one error line."""
+  d = tmp_path / "damaged"
+  d.mkdir()
+  (d / "config.toml").write_text("[scene\n")
+  (d / "probes.csv").write_text("t\n")
+  assert cli.main(["plot", str(d)]) == 2
+  err = capsys.readouterr().err
+  assert err.startswith("error: ") and err.count("\n") == 1 and "config.toml" in err, err
 
 
 def test_plot_of_a_directory_without_a_run_exits_2(tmp_path, capsys):
@@ -489,3 +501,30 @@ def test_measure_reads_probes_on_the_snapshots_after_the_run(run_dir, tmp_path, 
   assert cli.main(["measure", str(empty)]) == 2
   assert "holds no snapshots" in capsys.readouterr().err
   assert not (empty / "measure.csv").exists()
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--iters", "-1"], "error: --iters: the gradient stage's Adam steps: must be 1 to "
+                        "100000, got -1\n"),
+    (["--iters", "0"], "error: --iters: the gradient stage's Adam steps: must be 1 to "
+                       "100000, got 0\n"),
+    (["--lr", "nan"], "error: --lr: Adam's learning rate: must be a positive number, "
+                      "got nan\n"),
+    (["--lr", "0"], "error: --lr: Adam's learning rate: must be a positive number, got "
+                    "0.0\n")])
+def test_calibrate_refuses_bad_options_before_any_forward_run(extra, message, capsys):
+  """Before 2026-12-25 (fortieth session) --iters -1 ran the whole gradient stage and
+  ended in a traceback (min() of no iterations)."""
+  scene = os.path.join(ROOT, "configs", "zhou1999_two_phase.toml")
+  assert cli.calibrate_main([scene, "--data", "buchner-P1", *extra]) == 2
+  assert capsys.readouterr().err == message
+
+
+def test_calibrate_refuses_an_out_that_is_a_file(tmp_path, capsys):
+  afile = tmp_path / "afile"
+  afile.write_text("kept")
+  scene = os.path.join(ROOT, "configs", "zhou1999_two_phase.toml")
+  assert cli.calibrate_main([scene, "--data", "buchner-P1", "--out", str(afile)]) == 2
+  assert capsys.readouterr().err == (f"error: --out: {afile} is a file, not a directory: "
+                                     "choose another --out\n")
+  assert afile.read_text() == "kept"

@@ -207,6 +207,75 @@ def test_tank_smaller_than_three_dp():
   raw["scene"]["tank"] = [3.22, 0.05]
   raw["scene"]["water"][0]["size"] = [1.2, 0.04]
   assert _validate_error(raw) == "scene.tank[1]: must be at least 3 dp = 0.09 m, got 0.05"
+  # exactly 3 dp is enough, whatever 3 * dp rounds to (3 * 0.1 = 0.30000000000000004)
+  for dp, side in ((0.1, 0.3), (0.07, 0.21)):
+    raw = _raw()
+    raw["scene"].update(dp=dp, tank=[3.22, side], air=False)
+    raw["scene"]["water"][0]["size"] = [1.2, side]
+    raw["probes"] = {}
+    assert config.validate(raw)["scene"]["tank"] == [3.22, side]
+
+
+def test_a_scene_without_gravity_needs_u_max():
+  """The water's sound speed c_coef max(u_max, sqrt(g L)) is zero without gravity and
+  u_max: refused at validation (it was a ValueError when the scene was built, after the
+  run directory had been prepared)."""
+  raw = _raw()
+  raw["scene"]["gravity"] = [0.0, 0.0]
+  assert _validate_error(copy.deepcopy(raw)).startswith(
+      "physics.u_max: the water's sound speed c_coef max(u_max, sqrt(g L)) is zero")
+  raw["physics"] = {"u_max": 0.0}
+  assert _validate_error(copy.deepcopy(raw)).startswith("physics.u_max: ")
+  raw["physics"] = {"u_max": 2.0}
+  config.validate(raw)
+
+
+def test_sorted_cells_with_a_sparse_format_is_refused_at_validation():
+  raw = _raw()
+  raw["numerics"] = {"neighbour_method": "sorted_cells", "neighbour_format": "sparse"}
+  assert _validate_error(raw).startswith(
+      "numerics.neighbour_method: sorted_cells builds dense lists only, and "
+      "numerics.neighbour_format is 'sparse'")
+
+
+def test_mdbc_in_a_scene_of_fewer_than_160_particles_builds_its_sorted_cells_list():
+  """neighbour_method auto picks all_pairs below 160 particles, but mdbc's ghost nodes
+  need the sorted_cells list: auto takes it for them (a 144-particle mdbc scene failed
+  to build)."""
+  from sph2p_jax import api
+  raw = tomllib.loads(GOOD)
+  raw["scene"].update(dp=0.1, tank=[0.4, 0.4], air=False)
+  raw["scene"]["water"][0].update(size=[0.2, 0.2])
+  raw["walls"] = {"model": "mdbc"}
+  raw["probes"] = {}
+  scene = api.build(config.validate(raw))
+  assert scene.state.n < 160
+  assert api.make_search(scene).method == "sorted_cells"
+
+
+def test_a_force_probe_sampled_finer_than_a_million_points_is_refused():
+  raw = _raw()
+  raw["probes"]["force"] = [{"name": "F", "start": [3.22, 0.0], "end": [3.22, 1.0],
+                             "spacing": 1e-12}]
+  assert _validate_error(copy.deepcopy(raw)).startswith(
+      "probes.force[F].spacing: 1e-12 m samples the patch at 1e+12 points, more than 1e+06")
+  raw["probes"]["force"][0]["spacing"] = 1e-300
+  assert "probes.force[F].spacing" in _validate_error(copy.deepcopy(raw))
+  raw["probes"]["force"][0]["spacing"] = 1e-5          # 1e5 points: taken
+  config.validate(raw)
+
+
+def test_a_maxz_gauge_distance_beyond_a_kilometre_is_refused():
+  raw = _raw()
+  raw["probes"]["maxz"] = [{"name": "M", "point": [3.22, 0.0], "distlimit": 1e200}]
+  assert _validate_error(raw).startswith("probes.maxz[0].distlimit: must be at most 1000, got 1e+200")
+
+
+def test_a_fragment_nested_deeper_than_any_key_is_refused_by_its_name(tmp_path):
+  frag = _write(tmp_path, "[" + ".".join(["a"] * 3000) + "]\nx = 1\n", "deep.toml")
+  with pytest.raises(config.ConfigError) as info:
+    config.load_scene(_write(tmp_path, GOOD), fragments=[frag])
+  assert str(info.value).startswith(f"a: {frag}: tables nested more than 8 deep")
 
 
 def test_choice_out_of_range():
@@ -845,6 +914,12 @@ def test_a_sinusoidal_block_needs_its_amplitude_and_frequency_and_stays_in_the_t
   config.load_scene(zhou, [paddle(amplitude="[-1.5, 0.0]", duration="0.05")])
   with pytest.raises(config.ConfigError, match=r"leaves the tank: axis 0 spans \[-0.25, "):
     config.load_scene(zhou, [paddle(amplitude="[-1.5, 0.0]", duration="0.5")])
+  # a duration of many periods is read from one period, not from each extreme in turn
+  # (1e300 s at 1 kHz never returned, its memory growing)
+  block = config.load_scene(zhou, [paddle(frequency="1000.0", duration="1e300")])
+  assert block["scene"]["moving"][0]["duration"] == 1e300
+  assert config._excursion([0.04], 2 * math.pi * 1000.0, 0.0, 1e300) == ([-0.04], [0.04])
+  assert config._excursion([1.0], 1.0, 0.0, math.pi) == ([0.0], [1.0])   # half a period
 
 
 def test_every_shipped_scene_and_fragment_validates():

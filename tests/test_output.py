@@ -202,10 +202,20 @@ def test_a_new_run_over_an_old_one_starts_without_its_snapshots(tmp_path):
   for k in range(3):
     w.snapshot(0.1 * k, k, _arrays(np.random.default_rng(k), 4, 2))
   w.close()
+  # what was read from the old run: its summary (which said "completed" while the new
+  # one ran, and after a kill), measure.csv, plot's figures; a file of the user's stays
+  output.write_summary(d, {"status": "completed", "t_end_s": 0.2})
+  (tmp_path / "measure.csv").write_text("t,P\n")
+  (tmp_path / "figures").mkdir()
+  (tmp_path / "figures" / "pressure.png").write_bytes(b"png")
+  (tmp_path / "figures" / "notes.txt").write_text("mine")
   w = output.RunWriter(d, ["P"], "", 2)          # what run --force does
+  assert not os.path.exists(tmp_path / "summary.json")
   w.probe_row(0.1, {"P": 2.0})
   w.close()
   assert output.snapshot_files(d) == [] and not os.path.exists(tmp_path / "results.xdmf")
+  assert not os.path.exists(tmp_path / "measure.csv")
+  assert os.listdir(tmp_path / "figures") == ["notes.txt"]
   run = output.read_run(d)
   assert run["snapshots"] == [] and run["probes"]["P"].tolist() == [2.0]
 

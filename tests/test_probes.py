@@ -467,3 +467,58 @@ def test_a_force_patch_empty_on_the_built_tank_is_refused():
                             "it longer")
   with pytest.raises(ValueError, match="exactly one axis"):
     probes.patch_points([0.3, 0.0], [0.3, 0.0], 0.01)
+
+
+def _still_tank(dim=2, **probe_lists):
+  """A built tank (walls included) of 0.3 m still water, single-phase, dp 0.025: its
+  probes from the config at t = 0 (hydrostatic densities)."""
+  from sph2p_jax import api
+  tank = [1.0, 0.6] if dim == 2 else [0.5, 0.25, 0.5]
+  size = [1.0, 0.3] if dim == 2 else [0.5, 0.25, 0.3]
+  sc = api.build({"scene": {"dim": dim, "dp": 0.025, "tank": tank,
+                            "water": [{"origin": [0.0] * dim, "size": size}]},
+                  "time": {"t_end": 0.1}, "probes": probe_lists})
+  return {k: float(jax.jit(f)(sc.state)) for k, f in
+          probes.from_config(sc.config, sc.physics).items()}
+
+
+def test_a_level_gauge_at_or_beside_a_wall_reads_the_depth_single_phase():
+  """0.3 m of still water, gauges on the left wall, 1 and 2 dp from it, mid-tank and on
+  the right wall: each reads 0.30 m within dp / 4. The water fills only the kernel's
+  part outside the walls (probes.water_fraction): before 2026-12-25 (fortieth session)
+  the gauges on a wall read 0, 1 dp from one 0.237 m at dp 0.05."""
+  xs = [0.0, 0.025, 0.05, 0.5, 1.0]
+  got = _still_tank(level=[{"name": f"L{i}", "x": x} for i, x in enumerate(xs)])
+  for i, x in enumerate(xs):
+    assert got[f"L{i}"] == pytest.approx(0.3, abs=0.025 / 4), (x, got)
+
+
+def test_a_pressure_sensor_above_the_water_reads_no_tension_single_phase():
+  """Wall sensors 0.05 and 0.15 m above still water read 0 (the water below carried up
+  to them hydrostatically read -491 and -1472 Pa before 2026-12-25); submerged ones read
+  the hydrostatic pressure as before."""
+  got = _still_tank(pressure=[{"name": n, "point": [1.0, y]} for n, y in
+                              (("dry05", 0.35), ("dry15", 0.45), ("wet", 0.1))])
+  assert got["dry05"] == 0.0 and got["dry15"] == 0.0, got
+  assert got["wet"] == pytest.approx(1000 * 9.81 * 0.2, rel=0.03), got
+
+
+def test_a_3d_level_gauge_stands_mid_tank_unless_placed():
+  """In 3-D probes.level[].y places the gauge across the tank, mid-tank by default (it
+  stood on the side wall y = 0 and read 0 before 2026-12-25); a 2-D gauge has no y."""
+  got = _still_tank(3, level=[{"name": "mid", "x": 0.25}, {"name": "side", "x": 0.25,
+                                                           "y": 0.0}])
+  assert got["mid"] == pytest.approx(0.3, abs=0.025 / 4), got
+  assert got["side"] == pytest.approx(0.3, abs=0.025 / 4), got    # on the wall, too
+  raw = {"scene": {"dim": 3, "dp": 0.025, "tank": [0.5, 0.25, 0.5],
+                   "water": [{"origin": [0.0] * 3, "size": [0.5, 0.25, 0.3]}]},
+         "time": {"t_end": 0.1}, "probes": {"level": [{"name": "mid", "x": 0.25}]}}
+  assert config.validate(raw)["probes"]["level"][0]["y"] == 0.125
+  # a run stored before the key read its gauge at y = 0: resumed, it goes on reading there
+  assert config.validate(config.stored(raw))["probes"]["level"][0]["y"] == 0.0
+  with pytest.raises(config.ConfigError, match=r"probes.level\[H1\].y: is a 3-D gauge's"):
+    config.load_scene(os.path.join(ROOT, "configs", "zhou1999_single_phase.toml"),
+                      ['probes.level=[{name="H1", x=2.725, y=0.1}]'])
+  raw["probes"]["level"][0]["y"] = 0.3
+  with pytest.raises(config.ConfigError, match=r"probes.level\[mid\].y: 0.3 m is outside"):
+    config.validate(raw)

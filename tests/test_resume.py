@@ -271,9 +271,13 @@ def interrupted(tmp_path_factory):
 
 
 def test_interrupt_leaves_a_checkpoint_of_the_last_output_instant(interrupted):
-  _, before, ck, _ = interrupted
+  d, before, ck, summary = interrupted
   assert before["status"] == "interrupted"
   assert before["checkpoints"] == 1 and before["checkpoint"]["next_output"] == 4
+  # the time reached, its last output instant, which metrics' cost is over (it was over
+  # t_end: 1.0 s here, 50x short)
+  assert before["t_reached_s"] == pytest.approx(0.02, abs=1e-12)
+  assert summary["t_reached_s"] == pytest.approx(T_END, abs=1e-12)
   assert ck["time"] == pytest.approx(0.02, abs=1e-12)
   assert ck["next_output"] == 4 and ck["snapshots"] == 3        # t = 0, 0.01, 0.02
   assert ck["stats"]["steps"] == ck["step"] > 0
@@ -315,6 +319,33 @@ def test_resumed_files_are_complete(interrupted):
   assert ck["time"] == pytest.approx(T_END) and ck["next_output"] == N_ROWS
   assert config.load_scene(os.path.join(d, "config.toml"))["time"]["t_end"] == T_END
   assert not [n for n in os.listdir(d) if n.endswith(".tmp")]
+
+
+def test_an_interrupted_runs_cost_is_over_the_time_it_reached(tmp_path):
+  from sph2p_jax.measure import metrics
+  d = tmp_path / "run"
+  d.mkdir()
+  (d / "config.toml").write_text(config.to_toml(_cfg("time.t_end=1.0")))
+  (d / "probes.csv").write_text("t,P\n0.005,0.0\n")
+  for summary, cost in (({"status": "interrupted", "wall_s": 7.5, "t_end_s": 1.0,
+                          "t_reached_s": 0.06}, 125.0),
+                        ({"status": "completed", "wall_s": 7.5, "t_end_s": 0.3}, 25.0)):
+    output.write_summary(str(d), summary)            # the second: a summary before
+    m = metrics.run_metrics(str(d))                  # t_reached_s, over its t_end
+    assert m["status"] == summary["status"] and m["wall_s_per_sim_s"] == pytest.approx(cost)
+
+
+def test_a_run_extended_past_a_t_end_off_the_output_grid_keeps_its_snapshot_grid(tmp_path):
+  """t_end 0.0125 with output every 0.005 and snapshots every 0.01: rows at 0.005, 0.01,
+  0.0125; extended to 0.03, the snapshots go on at 0.02 and 0.03 (they were at 0.015 and
+  0.025: counted by rows, the row at the old t_end shifted them)."""
+  d = str(tmp_path / "run")
+  run.run(_cfg("time.t_end=0.0125", "output.snapshot_every=0.01"), d, progress=False)
+  assert sorted(_snapshots(d)) == [0.0, 0.01, 0.0125]
+  run.resume(d, ["time.t_end=0.03"], progress=False)
+  assert [round(t, 9) for t in sorted(_snapshots(d))] == [0.0, 0.01, 0.0125, 0.02, 0.03]
+  assert output.read_run(d)["probes"]["t"].tolist() == pytest.approx(
+      [0.005, 0.01, 0.0125, 0.015, 0.02, 0.025, 0.03])
 
 
 def test_resume_of_a_finished_run_says_so(interrupted, capsys):
@@ -444,15 +475,35 @@ def test_force_removes_the_old_checkpoint(tmp_path, monkeypatch):
   (d / "checkpoint.h5").write_bytes(b"old")
   (d / "checkpoint.h5.tmp").write_bytes(b"old")
   (d / "probes.csv").write_text("old")
-  monkeypatch.setattr(run, "_execute", lambda spec, out_dir, progress, ck: {"ran": True})
+  monkeypatch.setattr(run, "_execute",
+                      lambda spec, out_dir, progress, ck, built: {"ran": True})
   with pytest.raises(run.RunDirExists):
     run.run(_cfg(), str(d))
   assert (d / "checkpoint.h5").exists()
   with pytest.raises(config.ConfigError):            # a bad scene touches nothing,
-    run.run({}, str(d), force=True)                 # even with --force
+    run.run({}, str(d), force=True)                 # even with --force,
   assert (d / "checkpoint.h5").exists()
+  # nor does one that validates but does not build: a force patch empty on the tank as
+  # built at dp 0.07 (0.98 m high: found when the probes are built)
+  empty = _cfg("scene.dp=0.07", 'probes.force=[{name="F",start=[3.22,0.99],end=[3.22,1.0]}]')
+  with pytest.raises(config.ConfigError, match=r"probes.force\[F\].*is empty on the tank"):
+    run.run(empty, str(d), force=True)
+  assert sorted(os.listdir(d)) == ["checkpoint.h5", "checkpoint.h5.tmp", "probes.csv"]
   assert run.run(_cfg(), str(d), force=True) == {"ran": True}
   assert sorted(os.listdir(d)) == ["probes.csv"]
+
+
+def test_an_out_that_cannot_hold_a_run_is_refused_before_the_scene_is_built(tmp_path):
+  """--out a file, or a path under one: one line naming it, exit 2, the file kept."""
+  afile = tmp_path / "afile"
+  afile.write_text("kept")
+  for out in (afile, afile / "sub"):
+    with pytest.raises(run.RunDirUnusable, match="is a file, not a directory"):
+      run.check_dir(str(out), force=True)
+    assert cli.main(["run", SCENE, "--out", str(out), "--force", "--no-progress",
+                     *[a for kv in BASE for a in ("--set", kv)]]) == 2
+  assert afile.read_text() == "kept"
+  run.check_dir(str(tmp_path / "new" / "run"), force=False)      # to be made: fine
 
 
 # ---------------------------------------------------------------------------------------

@@ -207,7 +207,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                             choices=choices.NEIGHBOUR_FORMATS,
                             doc="pair layout (docs/performance.md measures each)"),
     "neighbour_method": Key("str", "auto", choices=choices.NEIGHBOUR_METHODS,
-                            doc="auto: all_pairs below 160 particles, else sorted_cells "
+                            doc="auto: all_pairs below 160 particles (not under "
+                                "walls.model = mdbc), else sorted_cells "
                                 "(particles sorted by cell; dense lists only) for a dense "
                                 "list and jax-md's cell_list for a sparse one"),
     "capacity_multiplier": Key("float", 1.1, lo=1.0, hi=10.0,
@@ -232,7 +233,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                             "diameter centred at point on a tank wall reads the mean "
                             "pressure over its face; 0: a point")}),
     "level": Key("table_list", [], item={
-        "name": Key("str", required=True), "x": Key("float", required=True)}),
+        "name": Key("str", required=True), "x": Key("float", required=True),
+        "y": Key("float", None,
+                 doc="3-D only: the gauge's lateral position [m] (default: mid-tank, "
+                     "scene.tank[1] / 2)")}),
     "maxz": Key("table_list", [], item={
         "name": Key("str", required=True),
         "point": Key(_VEC, required=True,
@@ -242,7 +246,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
                          "height where there is none (DualSPHysics' GaugeMaxZ)"),
         "height": Key("float", None, lo=0.0, lo_open=True,
                       doc="the line's length upwards [m]; default to the tank's top"),
-        "distlimit": Key("float", None, lo=0.0, lo_open=True,
+        "distlimit": Key("float", None, lo=0.0, lo_open=True, hi=1e3,
                          doc="the largest horizontal distance from the line [m]; "
                              "default 2 dp")}),
     "front": Key("table_list", [], item={
@@ -386,6 +390,8 @@ def validate(raw: dict) -> dict:
     cfg[section] = _table(section, raw.get(section, {}), schema)
   _check_geometry(cfg)
   resolve_defaults(cfg)
+  _check_sound_speed(cfg)
+  _check_neighbours(cfg)
   _check_air_top(cfg)
   _check_air_spacing(cfg)
   _check_mdbc(cfg)
@@ -475,14 +481,37 @@ def _excursion(amplitude, omega: float, phase: float, duration: float):
   A_i [sin(theta) - sin(phase)] for theta in [phase, phase + omega duration], the s(t)
   of physics/motion.py): how far the block goes either way from its start."""
   a, b = phase, phase + omega * duration
-  thetas = [a, b]
-  k = math.ceil((a - math.pi / 2) / math.pi)
-  while math.pi / 2 + k * math.pi <= b:           # the sine's extremes inside [a, b]
-    thetas.append(math.pi / 2 + k * math.pi)
-    k += 1
-  s = [math.sin(th) - math.sin(phase) for th in thetas]
+  sines = [math.sin(a), math.sin(b)]
+  if b - a >= 2.0 * math.pi:                      # a whole period holds both extremes
+    sines += [1.0, -1.0]                          # (not counted one by one: a long
+  else:                                           # duration would take that long)
+    k = math.ceil((a - math.pi / 2) / math.pi)
+    while math.pi / 2 + k * math.pi <= b:         # the sine's extremes inside [a, b]
+      sines.append(math.sin(math.pi / 2 + k * math.pi))
+      k += 1
+  s = [v - math.sin(phase) for v in sines]
   return ([min(A * v for v in s) for A in amplitude],
           [max(A * v for v in s) for A in amplitude])
+
+
+def _check_sound_speed(cfg: dict) -> None:
+  """The water's sound speed c_coef max(u_max, sqrt(g L)) (params.make_physics) must not
+  be zero: a scene without gravity needs the speed it expects, physics.u_max > 0."""
+  u_max = cfg["physics"]["u_max"]
+  if math.hypot(*cfg["scene"]["gravity"]) == 0.0 and not (u_max is not None and u_max > 0):
+    raise ConfigError("physics.u_max", "the water's sound speed c_coef max(u_max, sqrt(g "
+                      "L)) is zero: scene.gravity is zero, so set physics.u_max to the "
+                      "largest speed the flow is expected to reach [m/s]")
+
+
+def _check_neighbours(cfg: dict) -> None:
+  """numerics.neighbour_method sorted_cells builds dense lists only."""
+  nu = cfg["numerics"]
+  if nu["neighbour_method"] == "sorted_cells" and nu["neighbour_format"] != "dense":
+    raise ConfigError("numerics.neighbour_method", "sorted_cells builds dense lists only, "
+                      f"and numerics.neighbour_format is {nu['neighbour_format']!r}: set "
+                      "numerics.neighbour_format = \"dense\" or numerics.neighbour_method "
+                      "= \"cell_list\"")
 
 
 def _check_mdbc(cfg: dict) -> None:
@@ -557,7 +586,7 @@ def resolve_defaults(cfg: dict) -> None:
   """The defaults that follow from other keys, resolved in one place (in cfg):
   scene.gravity (0, -9.81) or (0, 0, -9.81) by scene.dim; physics.c_air_rule (below);
   physics.visc_alpha_air = physics.visc_alpha; time.cfl by time.scheme (DEFAULT_CFL);
-  numerics.skin by whether the scene has
+  a 3-D level gauge's y mid-tank; numerics.skin by whether the scene has
   air (DEFAULT_SKIN: two-phase steps are about 6x shorter, so a thin skin rebuilds as
   rarely as a thick one single-phase; measured whole runs: two-phase dp 0.04 63.5 s at
   0.1 h against 85.1 s at 0.3 h, single-phase dp 0.03 13.5 s at 0.1 h against 7.8 s at
@@ -571,6 +600,10 @@ def resolve_defaults(cfg: dict) -> None:
     ph["visc_alpha_air"] = ph["visc_alpha"]
   if nu["skin"] is None:
     nu["skin"] = DEFAULT_SKIN[sc["air"]]
+  if sc["dim"] == 3:
+    for p in cfg["probes"]["level"]:
+      if p["y"] is None:
+        p["y"] = sc["tank"][1] / 2.0
   if cfg["time"]["cfl"] is None:
     cfg["time"]["cfl"] = DEFAULT_CFL[cfg["time"]["scheme"]]
 
@@ -608,9 +641,13 @@ def faces_of(point, tank) -> list[tuple[int, float]]:
           if abs(v - side) <= eps]
 
 
-def _check_force_patch(p: dict, tank, dim: int, eps: float, lid: bool) -> None:
+FORCE_PATCH_MAX_POINTS = 10**6   # a force probe's samples (probes.patch_points)
+
+
+def _check_force_patch(p: dict, tank, dim: int, eps: float, lid: bool, dp: float) -> None:
   """A force probe's patch lies on one face of the tank (the top only under a lid),
-  inside it, and is not empty."""
+  inside it, is not empty, and its spacing samples it at most FORCE_PATCH_MAX_POINTS
+  times."""
   key = f"probes.force[{p['name']}]"
   for end in ("start", "end"):
     _check_vector(f"{key}.{end}", p[end], dim)
@@ -629,6 +666,14 @@ def _check_force_patch(p: dict, tank, dim: int, eps: float, lid: bool) -> None:
   if any(abs(p["end"][i] - p["start"][i]) <= eps for i in range(dim) if i != faces[0]):
     raise ConfigError(key, "the patch is empty: start and end must differ along every axis "
                            "of the face")
+  spacing = p["spacing"] or dp / 2.0
+  points = math.prod(math.ceil(abs(p["end"][i] - p["start"][i]) / spacing - 1e-9)
+                     for i in range(dim) if i != faces[0])
+  if points > FORCE_PATCH_MAX_POINTS:
+    raise ConfigError(f"{key}.spacing", f"{spacing:g} m samples the patch at {points:.3g} "
+                      f"points, more than {FORCE_PATCH_MAX_POINTS:.0e}: make it larger (the "
+                      "default, dp / 2, reads the wall particles' pressure at their own "
+                      "spacing)")
 
 
 def _check_sensor_face(p: dict, tank, eps: float) -> None:
@@ -674,7 +719,7 @@ def _check_geometry(cfg: dict) -> None:
     _check_vector("scene.gravity", sc["gravity"], dim)
   tank = sc["tank"]
   for i, t in enumerate(tank):
-    if t < 3 * dp:
+    if t < 3 * dp * (1.0 - 1e-9):      # 0.3 m at dp 0.1 is 3 dp, whatever 3 * 0.1 rounds to
       raise ConfigError(f"scene.tank[{i}]", f"must be at least 3 dp = {3 * dp:g} m, got {t:g}")
   if not sc["water"]:
     raise ConfigError("scene.water", "needs at least one water block")
@@ -712,8 +757,14 @@ def _check_geometry(cfg: dict) -> None:
     if not -eps <= p["x"] <= tank[0] + eps:
       raise ConfigError(f"probes.level[{p['name']}].x",
                         f"{p['x']:g} m is outside the tank [0, {tank[0]:g}] m")
+    if p["y"] is not None and dim == 2:
+      raise ConfigError(f"probes.level[{p['name']}].y", "is a 3-D gauge's lateral "
+                        "position: a 2-D gauge is the vertical line at x; remove it")
+    if p["y"] is not None and not -eps <= p["y"] <= tank[1] + eps:
+      raise ConfigError(f"probes.level[{p['name']}].y",
+                        f"{p['y']:g} m is outside the tank [0, {tank[1]:g}] m")
   for p in cfg["probes"]["force"]:
-    _check_force_patch(p, tank, dim, eps, sc["lid"])
+    _check_force_patch(p, tank, dim, eps, sc["lid"], dp)
   names = [p["name"] for kind in ("pressure", "level", "maxz", "front", "force", "velocity")
            for p in cfg["probes"][kind]]
   names += [c for p in cfg["probes"]["velocity"] for c in velocity_columns(p["name"], dim)]
@@ -856,12 +907,19 @@ def read_toml(path, what: str = "scene file") -> dict:
     raise ConfigError("", f"{path} is nested too deeply") from None
 
 
+MAX_TABLE_DEPTH = 8        # a fragment's tables: the scene's keys lie two or three deep
+
+
 def merge_fragment(raw: dict, fragment: dict, source: str = "fragment") -> dict:
   """The scene with a TOML fragment's keys laid over it, table by table (a fragment such
   as calibrate's ``calibrated.toml``, ``[physics] gas_alpha = ...``)."""
   out = copy.deepcopy(raw)
 
   def lay(node, frag, prefix):
+    if prefix.count(".") > MAX_TABLE_DEPTH:        # no scene key lies that deep
+      raise ConfigError(prefix.split(".")[0], f"{source}: tables nested more than "
+                        f"{MAX_TABLE_DEPTH} deep ({prefix[:60]}...): no scene key lies "
+                        "that deep")
     for key, value in frag.items():
       if isinstance(value, dict):
         if key in node and not isinstance(node[key], dict):
@@ -900,6 +958,11 @@ def stored(raw: dict) -> dict:
   ph = out.get("physics")
   if isinstance(ph, dict) and "c_air_rule" not in ph and ph.get("c_air_ratio") is None:
     ph["c_air_rule"] = "equal_b"     # the only air before c_air_rule (2026-12-17)
+  sc, pr = out.get("scene"), out.get("probes")
+  if isinstance(sc, dict) and sc.get("dim") == 3 and isinstance(pr, dict):
+    for p in pr.get("level", []) if isinstance(pr.get("level"), list) else []:
+      if isinstance(p, dict) and "y" not in p:
+        p["y"] = 0.0                 # a 3-D gauge stood at y = 0 before level.y (2026-12-25)
   return out
 
 

@@ -43,6 +43,8 @@ CONFIG = "config.toml"
 PROVENANCE = "provenance.json"
 INDEX = "results.xdmf"
 SUMMARY = "summary.json"
+MEASURE = "measure.csv"     # the default file of ``python -m sph2p_jax measure DIR``
+FIGURES = "figures"         # ``python -m sph2p_jax plot DIR``'s
 SNAPSHOTS = "snapshots"
 _PART = re.compile(r"part_(\d{6})\.h5")
 
@@ -235,10 +237,18 @@ def _remove_stale(run_dir: str, keep: int) -> None:
 
 
 def _start(out_dir: str, names: list, config_toml: str) -> list:
-  """A fresh run's files: provenance, config, the probes.csv header; no snapshot."""
+  """A fresh run's files: provenance, config, the probes.csv header; no snapshot. What
+  an earlier run in the directory (--force) left that was read from it goes: its
+  summary.json (which would call this run completed until it ends), measure.csv and
+  the figures of ``plot`` (the .png files in figures/; nothing else there)."""
   os.makedirs(os.path.join(out_dir, SNAPSHOTS), exist_ok=True)
   _write_index(out_dir, [], 0)                 # first the index, then what it names
   _remove_stale(out_dir, 0)
+  derived = [os.path.join(out_dir, n) for n in (SUMMARY, MEASURE)]
+  derived += glob.glob(os.path.join(out_dir, FIGURES, "*.png"))
+  for path in derived:
+    if os.path.isfile(path):
+      os.remove(path)
   _atomic_write(os.path.join(out_dir, PROVENANCE), json.dumps(provenance(), indent=2))
   _atomic_write(os.path.join(out_dir, CONFIG), config_toml)
   _atomic_write(os.path.join(out_dir, PROBES), _csv_line(["t"] + names))

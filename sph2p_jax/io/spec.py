@@ -154,6 +154,7 @@ class PressureProbe:
 class LevelProbe:
   name: str
   x: float
+  y: float | None = None       # 3-D: the lateral position (config resolves it mid-tank)
 
 
 @dataclass(frozen=True)

@@ -432,8 +432,11 @@ def run_metrics(run_dir: str, at_p: str | None = None) -> dict:
   s = output.read_summary(run_dir)
   if s is not None:
     out["status"] = s.get("status")
-    if s.get("wall_s") and s.get("t_end_s"):
-      out["wall_s_per_sim_s"] = s["wall_s"] / s["t_end_s"]
+    # over the time the run reached (an interrupted run's last output instant; the
+    # summaries before 2026-12-25, fortieth session, hold t_end only)
+    t = s.get("t_reached_s", s.get("t_end_s"))
+    if s.get("wall_s") and t:
+      out["wall_s_per_sim_s"] = s["wall_s"] / t
   return out
 
 

@@ -20,7 +20,7 @@ import numpy as np
 from sph2p_jax.io import config as config_mod, output, spec as spec_mod
 from sph2p_jax.io.config import ConfigError
 
-MEASURE = "measure.csv"      # the default file of ``python -m sph2p_jax measure DIR``
+MEASURE = output.MEASURE     # the default file of ``python -m sph2p_jax measure DIR``
 # a run directory's own files, which measure's output may not replace (with snapshots/)
 RUN_FILES = (output.CONFIG, output.PROBES, output.PROVENANCE, output.INDEX, "summary.json",
              "checkpoint.h5")

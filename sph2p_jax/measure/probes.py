@@ -9,7 +9,10 @@ pressure_probe  the fluid pressure at a point, by one of two methods:
                 p(x) = sum_b V_b p_b W / sum_b V_b W, at a point moved h into the tank
                 along the wall's inward normal (where the kernel support is complete
                 enough to interpolate). Two-phase, either sums over the water particles
-                where the point is wet (water fraction >= 1/2), else over the air.
+                where the point is wet (water fraction >= 1/2), else over the air;
+                single-phase, where the point is not wet the reading is at least the
+                ambient (no tension where the water only touches the sensor, or above
+                the water).
                 Reports gauge pressure: p - p_ambient, with p_ambient = p_background, or
                 (two-phase) the air pressure interpolated at the ambient point (below the
                 lid, see ambient_point; p_background where scene.air_top leaves the air
@@ -21,9 +24,11 @@ level_probe     the wetted length of the vertical line x (where the water fracti
                 wave gauge reads it; two-phase,
                 phi = sum_water V W / sum_fluid V W where the particles (walls too) fill
                 at least half the kernel, else (empty space above an air that fills the
-                tank only to scene.air_top) and single-phase, phi = sum_water V W
-                (the kernel filling, 1 inside water, 1/2 at a free surface), sampled
-                every dp/4 (DualSPHysics' gauges use the same 1/2 rule).
+                tank only to scene.air_top) and single-phase, phi = sum_water V W /
+                (1 - sum_walls V W) (the filling of the kernel's part outside the
+                walls, 1 inside water also beside a wall, 1/2 at a free surface),
+                sampled every dp/4 (DualSPHysics' gauges use the same 1/2 rule); in
+                3-D the line at (x, y), y mid-tank unless given.
 velocity_probe  a component of the fluid velocity at a point, Shepard-interpolated,
                 sum_b V_b v_b W / sum_b V_b W (DualSPHysics' GaugeVel); two-phase over
                 the water where the point is wet (water fraction >= 1/2), else over the
@@ -56,7 +61,7 @@ from sph2p_jax.physics.eos import particle_fields
 from sph2p_jax.io.config import ConfigError, faces_of, velocity_columns
 from sph2p_jax.io.scene import built_tank
 from sph2p_jax.io.spec import RunSpec, of as spec_of
-from sph2p_jax.physics.state import AIR, EXCLUDED, FLUID, WATER
+from sph2p_jax.physics.state import AIR, BOUNDARY, EXCLUDED, FLUID, WATER
 
 PRESSURE_METHODS = choices.PRESSURE_METHODS
 
@@ -87,13 +92,21 @@ def _shepard(state, point, physics: Physics, phase, values, empty):
   return jnp.where(den > 0.0, jnp.sum(w * values) / jnp.where(den > 0.0, den, 1.0), empty)
 
 
-def _by_wetting_phase(state, pt, physics: Physics, read):
+def _by_wetting_phase(state, pt, physics: Physics, read, dry_floor=None):
   """``read(phase)`` at one point ``pt``: single-phase over the fluid (phase None);
-  two-phase over the water where the water fraction is at least 1/2, else over the air
-  (a mixture average would dilute the water's reading with the air's, which SPH does not
-  hold continuous across the interface)."""
+  two-phase over the water where the water fraction is at least 1/2 (wet), else over the
+  air (a mixture average would dilute the water's reading with the air's, which SPH does
+  not hold continuous across the interface). ``dry_floor``: single-phase, where the point
+  is not wet the reading is at least this (a pressure sensor the water only touches, or
+  above the water, feels no tension: the fluid's pressure carried up to it from the water
+  below read -1.5 kPa 0.15 m above still water before 2026-12-25; where the water touches
+  it, at an impact's first contact, it reads what it did)."""
   if not physics.two_phase:
-    return read(None)
+    value = read(None)
+    if dry_floor is None:
+      return value
+    wet = water_fraction(state, pt[None, :], physics)[0] >= 0.5
+    return jnp.where(wet, value, jnp.maximum(value, dry_floor))
   wet = water_fraction(state, pt[None, :], physics)[0] >= 0.5
   return jnp.where(wet, read(WATER), read(AIR))
 
@@ -186,7 +199,7 @@ def _gauge(state, pt, ref, physics: Physics, extrapolate: bool, clip_negative: b
   fluid particle is within 2 h of the point (a dry sensor)."""
   floor = ref if clip_negative else None      # gauge pressure of each particle >= 0
   p = _by_wetting_phase(state, pt, physics, lambda phase: interpolated_pressure(
-      state, pt, physics, phase, extrapolate, floor, ref))
+      state, pt, physics, phase, extrapolate, floor, ref), ref)
   return p - ref
 
 
@@ -255,6 +268,9 @@ def ambient_point(tank, physics: Physics):
   return pt
 
 
+WALL_SHARE_MAX = 0.75   # of the kernel in walls: a point on a tank's corner (2-D)
+
+
 def water_fraction(state, points, physics: Physics):
   """phi at each of ``points`` [M, d] (see module doc)."""
   def one(pt):
@@ -262,14 +278,19 @@ def water_fraction(state, points, physics: Physics):
     water = fluid & (state.phase == WATER)
     w = _weights(state, pt, physics, True)          # V W of every particle, walls too
     ww = jnp.sum(jnp.where(water, w, 0.0))
+    # the filling of the kernel's part outside the walls: beside a wall the water fills
+    # only the part on its side (single-phase, 1/2 in still water at the wall's face,
+    # where a gauge read 0 and one dp from it 9 % low before 2026-12-25)
+    walls = jnp.minimum(jnp.sum(jnp.where(state.kind == BOUNDARY, w, 0.0)), WALL_SHARE_MAX)
+    filling = ww / (1.0 - walls)
     if physics.two_phase:
       phi = ww / jnp.maximum(jnp.sum(jnp.where(fluid, w, 0.0)), 1e-12)
       # where the particles (walls too, not the excluded) fill less than half the kernel
       # there is empty space, above an air that fills the tank only to scene.air_top:
       # the filling, as single-phase (a jet there would otherwise wet its whole support)
       filled = jnp.sum(jnp.where(state.kind != EXCLUDED, w, 0.0))
-      return jnp.where(filled >= 0.5, phi, ww)
-    return ww
+      return jnp.where(filled >= 0.5, phi, filling)
+    return filling
   return jax.vmap(one)(points)
 
 
@@ -411,7 +432,7 @@ def from_config(cfg: RunSpec | dict, physics: Physics) -> dict:
         face = (np.stack([wall_offset_point(q, built, physics.h) for q in face[0]]), face[1])
     out[p.name] = pressure_probe(pt, physics, amb, p.method, p.clip_negative, face)
   for p in pr.level:
-    out[p.name] = level_probe(p.x, built[-1], sc.dp, physics)
+    out[p.name] = level_probe(p.x, built[-1], sc.dp, physics, p.y)
   for p in pr.maxz:
     foot = on_built_wall(p.point, tank, built)
     height = built[sc.up] - foot[sc.up] if p.height is None else p.height

@@ -256,7 +256,7 @@ def make_search(kind, lo, hi, h: float, skin: float, *, fmt: str = "ordered_spar
   kind [N]: particle kinds (boundary-boundary pairs are masked); h: smoothing length;
   skin: extra radius [m] (jax-md's dr_threshold); method: one of METHODS ("auto":
   all pairs below ALL_PAIRS_BELOW particles, else sorted_cells for a dense list and
-  jax-md's cell_list for the sparse ones); row_multiple (sorted_cells): rows a multiple
+  jax-md's cell_list for the sparse ones; sorted_cells for a dense list with ghosts); row_multiple (sorted_cells): rows a multiple
   of this many slots wide (cells.make); ghosts [G, d] (world coordinates, dense
   sorted_cells lists only): query points after the particles (``NeighbourSearch``).
   """
@@ -271,9 +271,10 @@ def make_search(kind, lo, hi, h: float, skin: float, *, fmt: str = "ordered_spar
   lo, hi = np.asarray(lo, float), np.asarray(hi, float)
   origin = lo - cell
   box = np.maximum(hi - lo + 2.0 * cell, 3.05 * cell)
-  if method == "auto":
-    method = ("all_pairs" if n < ALL_PAIRS_BELOW
-              else "sorted_cells" if fmt == "dense" else "cell_list")
+  if method == "auto":           # ghost nodes' rows: sorted_cells whatever the count
+    method = ("sorted_cells" if fmt == "dense" and (ghosts is not None or
+                                                    n >= ALL_PAIRS_BELOW)
+              else "all_pairs" if n < ALL_PAIRS_BELOW else "cell_list")
   if method not in METHODS or method == "auto":
     raise ValueError(f"neighbour method must be one of {METHODS}, got {method!r}")
   if method == "sorted_cells" and fmt != "dense":
