@@ -507,9 +507,11 @@ def test_a_3d_level_gauge_stands_mid_tank_unless_placed():
   """In 3-D probes.level[].y places the gauge across the tank, mid-tank by default (it
   stood on the side wall y = 0 and read 0 before 2026-12-25); a 2-D gauge has no y."""
   got = _still_tank(3, level=[{"name": "mid", "x": 0.25}, {"name": "side", "x": 0.25,
-                                                           "y": 0.0}])
+                                                           "y": 0.0},
+                               {"name": "corner", "x": 0.0, "y": 0.0}])
   assert got["mid"] == pytest.approx(0.3, abs=0.025 / 4), got
   assert got["side"] == pytest.approx(0.3, abs=0.025 / 4), got    # on the wall, too
+  assert got["corner"] == pytest.approx(0.3, abs=0.025 / 4), got  # and in its corner
   raw = {"scene": {"dim": 3, "dp": 0.025, "tank": [0.5, 0.25, 0.5],
                    "water": [{"origin": [0.0] * 3, "size": [0.5, 0.25, 0.3]}]},
          "time": {"t_end": 0.1}, "probes": {"level": [{"name": "mid", "x": 0.25}]}}

@@ -268,7 +268,8 @@ def ambient_point(tank, physics: Physics):
   return pt
 
 
-WALL_SHARE_MAX = 0.75   # of the kernel in walls: a point on a tank's corner (2-D)
+WALL_SHARE_MAX = 0.9    # of the kernel in walls: 3/4 on a 2-D tank's corner, 7/8 on a
+                        # 3-D one's (a point in the tank is never deeper in the walls)
 
 
 def water_fraction(state, points, physics: Physics):
