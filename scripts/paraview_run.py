@@ -4,10 +4,12 @@
       one JSON line per DIR: what ParaView's Xdmf3 reader reads from DIR/results.xdmf
       at each of its time steps (time, points, cells, point arrays, density and
       pressure ranges, bounds)
-  xvfb-run -a pvbatch scripts/paraview_run.py render DIR PNG [TIME] [pressure]
+  xvfb-run -a -s "-screen 0 1920x1080x24" pvbatch scripts/paraview_run.py render DIR PNG [TIME] [pressure]
       the particles at TIME (default: the last snapshot) coloured by phase, walls grey,
       or with "pressure" by their pressure, walls included (their wall model's)
-      (pvbatch of Debian's paraview renders through X: xvfb-run gives it a display)
+      (pvbatch of Debian's paraview renders through X: xvfb-run gives it a display, of
+      24 bits: its default 8-bit screen aborts the OpenGL window);
+      a 3-D run's far half (y >= mid-tank) seen from the near side, z up
 
 tests/test_crash_output.py runs `check`; `render` drew docs/figures/paraview_zhou_phase.png.
 """
@@ -51,13 +53,22 @@ def render(run_dir: str, png: str, time: float | None = None, field: str = "mate
   """The particles at ``time`` as discs of diameter 0.9 dp, coloured by material, or
   (field "pressure") by pressure, from 0 to the snapshot's largest."""
   with open(os.path.join(run_dir, "config.toml"), "rb") as f:
-    dp = tomllib.load(f)["scene"]["dp"]
+    scene = tomllib.load(f)["scene"]
+  dp, dim = scene["dp"], scene.get("dim", 2)
   reader = read(run_dir)
   t = reader.TimestepValues[-1] if time is None else time
   material = simple.Calculator(Input=reader, ResultArrayName="material",
                                Function="2*kind+phase")
   material.UpdatePipeline(t)
-  x0, x1, y0, y1, _, _ = material.GetDataInformation().GetBounds()
+  x0, x1, y0, y1, z0, z1 = material.GetDataInformation().GetBounds()
+  if dim == 3:      # the far half of the tank, seen from the near side (-y): its walls
+    mid = 0.5 * scene["tank"][1]                 # in front would hide the water
+    material = simple.Clip(Input=material, ClipType="Plane")
+    material.ClipType.Origin = [0.0, mid, 0.0]
+    material.ClipType.Normal = [0.0, 1.0, 0.0]
+    material.Invert = 0                          # keep y >= mid
+    material.UpdatePipeline(t)
+    y0, y1 = z0, z1                              # the view's vertical: z
   view = simple.CreateView("RenderView")
   view.ViewSize = [1600, 640]
   view.ViewTime = t
@@ -90,15 +101,20 @@ def render(run_dir: str, png: str, time: float | None = None, field: str = "mate
   text.Color = [0.0, 0.0, 0.0]
   text.FontSize = 24
   text.WindowLocation = "Upper Left Corner"
-  # a 2-D view from +z (scale: half the height seen), the tank 4 % above the bottom
-  # edge, the time and the legend in a band above it
+  # a 2-D view from +z (3-D: from -y, z up; scale: half the height seen), the tank 4 %
+  # above the bottom edge, the time and the legend in a band above it
   aspect = view.ViewSize[0] / view.ViewSize[1]
   scale = 0.5 * max((y1 - y0 + dp) * 1.3, (x1 - x0 + dp) * 1.04 / aspect)
   cx, cy = 0.5 * (x0 + x1), y0 - 0.5 * dp + 0.92 * scale
   view.CameraParallelProjection = 1
-  view.CameraFocalPoint = [cx, cy, 0.0]
-  view.CameraPosition = [cx, cy, 10.0]
-  view.CameraViewUp = [0.0, 1.0, 0.0]
+  if dim == 3:
+    view.CameraFocalPoint = [cx, mid, cy]
+    view.CameraPosition = [cx, mid - 10.0, cy]
+    view.CameraViewUp = [0.0, 0.0, 1.0]
+  else:
+    view.CameraFocalPoint = [cx, cy, 0.0]
+    view.CameraPosition = [cx, cy, 10.0]
+    view.CameraViewUp = [0.0, 1.0, 0.0]
   view.CameraParallelScale = scale
   simple.SaveScreenshot(png, view, ImageResolution=view.ViewSize)
 

@@ -290,6 +290,8 @@ def profile_times(depth: float, last: float) -> list:
 
 
 def profiles(runs, path) -> str:
+  """profiles.png: the phases and the pressure at a few instants, each run (3-D: the
+  slice one dp thick across the tank's middle)."""
   depth = _spec(runs[0][1]).scene.water_depth
   last = max((s["time"] for _, r in runs for s in r["snapshots"]), default=0.0)
   times = profile_times(depth, last) or [None]
@@ -304,16 +306,23 @@ def profiles(runs, path) -> str:
            min(snaps, key=lambda s: abs(s["time"] - t)))
       x, kind, phase = s["position"], s["kind"], s["phase"]
       fluid, wall = kind == 0, kind == 1          # an excluded particle (2): neither
+      where = ""
+      sc3 = _spec(run).scene
+      if sc3.dim == 3:      # a slice one dp thick across the tank's middle (not every
+        y_mid = float(sc3.tank[1]) / 2.0          # row drawn over the others)
+        band = np.abs(x[:, 1] - y_mid) <= sc3.dp / 2.0
+        fluid, wall = fluid & band, wall & band
+        where = f", y = {y_mid:.3g} +- dp/2"
       ax = axes[row, 2 * k]
       ax.scatter(x[wall, 0], x[wall, -1], s=0.3, c="0.5")
       ax.scatter(x[fluid, 0], x[fluid, -1], s=0.3,
                  c=np.where(phase[fluid] == 0, "tab:blue", "tab:orange"))
-      ax.set_title(f"{_label(run, d) if row == 0 else ''}\nt = {s['time']:.2f} s, phase",
-                   fontsize=7)
+      ax.set_title(f"{_label(run, d) if row == 0 else ''}\nt = {s['time']:.2f} s, phase"
+                   f"{where}", fontsize=7)
       ax = axes[row, 2 * k + 1]
       sc = ax.scatter(x[fluid, 0], x[fluid, -1], s=0.3, c=s["pressure"][fluid] / 1e3,
                       cmap="viridis", vmin=0, vmax=p_max)
-      ax.set_title(f"t = {s['time']:.2f} s, pressure [kPa]", fontsize=7)
+      ax.set_title(f"t = {s['time']:.2f} s, pressure [kPa]{where}", fontsize=7)
       fig.colorbar(sc, ax=ax, fraction=0.03)
       for a in axes[row, 2 * k: 2 * k + 2]:
         a.set_aspect("equal")

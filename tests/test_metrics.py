@@ -303,3 +303,11 @@ def test_wave_height_fits_the_first_two_harmonics_over_whole_periods():
   for window in ((2.0, 3.0), (9.0, 11.0)):
     with pytest.raises(ValueError, match="holds no whole period"):
       metrics.wave_height(t, eta, 1.2, window)
+
+
+def test_a_pockets_size_prints_small_3d_volumes_with_their_digits():
+  """The table's entrapped-air and enclosed-void cells: m^2 in 2-D, m^3 in 3-D (the
+  header says both); four decimals would print a 3-D pocket under 5e-5 m^3 as 0."""
+  assert metrics._area(0.113) == "0.1130" and metrics._area(1.024e-3) == "0.0010"
+  assert metrics._area(2.5e-5) == "2.500e-05" and metrics._area(0.0) == "0.0000"
+  assert "max entrapped air [m^2; m^3 in 3-D] (t)" in metrics.TABLE_COLUMNS

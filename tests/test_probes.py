@@ -524,3 +524,15 @@ def test_a_3d_level_gauge_stands_mid_tank_unless_placed():
   raw["probes"]["level"][0]["y"] = 0.3
   with pytest.raises(config.ConfigError, match=r"probes.level\[mid\].y: 0.3 m is outside"):
     config.validate(raw)
+
+
+def test_a_3d_level_probe_has_no_default_lateral_position():
+  """y = 0 is the side wall: level_probe in 3-D is given its y (config: mid-tank)."""
+  from sph2p_jax import api
+  sc = api.build({"scene": {"dim": 3, "dp": 0.05, "tank": [0.4, 0.2, 0.3],
+                            "water": [{"origin": [0.0] * 3, "size": [0.2, 0.2, 0.1]}]},
+                  "time": {"t_end": 0.1}})
+  with pytest.raises(ValueError, match="needs its lateral position y"):
+    probes.level_probe(0.1, 0.3, 0.05, sc.physics)
+  assert float(probes.level_probe(0.1, 0.3, 0.05, sc.physics, 0.1)(sc.state)) == \
+      pytest.approx(0.1, abs=0.05 / 4)

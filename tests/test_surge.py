@@ -62,6 +62,17 @@ def test_the_column_of_a_scene():
                                        'size = [0.05715, 0.1143]}]']))
   with pytest.raises(ValueError, match="no front probe"):
     surge.column(spec_mod.load(SCENE, ["probes.front=[]"]))
+  # 3-D: the records' column spans the tank's width (a column in a corner of a wider tank
+  # was scored against them; its front is another flow)
+  three_d = ["scene.dim=3", "scene.dp=0.02", "scene.tank=[0.4, 0.1, 0.2]",
+             "scene.gravity=[0.0, 0.0, -9.81]",
+             "probes.pressure=[]", "probes.level=[]"]
+  wide = spec_mod.load(SCENE, three_d + ['scene.water=[{origin = [0.0, 0.0, 0.0], '
+                                         'size = [0.05715, 0.1, 0.1143]}]'])
+  assert surge.column(wide) == pytest.approx(0.05715)
+  with pytest.raises(ValueError, match="is 0.06 m wide in a tank 0.1 m wide"):
+    surge.column(spec_mod.load(SCENE, three_d + ['scene.water=[{origin = [0.0, 0.0, 0.0], '
+                                                 'size = [0.05715, 0.06, 0.1143]}]']))
 
 
 def test_front_metrics_of_a_known_front():

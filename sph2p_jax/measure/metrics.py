@@ -173,6 +173,10 @@ def corner_column(spec: RunSpec, records: str):
   if any(abs(float(o)) > 1e-9 for o in block.origin):
     raise ValueError(f"the water column starts at {list(block.origin)}; {records}' "
                      "columns stand at the tank's left corner [0, 0]")
+  if sc.dim == 3 and abs(float(block.size[1]) - float(sc.tank[1])) > 1e-9:
+    raise ValueError(f"the water column is {float(block.size[1]):g} m wide in a tank "
+                     f"{float(sc.tank[1]):g} m wide; {records}' columns span the tank's "
+                     "width (a narrower column's front is another flow)")
   return block
 
 
@@ -341,7 +345,8 @@ TABLE_COLUMNS = ("run", "impact t*", "1st peak p* (t*)", "plateau p*", "2nd peak
                  "RMSE [2.2, 7]", "RMSE [2.2, 5.5]", "RMSE P2 [2.2, 7]", "RMSE H1 [m]",
                  "RMSE S1 [m]", "level over H/3 at H1 / S1 [s] (experiment)",
                  "vs SPH H/400: P (6 / 30 / 60 mm)",
-                 "max entrapped air [m^2] (t)", "max enclosed void [m^2] (t)",
+                 "max entrapped air [m^2; m^3 in 3-D] (t)",
+                 "max enclosed void [m^2; m^3 in 3-D] (t)",
                  "air: max Mach, max density change",
                  "highest water [m] (t)",
                  "fluid into the walls [dp] (t), past the first layer",
@@ -376,8 +381,9 @@ def run_metrics(run_dir: str, at_p: str | None = None) -> dict:
   ``zhou_metrics``; ``at_p``, the probe read as P's: ``scene_zhou_metrics``), its
   snapshots (the largest entrapped-air area and its time; the pocket as the water
   encloses it, ``mixing.enclosed_void_area``, at each snapshot: "enclosed_void" [[t s,
-  m^2], ...], single-phase too, and its largest) and its summary.json (status,
-  wall seconds per simulated second, dp, whether air is modelled)."""
+  m^2], ...], single-phase too, and its largest; the keys say m2, and in 3-D they hold
+  volumes, m^3) and its summary.json (status, wall seconds per simulated second over the
+  time reached, dp, whether air is modelled)."""
   import os
   from sph2p_jax.measure import mixing
   from sph2p_jax.io import output, spec as spec_mod
@@ -595,6 +601,12 @@ def window_table(run_dirs, edges, at_p: str | None = None) -> list[str]:
   return lines
 
 
+def _area(value: float) -> str:
+  """A pocket's size [m^2, m^3 in 3-D] in the table: four decimals, or four digits where
+  four decimals would print a 3-D pocket (under 5e-5 m^3) as 0."""
+  return f"{value:.4f}" if value == 0.0 or abs(value) >= 1e-3 else f"{value:.3e}"
+
+
 def _rise_cell(m: dict) -> str:
   """The column "level over H/3 at H1 / S1": the run's instants, the experiment's
   after them ("-" for a gauge the run lacks or whose level never reaches H / 3)."""
@@ -645,9 +657,9 @@ def run_table_row(run_dir: str, at_p: str | None = None) -> list[str]:
   return [m["run"], *p_star_cells(p),
           fmt(m.get("pressure_P2", {}).get("rmse_p_star_2.2_7")), fmt(level.get("zhou-H1")),
           fmt(level.get("zhou-H2")), _rise_cell(m), vs_sph,
-          "-" if area is None else f"{area:.4f} ({m['entrapped_air_max_t_s']:.2f} s)",
+          "-" if area is None else f"{_area(area)} ({m['entrapped_air_max_t_s']:.2f} s)",
           "-" if m["enclosed_void_max_m2"] is None
-          else f"{m['enclosed_void_max_m2']:.4f} ({m['enclosed_void_max_t_s']:.2f} s)",
+          else f"{_area(m['enclosed_void_max_m2'])} ({m['enclosed_void_max_t_s']:.2f} s)",
           "-" if m["air_mach_max"] is None
           else f"{m['air_mach_max']:.2f}, {m['air_density_change_max']:.3f}",
           "-" if m["highest_water_m"] is None

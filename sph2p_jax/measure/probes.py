@@ -306,7 +306,9 @@ def level_probe(x: float, height: float, dp: float, physics: Physics, lateral=No
   ys = np.arange(0.5 * step, height, step)
   cols = [np.full_like(ys, x)]
   if physics.dim == 3:
-    cols.append(np.full_like(ys, 0.0 if lateral is None else lateral))
+    if lateral is None:           # no default: y = 0 is the side wall (config: mid-tank)
+      raise ValueError("a 3-D level gauge needs its lateral position y (lateral)")
+    cols.append(np.full_like(ys, lateral))
   pts = np.stack(cols + [ys], axis=-1)
 
   def fn(state):
