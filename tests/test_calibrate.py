@@ -257,11 +257,16 @@ def test_cli_fits_writes_its_files_and_refuses_bad_arguments(twin_data, tmp_path
   args = [str(scene), "--data", str(data), "--params", "gas_alpha", "--iters", "3",
           "--lr", "0.3", "--landscape", "0.1,0.25,0.6", "--out", str(out)]
   assert cli.calibrate_main(args) == 0
-  printed = capsys.readouterr().out
+  captured = capsys.readouterr()
+  printed = captured.out
   assert "landscape (jax.vmap over 3 candidates" in printed and "best" in printed
   fitted = config_mod.read_toml(out / "calibrated.toml")
   history = list(csv.DictReader(open(out / "history.csv")))
   summary = json.loads((out / "summary.json").read_text())
+  # every forward run healthy: an unstable one is scored inf, and the assertions below
+  # (a best no worse than the others, the landscape's 0.25) would hold all the same
+  assert "unstable" not in printed + captured.err
+  assert all(math.isfinite(float(r["loss"])) for r in history), history
   # the start 0.45 is worse than the landscape's 0.25 (the truth is 0.3): the gradient
   # stage starts there, and what is reported is no worse than the landscape's minimum
   assert summary["fit_start_from"] == "landscape" and summary["fit_start"] == {"gas_alpha": 0.25}
@@ -280,6 +285,7 @@ def test_cli_fits_writes_its_files_and_refuses_bad_arguments(twin_data, tmp_path
   assert laid["physics"]["gas_alpha"] == fitted["physics"]["gas_alpha"]
   rows = list(csv.DictReader(open(out / "landscape.csv")))
   assert [float(r["gas_alpha"]) for r in rows] == [0.1, 0.25, 0.6]
+  assert all(math.isfinite(float(r["loss"])) for r in rows), rows
   assert min(rows, key=lambda r: float(r["loss"]))["gas_alpha"] == "0.25"
   assert min(float(r["loss"]) for r in rows) == summary["landscape"]["best_loss"]
   assert (out / "calibration.png").stat().st_size > 0 and (out / "landscape.png").exists()

@@ -105,6 +105,8 @@ def test_no_other_particle_sees_an_excluded_one(scene, variant):
     st = _with_density(scene.state, i, factor * float(scene.physics.rho0_water))
     st = st.replace(kind=st.kind.at[i].set(EXCLUDED))
     ends.append(api.simulate(scene, 0.005, state=st).state)
+  for end in ends:        # the one excluded, no other (equal extra exclusions in both
+    assert np.flatnonzero(np.asarray(end.kind) == EXCLUDED).tolist() == [i]  # runs pass)
   others = np.arange(scene.state.n) != i
   for name in ("position", "velocity", "density"):
     a, b = (np.asarray(getattr(e, name))[others] for e in ends)
@@ -143,6 +145,9 @@ def test_a_batch_masks_an_excluded_particle_at_once_as_one_run_does(scene):
   np.testing.assert_array_equal(idx, np.asarray(one[1].idx))
   for _ in range(4):
     one, batch = step_one(one), step_batch(batch)
+  # both healthy (no driver checks these steps; NaN equals NaN to assert_allclose)
+  assert int(one[2].cause) == 0 and int(batch[2].cause[0]) == 0
+  assert np.isfinite(np.asarray(one[0].density)).all()
   np.testing.assert_allclose(np.asarray(batch[0].density[0]), np.asarray(one[0].density),
                              rtol=1e-6)
 

@@ -26,7 +26,7 @@ def _settle(air: bool, dim: int = 2, t_end: float = 1.0, dp: float = 0.02,
   return sc, sol, depth
 
 
-def _check(sc, sol, depth, dp, tol=0.03):
+def _check(sc, sol, depth, dp):
   s = sol.state
   p = np.asarray(particle_fields(s, sc.physics).pressure)
   x = np.asarray(s.position)
@@ -114,7 +114,7 @@ def test_three_d_box_at_rest():
   sc, sol, depth = _settle(air=False, dim=3, t_end=0.3, dp=0.025, h_factor=1.5,
                            boundary_layers=3, probes_cfg=forces)
   assert sc.state.dim == 3 and sc.state.n == 2616
-  err, vmax, inside = _check(sc, sol, depth, 0.025, tol=0.05)
+  err, vmax, inside = _check(sc, sol, depth, 0.025)
   assert vmax < 0.012
   assert inside
   assert err.mean() < 0.025 and np.percentile(err, 95) < 0.035

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import ast
 import json
+import math
 import os
 import tomllib
 
@@ -180,6 +181,11 @@ def test_02_calibration(monkeypatch):
   assert max(abs(p) for p in v["p_data"]) < 1000.0
   # the landscape reproduces the data at the truth (same arithmetic, float64), not elsewhere
   assert v["candidates"] == pytest.approx([0.05, 0.3, 0.525, 1.0])
+  # every forward run healthy (an unstable one is scored inf, which the inequalities
+  # below would let through)
+  assert "unstable" not in out
+  assert all(math.isfinite(x) for x in v["landscape"]), v["landscape"]
+  assert all(math.isfinite(l) for _, l, _ in v["history"]), v["history"]
   loss = dict(zip(v["candidates"], v["landscape"]))
   # (elsewhere: measured 9.6e-6 at its smallest with real air, the default air since
   # 2026-12-17; above 1e-5 with the paper's equal-B air before)
