@@ -128,6 +128,7 @@ def _measure(args) -> int:
   from sph2p_jax.measure import post
   out = args.out or os.path.join(args.dir, post.MEASURE)
   try:
+    output.require_run_dir(args.dir)            # before --out's checks, which name it
     post.check_out(args.dir, out, args.force)
     table = post.measure(args.dir, args.fragments, args.set)
     output.write_table(out, table)

@@ -10,9 +10,12 @@ See docs/robustness.md.
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import signal
 import sys
+import threading
 import time
 import tomllib
 from typing import NamedTuple
@@ -369,7 +372,7 @@ def _execute(spec: RunSpec, out_dir: str, progress: bool, ck: dict | None,
     prior["resumes"] = list(prior["resumes"]) + [ck["time"]]
     try:
       writer = output.RunWriter(out_dir, probe_fns, toml, scene.state.dim,
-                                resume=(saved_k, ck["snapshots"]))
+                                resume=(saved_k, ck["snapshots"], float(ck["time"])))
     except output.RunFilesError as err:
       raise ResumeError(str(err)) from None
   t_end = spec.time.t_end
@@ -398,8 +401,33 @@ def _execute(spec: RunSpec, out_dir: str, progress: bool, ck: dict | None,
     summary["status"] = "interrupted"
     raise
   finally:
-    session.finish(summary)
+    with _signals_deferred():    # the final checkpoint and summary.json, whole
+      session.finish(summary)
   return summary
+
+
+@contextlib.contextmanager
+def _signals_deferred():
+  """Ctrl-C and SIGTERM wait while the block runs (the run's final checkpoint, metrics
+  and summary.json: a stop there left a checkpoint.h5.tmp and no checkpoint, or no
+  summary, so a finished run could not be resumed nor its summary written); a signal
+  that arrives is noted on stderr and dropped, the run ending as it was (completed, or
+  the interruption already on its way). SIGKILL is not held (output.py's .tmp files
+  cover it). Outside the main thread signals do not reach Python: nothing to hold."""
+  if threading.current_thread() is not threading.main_thread():
+    yield
+    return
+  got = []
+  held = (signal.SIGINT, signal.SIGTERM)
+  previous = {s: signal.signal(s, lambda signum, frame: got.append(signum)) for s in held}
+  try:
+    yield
+  finally:
+    for s, handler in previous.items():
+      signal.signal(s, handler)
+    if got:
+      print(f"signal {got[0]} arrived while the run's last files were written: they were "
+            "finished first", file=sys.stderr)
 
 
 def _resumed_state(ck: dict, scene, search):

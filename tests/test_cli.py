@@ -489,6 +489,8 @@ def test_measure_reads_probes_on_the_snapshots_after_the_run(run_dir, tmp_path, 
   assert "its directory does not exist" in capsys.readouterr().err
   assert cli.main(["measure", out, "--out", str(tmp_path), "--force"]) == 2
   assert "is a directory" in capsys.readouterr().err
+  assert cli.main(["measure", str(tmp_path / "nonexistent")]) == 2    # not its --out
+  assert "holds no probes.csv: is it a run directory?" in capsys.readouterr().err
   bad = tmp_path / "physics.toml"
   bad.write_text("[physics]\ndelta = 0.05\n")
   assert cli.main(["measure", out, "--with", str(bad), "--out", str(tmp_path / "b.csv")]) == 2

@@ -717,3 +717,65 @@ def test_writer_and_checkpoint_survive_sigkill_at_random_moments(tmp_path):
     back = output.read_run(d)
     assert back["probes"]["P"].size == ck["next_output"]
     assert len(back["snapshots"]) == ck["snapshots"]
+
+
+def test_a_resume_refuses_a_probes_csv_edited_by_hand_and_clears_what_was_read(tmp_path):
+  """probes.csv's rows up to the checkpoint must increase in t and end at its instant: a
+  row inserted or removed by hand was taken (the run went on with rows missing or twice,
+  its metrics computed on them). A resume that goes on removes what was read from the
+  earlier part (summary.json of the earlier t_end, measure.csv, plot's figures) and the
+  .tmp files a kill left (summary.json.tmp, checkpoint.h5.tmp)."""
+  d = str(tmp_path / "run")
+  run.run(_cfg("time.t_end=0.02", "output.snapshot_every=0.01"), d, progress=False)
+  path = os.path.join(d, "probes.csv")
+  good = open(path).read()
+  header, *rows = good.splitlines(keepends=True)
+  assert len(rows) == 4
+  for edited, message in (
+      ([rows[0], rows[0]] + rows[1:], "its t column does not increase at row 2"),
+      ([rows[0]] + rows[2:] + [rows[3].replace("0.02,", "0.025,", 1)],
+       "its row 4 is at t = 0.025 s, the checkpoint's instant 0.02 s")):
+    open(path, "w").write(header + "".join(edited))
+    with pytest.raises(run.ResumeError, match=message):
+      run.resume(d, ["time.t_end=0.03"], progress=False)
+    assert open(path).read() == header + "".join(edited)          # nothing changed
+  open(path, "w").write(good)
+  for name in ("measure.csv", "summary.json.tmp", "checkpoint.h5.tmp"):
+    open(os.path.join(d, name), "w").write("old")
+  os.makedirs(os.path.join(d, "figures"), exist_ok=True)
+  open(os.path.join(d, "figures", "pressure.png"), "w").write("old")
+  real = output.RunWriter.probe_row
+  seen = {}
+
+  def probe_row(self, t, values):                 # while the resumed part runs
+    seen.setdefault("summary", os.path.exists(os.path.join(d, "summary.json")))
+    return real(self, t, values)
+
+  with pytest.MonkeyPatch.context() as mp:
+    mp.setattr(output.RunWriter, "probe_row", probe_row)
+    summary = run.resume(d, ["time.t_end=0.03"], progress=False)
+  assert seen == {"summary": False}               # not the earlier part's "completed"
+  assert summary["status"] == "completed" and summary["t_end_s"] == 0.03
+  left = set(os.listdir(d))
+  assert not left & {"measure.csv", "summary.json.tmp", "checkpoint.h5.tmp"}, left
+  assert os.listdir(os.path.join(d, "figures")) == []
+
+
+def test_a_stop_while_the_last_files_are_written_waits_for_them(capsys):
+  """SIGTERM (made a KeyboardInterrupt by the command line) during the run's final
+  checkpoint and summary: a stop there left checkpoint.h5.tmp and no checkpoint, or no
+  summary, and the finished run could not be resumed nor summarised."""
+  import threading
+  assert threading.current_thread() is threading.main_thread()   # where signals land
+  done = []
+  with cli._sigterm_interrupts():
+    with run._signals_deferred():
+      os.kill(os.getpid(), signal.SIGTERM)
+      time.sleep(0.05)
+      done.append("finished")
+  assert done == ["finished"]
+  assert "signal 15 arrived while the run's last files were written" in capsys.readouterr().err
+  with pytest.raises(KeyboardInterrupt):          # outside, the stop is a stop again
+    with cli._sigterm_interrupts():
+      os.kill(os.getpid(), signal.SIGTERM)
+      time.sleep(0.05)

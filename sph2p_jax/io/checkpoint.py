@@ -32,12 +32,14 @@ import os
 import h5py
 import numpy as np
 
+from sph2p_jax.io import output
+
 FORMAT_VERSION = 2   # 2: scenes have [walls] (mirror by default); a version-1 run was DBC
 STATE_FIELDS = ("position", "velocity", "density", "velocity_prev", "density_prev",
                 "mass", "phase", "kind", "time", "step", "dt_prev")
 HEALTH_FIELDS = ("t_target", "dt_first", "dt_min", "cause", "bad_step", "bad_time",
                  "rebuilds", "confined")
-NAME = "checkpoint.h5"
+NAME = output.CHECKPOINT     # DIR/checkpoint.h5 (output.py cleans its .tmp on resume)
 
 
 class CheckpointError(ValueError):

@@ -46,6 +46,7 @@ SUMMARY = "summary.json"
 MEASURE = "measure.csv"     # the default file of ``python -m sph2p_jax measure DIR``
 FIGURES = "figures"         # ``python -m sph2p_jax plot DIR``'s
 SNAPSHOTS = "snapshots"
+CHECKPOINT = "checkpoint.h5"  # checkpoint.NAME (checkpoint.py reads and writes it)
 _PART = re.compile(r"part_(\d{6})\.h5")
 
 
@@ -109,16 +110,19 @@ class RunWriter:
   """Writes the probes and snapshots of one run into ``out_dir`` as the run goes.
 
   resume: None starts the directory afresh (snapshot files and an index left by an
-  earlier run there are removed); ``(rows, n_snapshots)`` of a checkpoint continues it:
-  probes.csv and the snapshots are first cut back to that instant (a run killed after
-  its checkpoint wrote more), config.toml is rewritten with ``config_toml``. Raises
-  RunFilesError, before changing anything, if the files hold less than the checkpoint.
+  earlier run there are removed); ``(rows, n_snapshots[, t])`` of a checkpoint (t: its
+  instant [s]) continues it: probes.csv and the snapshots are first cut back to that
+  instant (a run killed after its checkpoint wrote more), config.toml is rewritten with
+  ``config_toml``, and what was read from the earlier part goes (``_remove_derived``).
+  Raises RunFilesError, before changing anything, if the files hold less than the
+  checkpoint, or rows whose t does not increase or whose last is not at t (probes.csv
+  edited after the run wrote it).
   ``snapshots`` lists (time, particles) of the snapshots written so far, ``rows`` the
   probe rows (t, then the probes' values).
   """
 
   def __init__(self, out_dir: str, probe_names, config_toml: str, dim: int,
-               resume: tuple[int, int] | None = None):
+               resume: tuple | None = None):
     self.dir = out_dir
     self.names = list(probe_names)
     self.dim = dim
@@ -230,25 +234,34 @@ def _remove_stale(run_dir: str, keep: int) -> None:
     if k >= keep:
       os.remove(path)
   stale = glob.glob(os.path.join(run_dir, SNAPSHOTS, "*.tmp"))
-  stale += [os.path.join(run_dir, n + ".tmp") for n in (PROBES, CONFIG, PROVENANCE, INDEX)]
+  stale += [os.path.join(run_dir, n + ".tmp")
+            for n in (PROBES, CONFIG, PROVENANCE, INDEX, SUMMARY, CHECKPOINT)]
   for path in stale:
     if os.path.exists(path):
       os.remove(path)
 
 
-def _start(out_dir: str, names: list, config_toml: str) -> list:
-  """A fresh run's files: provenance, config, the probes.csv header; no snapshot. What
-  an earlier run in the directory (--force) left that was read from it goes: its
-  summary.json (which would call this run completed until it ends), measure.csv and
-  the figures of ``plot`` (the .png files in figures/; nothing else there)."""
-  os.makedirs(os.path.join(out_dir, SNAPSHOTS), exist_ok=True)
-  _write_index(out_dir, [], 0)                 # first the index, then what it names
-  _remove_stale(out_dir, 0)
-  derived = [os.path.join(out_dir, n) for n in (SUMMARY, MEASURE)]
-  derived += glob.glob(os.path.join(out_dir, FIGURES, "*.png"))
+def _remove_derived(run_dir: str) -> None:
+  """What was read from the run as it stood (a --force over it, or the part a resume
+  continues): its summary.json (which would call the run "completed", of its earlier
+  t_end, until this one ends, and after a kill), measure.csv (read from snapshots a
+  resume may cut back and write again) and the figures of ``plot`` (the .png files in
+  figures/; nothing else there)."""
+  derived = [os.path.join(run_dir, n) for n in (SUMMARY, MEASURE)]
+  derived += glob.glob(os.path.join(run_dir, FIGURES, "*.png"))
   for path in derived:
     if os.path.isfile(path):
       os.remove(path)
+
+
+def _start(out_dir: str, names: list, config_toml: str) -> list:
+  """A fresh run's files: provenance, config, the probes.csv header; no snapshot. What
+  an earlier run in the directory (--force) left that was read from it goes
+  (``_remove_derived``)."""
+  os.makedirs(os.path.join(out_dir, SNAPSHOTS), exist_ok=True)
+  _write_index(out_dir, [], 0)                 # first the index, then what it names
+  _remove_stale(out_dir, 0)
+  _remove_derived(out_dir)
   _atomic_write(os.path.join(out_dir, PROVENANCE), json.dumps(provenance(), indent=2))
   _atomic_write(os.path.join(out_dir, CONFIG), config_toml)
   _atomic_write(os.path.join(out_dir, PROBES), _csv_line(["t"] + names))
@@ -256,7 +269,7 @@ def _start(out_dir: str, names: list, config_toml: str) -> list:
 
 
 def _cut_back(run_dir: str, names: list, config_toml: str, dim: int, rows: int,
-              n_snapshots: int) -> list:
+              n_snapshots: int, t_last: float | None = None) -> list:
   """Cuts a run's files back to a checkpoint's rows and snapshots; returns the kept
   snapshots' (time, particles) and probe rows. Checks first, then changes, the index before the files
   it names: a kill in between leaves files that a second resume cuts back the same way."""
@@ -272,6 +285,16 @@ def _cut_back(run_dir: str, names: list, config_toml: str, dim: int, rows: int,
   body = _whole_rows(lines[1:1 + rows], len(header))
   if len(body) < rows:
     raise RunFilesError(f"{path} holds {len(body)} complete rows, the checkpoint {rows}")
+  times = [float(_cells(line)[0]) for line in body]
+  back = next((k for k in range(1, len(times)) if times[k] <= times[k - 1]), None)
+  if back is not None:
+    raise RunFilesError(f"{path}: its t column does not increase at row {back + 1} (t = "
+                        f"{times[back]:.9g} s after {times[back - 1]:.9g} s): the file was "
+                        "changed after the run wrote it")
+  if t_last is not None and times and abs(times[-1] - t_last) > 1e-5 * max(1.0, t_last):
+    raise RunFilesError(f"{path}: its row {rows} is at t = {times[-1]:.9g} s, the "
+                        f"checkpoint's instant {t_last:.9g} s: rows were added or removed "
+                        "after the run wrote them")
   present = {k for k, _ in snapshot_files(run_dir)}
   held = next(k for k in range(len(present) + 1) if k not in present)
   if held < n_snapshots:
@@ -287,6 +310,7 @@ def _cut_back(run_dir: str, names: list, config_toml: str, dim: int, rows: int,
                           f"{' '.join(str(err).split())}") from None
   _write_index(run_dir, kept, dim)
   _remove_stale(run_dir, n_snapshots)
+  _remove_derived(run_dir)
   _atomic_write(path, "".join([lines[0]] + body))
   _atomic_write(os.path.join(run_dir, CONFIG), config_toml)
   return kept, [[float(c) for c in _cells(line)] for line in body]

@@ -71,8 +71,8 @@ def snapshot_states(scene, run_dir: str):
   from sph2p_jax.physics.state import BOUNDARY, as_built
   files = output.snapshot_files(run_dir)
   if not files:
-    raise FileNotFoundError(f"{run_dir} holds no snapshots (output.snapshots was off): "
-                            "nothing to measure")
+    raise FileNotFoundError(f"{run_dir} holds no snapshots (output.snapshots was off, or "
+                            "the run stopped before its first): nothing to measure")
   st0 = scene.state
   dtype = st0.position.dtype
   walls_fixed = (np.asarray(st0.kind) == BOUNDARY) & (scene.physics.wall_model != "dbc")
