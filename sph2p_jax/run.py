@@ -423,8 +423,8 @@ def _signals_deferred():
   try:
     yield
   finally:
-    for s, handler in previous.items():
-      signal.signal(s, handler)
+    for s, handler in previous.items():     # None: a handler not set from Python
+      signal.signal(s, signal.SIG_DFL if handler is None else handler)
     if got:
       print(f"signal {got[0]} arrived while the run's last files were written: they were "
             "finished first", file=sys.stderr)
