@@ -34,6 +34,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from sph2p_jax import calibrate  # noqa: E402
 from sph2p_jax.io import config, data, output  # noqa: E402
 from sph2p_jax.io.output import read_run, snapshot_files  # noqa: E402
 from sph2p_jax.measure.metrics import (LEVEL_RISE_M, enclosed_void_of, zhou_face_probe,  # noqa: E402
@@ -81,14 +82,6 @@ class Figures(list):
     self.skipped = dict(skipped or {})
 
 
-def _probe_columns(spec) -> list[str]:
-  """The probes.csv columns of every probe the scene names (a velocity gauge's one a
-  component, config.velocity_columns)."""
-  p = spec.probes
-  return ([q.name for kind in (p.pressure, p.level, p.maxz, p.front, p.force) for q in kind]
-          + [c for q in p.velocity for c in config.velocity_columns(q.name, spec.scene.dim)])
-
-
 def _read(run_dir: str) -> dict:
   """read_run of a run directory that is whole enough to draw: its config.toml a valid
   scene (read as ``metrics DIR`` reads it, spec.load_stored, with its ConfigError's
@@ -104,7 +97,7 @@ def _read(run_dir: str) -> dict:
     run = read_run(run_dir)
   except (OSError, ValueError) as err:       # provenance.json, a snapshot, probes.csv
     raise PlotError(f"{run_dir}: cannot be read ({type(err).__name__}: {err})") from None
-  missing = [n for n in _probe_columns(spec) if n not in run["probes"]]
+  missing = [n for n in calibrate.probe_names(spec) if n not in run["probes"]]
   if missing:
     raise PlotError(f"{os.path.join(run_dir, output.PROBES)} has no column "
                     f"{', '.join(map(repr, missing))}: config.toml names "
@@ -299,6 +292,7 @@ def profiles(runs, path) -> str:
   cols = 2 * len(runs)
   fig, axes = plt.subplots(len(times), cols, figsize=(4.2 * cols, 1.9 * len(times) + 0.6),
                            squeeze=False)
+  scenes = [_spec(run).scene for _, run in runs]
   for row, t in enumerate(times):
     for k, (d, run) in enumerate(runs):
       snaps = run["snapshots"]
@@ -307,7 +301,7 @@ def profiles(runs, path) -> str:
       x, kind, phase = s["position"], s["kind"], s["phase"]
       fluid, wall = kind == 0, kind == 1          # an excluded particle (2): neither
       where = ""
-      sc3 = _spec(run).scene
+      sc3 = scenes[k]
       if sc3.dim == 3:      # a slice one dp thick across the tank's middle (not every
         y_mid = float(sc3.tank[1]) / 2.0          # row drawn over the others)
         band = np.abs(x[:, 1] - y_mid) <= sc3.dp / 2.0

@@ -70,8 +70,8 @@ def check_dir(out_dir: str, force: bool) -> None:
     raise RunDirExists(f"{out_dir} already holds a run; choose another --out or add --force")
 
 
-def prepare_dir(out_dir: str, force: bool) -> None:
-  check_dir(out_dir, force)
+def _make_dir(out_dir: str) -> None:
+  """out_dir made (check_dir has refused what cannot hold the run)."""
   try:
     os.makedirs(out_dir, exist_ok=True)
   except OSError as err:
@@ -108,7 +108,7 @@ def run(cfg: RunSpec | dict, out_dir: str, *, progress: bool = True,
   spec = spec_mod.of(cfg)                # a bad scene is refused before DIR is touched,
   check_dir(out_dir, force)
   built = built or build(spec)           # and so is one that does not build
-  prepare_dir(out_dir, force)
+  _make_dir(out_dir)
   for stale in (checkpoint.path_in(out_dir), checkpoint.path_in(out_dir) + ".tmp"):
     if os.path.exists(stale):           # --force over an old run: its checkpoint goes
       os.remove(stale)
